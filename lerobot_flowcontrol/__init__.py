@@ -1,0 +1,11 @@
+"""lerobot-flowcontrol: steer frozen pi0-family policies through their flow's initial condition.
+
+Importing the package registers its LeRobot types (policies ``pi05_fc`` and ``pi0_fc``).
+"""
+
+__version__ = "0.1.0"
+
+from . import policies  # noqa: E402,F401  (registration side effect)
+from .tiny import maybe_apply_tiny_from_env as _maybe_tiny  # noqa: E402
+
+_maybe_tiny()

@@ -1,0 +1,88 @@
+"""``lerobot-flowcontrol``: the plugin's command line. ``lerobot-flowcontrol --help`` lists the subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _parse_dims(text: str) -> list[int]:
+    text = text.strip().strip("[]")
+    if not text:
+        return []
+    try:
+        return [int(x) for x in text.split(",")]
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"dims must be comma-separated integers like 0,2,4; got {text!r}") from e
+
+
+def _add_steering_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("steering (stored in the converted config; change later with --policy.steering.*)")
+    g.add_argument("--mode", choices=["set", "add"], default="set", help="write the user action into the noise, or add it (default: set)")
+    g.add_argument("--tau", type=int, default=8, help="number of leading chunk steps steered (default: 8)")
+    g.add_argument("--dims", type=_parse_dims, default=[], help="comma-separated action dims to steer (default: the 7 arm joints)")
+    g.add_argument("--scale", type=float, default=1.0, help="multiplier on the normalised user action (default: 1)")
+    g.add_argument("--perturb-steps", type=int, default=0, help="K: also push the first K Euler steps toward the user action (default: 0)")
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.convert import convert_checkpoint, check_loads
+    from lerobot_flowcontrol.steering import SteeringConfig
+
+    steering = SteeringConfig(mode=args.mode, tau=args.tau, dims=args.dims, scale=args.scale, perturb_steps=args.perturb_steps)
+    dst = convert_checkpoint(args.src, args.dst, steering=steering, tokenizer_name=args.tokenizer_name,
+                             overwrite=args.overwrite, check=False)
+    print(f"wrote {dst}")
+    if not args.no_check:
+        counts = check_loads(dst)
+        print(f"load check passed: all {counts['tensors']} tensors ({counts['parameters'] / 1e6:.1f} M parameters) equal to the checkpoint")
+    print(f"use it with --policy.path={dst}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.demo import run_demo
+
+    return run_demo(out_dir=args.out, seed=args.seed)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lerobot-flowcontrol",
+        description="Flow control for LeRobot: steer frozen pi0-family policies through their flow's initial condition.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("convert", help="turn a pi0 / pi0.5 checkpoint into a steerable *_fc one",
+                       description="Copy a pi0 / pi0.5 checkpoint (local dir or hub id) to DST as pi0_fc / pi05_fc. "
+                                   "Weights and processor files are copied unchanged; a load check then verifies every weight.")
+    p.add_argument("src", help="checkpoint directory, or a hub repo id such as lerobot/pi05_droid (needs the network)")
+    p.add_argument("dst", help="output directory")
+    p.add_argument("--overwrite", action="store_true", help="replace DST if it exists")
+    p.add_argument("--no-check", action="store_true", help="skip loading the converted policy to compare weights")
+    p.add_argument("--tokenizer-name", default=None, help="tokenizer for processors built from scratch (e.g. a local directory)")
+    _add_steering_args(p)
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("demo", help="steer a tiny real pi0.5 and print what steering changed (offline, CPU)")
+    p.add_argument("--out", default="outputs/demo", help="output directory (default: outputs/demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, RuntimeError) as e:
+        print(f"lerobot-flowcontrol {args.command}: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+"""Config fields and processor plumbing shared by the ``*_fc`` policy types."""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+
+from lerobot_flowcontrol.steering import SteeringConfig
+
+PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
+
+
+@dataclass
+class FlowControlFields:
+    """Mixed into each ``*_fc`` config (after the parent config, so the parent's fields come first).
+
+    Attributes:
+        steering: how a user action becomes the flow's initial condition (``--policy.steering.*``).
+        tokenizer_name: tokenizer the preprocessor loads; a local directory works offline. Only
+            used when processors are built from scratch (a checkpoint's processors keep their own).
+        replan_on_steering_change: drop the queued open-loop actions when the steering input
+            changes, so the next action comes from a fresh steered chunk.
+        check_weights_loaded: fail loudly in ``from_pretrained`` when any weight did not load
+            (LeRobot's pi0/pi0.5 loaders print a warning and return a random model instead).
+    """
+
+    steering: SteeringConfig = field(default_factory=SteeringConfig)
+    tokenizer_name: str = PALIGEMMA_TOKENIZER
+    replan_on_steering_change: bool = True
+    check_weights_loaded: bool = True
+
+
+@contextlib.contextmanager
+def tokenizer_override(processor_module, tokenizer_name: str):
+    """Make a parent processor factory build its TokenizerProcessorStep with ``tokenizer_name``.
+
+    The pi0/pi0.5 factories hard-code the hub tokenizer; swapping the step class the factory looks
+    up keeps their pipeline (order, steps, saved JSON) exactly as LeRobot builds it.
+    """
+    original = processor_module.TokenizerProcessorStep
+
+    def make(*args, **kwargs):
+        if kwargs.get("tokenizer_name") == PALIGEMMA_TOKENIZER:
+            kwargs["tokenizer_name"] = tokenizer_name
+        return original(*args, **kwargs)
+
+    processor_module.TokenizerProcessorStep = make
+    try:
+        yield
+    finally:
+        processor_module.TokenizerProcessorStep = original
