@@ -1,0 +1,246 @@
+"""``FlowControlPandaEnv``: a DROID-like Franka Panda in MuJoCo with the paper's four tasks.
+
+Control at 15 Hz. Action (8-D, DROID convention): 7 joint velocities in rad/s (clipped to
+[-1, 1] as DROID does) + gripper position in [0, 1] (0 open, 1 closed). With
+``action_mode="joint_position"`` the first 7 entries are absolute joint targets instead.
+Joint velocities are integrated into the servo *target* (``q_cmd += qdot * dt``), which is
+re-synchronised to the measured joints when they lag by more than 0.2 rad (e.g. after contact).
+
+Observation (gymnasium Dict, LeRobot's env convention):
+``pixels`` = {``scene``, ``wrist``} uint8 HWC images; ``agent_pos`` = 7 joints + gripper
+(``observation.state``); ``environment_state`` = object poses (pos xyz + quat wxyz each, in the
+task's object order) followed by the fixtures' xy.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from .robot import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, HOME_Q
+from .scene import build_model
+from .tasks import Task, make_task
+
+CONTROL_HZ = 15
+SUBSTEPS = 33
+CAMERAS = ("scene", "wrist")
+ACTION_MODES = ("joint_velocity", "joint_position")
+MAX_JOINT_VEL = 1.0
+RESYNC_RAD = 0.2
+REACH_HEIGHT = 0.06  # TCP below this (m) over an object counts as "reached" it
+
+
+def _image_hw(image_size) -> tuple[int, int]:
+    if isinstance(image_size, int):
+        hw = (image_size, image_size)
+    else:
+        hw = tuple(int(v) for v in image_size)
+    if len(hw) != 2 or min(hw) <= 0:
+        raise ValueError(f"image_size must be a positive int or (height, width), got {image_size!r}")
+    return hw
+
+
+class FlowControlPandaEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(
+        self,
+        task: str = "two_block",
+        image_size: int | tuple[int, int] = 224,
+        cameras: tuple[str, ...] = CAMERAS,
+        action_mode: str = "joint_velocity",
+        gap_cm: int = 4,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = "rgb_array",
+        obs_images: bool = True,
+    ) -> None:
+        super().__init__()
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        unknown = [c for c in cameras if c not in CAMERAS]
+        if unknown:
+            raise ValueError(f"unknown cameras {unknown}; available: {CAMERAS}")
+        self.task: Task = make_task(task, gap_cm=gap_cm)
+        self.task_name = task
+        self.task_description = self.task.instruction
+        self.image_hw = _image_hw(image_size)
+        self.cameras = tuple(cameras) if obs_images else ()
+        self.action_mode = action_mode
+        self.render_mode = render_mode
+        self._max_episode_steps = max_episode_steps or int(self.task.max_seconds * CONTROL_HZ)
+        self.layout = self.task.layout()
+        self.model = build_model(self.layout, self.image_hw)
+        self.model.opt.timestep = 1.0 / (CONTROL_HZ * SUBSTEPS)
+        self.data = mujoco.MjData(self.model)
+        self._arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in ARM_JOINTS])
+        self._arm_dadr = np.array([self.model.joint(j).dofadr[0] for j in ARM_JOINTS])
+        self._finger_qadr = np.array([self.model.joint(j).qposadr[0] for j in FINGER_JOINTS])
+        self._arm_act = np.array([self.model.actuator(f"act_{j}").id for j in ARM_JOINTS])
+        self._grip_act = self.model.actuator("act_gripper").id
+        self._tcp_site = self.model.site("tcp").id
+        self.q_low, self.q_high = self.model.jnt_range[[self.model.joint(j).id for j in ARM_JOINTS]].T.copy()
+        self._obj_names = [o.name for o in self.layout.objects]
+        self._obj_qadr = {n: self.model.joint(f"{n}_free").qposadr[0] for n in self._obj_names}
+        self._obj_dadr = {n: self.model.joint(f"{n}_free").dofadr[0] for n in self._obj_names}
+        self._fixture_names = [f.name for f in self.layout.fixtures]
+        self._renderer: mujoco.Renderer | None = None
+        self.q_cmd = HOME_Q.copy()
+        self.facts: dict = {}
+        self._fixture_xy: dict[str, np.ndarray] = {}
+        self._steps = 0
+        self._reached: str = ""
+
+        h, w = self.image_hw
+        obs = {}
+        if self.cameras:
+            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
+        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (8,), np.float32)
+        n_env = 7 * len(self._obj_names) + 2 * len(self._fixture_names)
+        obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)
+        self.observation_space = spaces.Dict(obs)
+        if action_mode == "joint_velocity":
+            low = np.r_[-MAX_JOINT_VEL * np.ones(7), 0.0].astype(np.float32)
+            high = np.r_[MAX_JOINT_VEL * np.ones(7), 1.0].astype(np.float32)
+        else:
+            low = np.r_[self.q_low, 0.0].astype(np.float32)
+            high = np.r_[self.q_high, 1.0].astype(np.float32)
+        self.action_space = spaces.Box(low, high, dtype=np.float32)
+
+    # -- state access ------------------------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self._arm_qadr].copy()
+
+    @property
+    def gripper(self) -> float:
+        """Measured gripper closure in [0, 1] (1 = closed)."""
+        return float(np.clip(1 - self.data.qpos[self._finger_qadr[0]] / FINGER_OPEN, 0, 1))
+
+    @property
+    def tcp_pos(self) -> np.ndarray:
+        return self.data.site_xpos[self._tcp_site].copy()
+
+    @property
+    def tcp_rot(self) -> np.ndarray:
+        return self.data.site_xmat[self._tcp_site].reshape(3, 3).copy()
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        a = self._obj_qadr[name]
+        return self.data.qpos[a : a + 3].copy(), self.data.qpos[a + 3 : a + 7].copy()
+
+    def objects(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return {n: self.object_pose(n) for n in self._obj_names}
+
+    @property
+    def fixtures(self) -> dict[str, np.ndarray]:
+        return dict(self._fixture_xy)
+
+    # -- gym API -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        mujoco.mj_resetData(self.model, self.data)
+        poses, fixtures, self.facts = self.task.sample(rng)
+        for name, xy in fixtures.items():
+            bid = self.model.body(name).id
+            self.model.body_pos[bid, :2] = xy
+            self._fixture_xy[name] = np.asarray(xy, dtype=float)
+        for name, pose in poses.items():
+            a = self._obj_qadr[name]
+            self.data.qpos[a : a + 3] = pose.pos
+            self.data.qpos[a + 3 : a + 7] = [np.cos(pose.yaw / 2), 0, 0, np.sin(pose.yaw / 2)]
+        q0 = HOME_Q.copy()
+        if options and "q0" in options:
+            q0 = np.asarray(options["q0"], dtype=float)
+        self.data.qpos[self._arm_qadr] = q0
+        self.data.qpos[self._finger_qadr] = FINGER_OPEN
+        self.q_cmd = q0.copy()
+        self.data.ctrl[self._arm_act] = q0
+        self.data.ctrl[self._grip_act] = FINGER_OPEN
+        mujoco.mj_forward(self.model, self.data)
+        # Let objects settle on the table with the arm held.
+        for _ in range(60):
+            mujoco.mj_step(self.model, self.data)
+        self._steps = 0
+        self._reached = ""
+        return self._obs(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (8,):
+            raise ValueError(f"action must have 8 entries (7 arm + gripper), got shape {action.shape}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"action has NaN/inf entries: {action}")
+        dt = 1.0 / CONTROL_HZ
+        if self.action_mode == "joint_velocity":
+            qdot = np.clip(action[:7], -MAX_JOINT_VEL, MAX_JOINT_VEL)
+            if np.abs(self.q_cmd - self.q).max() > RESYNC_RAD:
+                self.q_cmd = self.q
+            self.q_cmd = np.clip(self.q_cmd + qdot * dt, self.q_low, self.q_high)
+        else:
+            self.q_cmd = np.clip(action[:7], self.q_low, self.q_high)
+        g = float(np.clip(action[7], 0.0, 1.0))
+        self.data.ctrl[self._arm_act] = self.q_cmd
+        self.data.ctrl[self._grip_act] = FINGER_OPEN * (1.0 - g)
+        for _ in range(SUBSTEPS):
+            mujoco.mj_step(self.model, self.data)
+        self._steps += 1
+        self._update_reached()
+        info = self._info()
+        terminated = bool(info["is_success"] or info["failed"])
+        truncated = self._steps >= self._max_episode_steps
+        return self._obs(), float(info["is_success"]), terminated, truncated, info
+
+    def _update_reached(self) -> None:
+        if self._reached:
+            return
+        tcp = self.tcp_pos
+        if tcp[2] > REACH_HEIGHT:
+            return
+        best, best_d = "", 0.035
+        for n in self._obj_names:
+            d = np.linalg.norm(self.object_pose(n)[0][:2] - tcp[:2])
+            if d < best_d:
+                best, best_d = n, d
+        self._reached = best
+
+    def _info(self) -> dict[str, Any]:
+        res = self.task.evaluate(self.objects(), self._fixture_xy, self.facts)
+        res["reached"] = self._reached
+        res["task"] = self.task_name
+        for k, v in self.facts.items():
+            if isinstance(v, str):
+                res[k] = v
+        return res
+
+    def _obs(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {}
+        if self.cameras:
+            obs["pixels"] = {c: self.render_camera(c) for c in self.cameras}
+        obs["agent_pos"] = np.r_[self.q, self.gripper].astype(np.float32)
+        env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
+        env += [self._fixture_xy[f] for f in self._fixture_names]
+        obs["environment_state"] = np.concatenate(env).astype(np.float32)
+        return obs
+
+    # -- rendering ---------------------------------------------------------------------------
+    def render_camera(self, camera: str) -> np.ndarray:
+        if self._renderer is None:
+            os.environ.setdefault("MUJOCO_GL", "egl")
+            h, w = self.image_hw
+            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render().copy()
+
+    def render(self):
+        return self.render_camera("scene")
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,261 @@
+"""Scripted experts: IK-based pick-and-place for each task, with controllable choices and noise.
+
+An expert reads the simulator's true state (it is privileged) and outputs the env's 8-D action:
+7 joint velocities from damped-least-squares IK (Pinocchio) toward Cartesian waypoints, plus the
+gripper. Choices (which block, which marker, cup order) are drawn per episode from
+:class:`ExpertConfig`; variety comes from a random speed, approach height, a lateral via point in
+transit and small grasp offsets, so no two demos are identical. ``act`` returns the clean expert
+action; :class:`ExecutionNoise` perturbs what is *executed* (not what is recorded), so demos
+also show the expert recovering from deviations (DART-style).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lerobot_flowcontrol.kinematics import PandaKinematics, rot_z, rotation_error
+
+from .env import CONTROL_HZ, FlowControlPandaEnv
+from .scene import BLOCK_HALF, CUP_HEIGHT
+from .tasks import HOLE_HEIGHT, MARKER_COLORS
+
+
+@dataclass
+class ExpertConfig:
+    """Knobs of the scripted experts (defaults reproduce the paper's autonomous behaviour)."""
+
+    left_prob: float = 0.15  # two_block: the paper's policy took the right block 85% of the time
+    wrong_marker_prob: float = 0.47  # marker_bowl: pi0.5-DROID picked a wrong marker in 46.7% of trials
+    target_color: str | None = None  # five_block: None = the episode's correct colour
+    speed: tuple[float, float] = (0.16, 0.26)  # m/s, drawn per episode
+    approach_height: tuple[float, float] = (0.08, 0.12)
+    via_offset: float = 0.04  # max lateral detour in transit (m)
+    grasp_jitter: float = 0.003
+    cup_grasp_slip_prob: float = 0.0  # cup_stack: chance to grasp a cup badly (off-centre)
+
+
+@dataclass
+class Waypoint:
+    pos: np.ndarray
+    yaw: float
+    gripper: float
+    hold: int = 0  # extra steps to stay once reached (gripper motion)
+    tol: float = 0.008
+    label: str = ""
+    track: object = None  # callable -> xy: re-aim every step (e.g. the held cup over the stack)
+    max_speed: float | None = None
+
+
+def _yaw_of(quat: np.ndarray) -> float:
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _grasp_yaw(object_yaw: float, period: float) -> float:
+    """The equivalent grasp yaw (mod ``period``) closest to zero, so the wrist turns least."""
+    return float((object_yaw + period / 2) % period - period / 2)
+
+
+class ScriptedExpert:
+    def __init__(self, env: FlowControlPandaEnv, config: ExpertConfig | None = None, seed: int | None = None) -> None:
+        self.env = env
+        self.cfg = config or ExpertConfig()
+        self.rng = np.random.default_rng(seed)
+        self.kin = PandaKinematics()
+        _, self.R_home = self.kin.fk(env.q_cmd if env.q_cmd is not None else env.q)
+        self.plan: list[Waypoint] = []
+        self.choice: dict = {}
+        self.k = 0
+        self.hold = 0
+        self.done = False
+
+    # -- planning ---------------------------------------------------------------------------
+    def reset(self) -> dict:
+        """Plan the episode from the env's current state; returns the choices made."""
+        env, rng, cfg = self.env, self.rng, self.cfg
+        self.speed = float(rng.uniform(*cfg.speed))
+        self.h_app = float(rng.uniform(*cfg.approach_height))
+        self.k, self.hold, self.done = 0, 0, False
+        task = env.task_name
+        objs = env.objects()
+        if task == "two_block":
+            side = "left" if rng.random() < cfg.left_prob else "right"
+            self.choice = {"block": side}
+            self.plan = self._pick_place(objs[f"block_{side}"], env.fixtures["hole"], kind="block")
+        elif task == "five_block":
+            color = cfg.target_color or env.facts["correct_color"]
+            self.choice = {"block": color}
+            self.plan = self._pick_place(objs[f"block_{color}"], env.fixtures["hole"], kind="block")
+        elif task == "marker_bowl":
+            color = "red"
+            if rng.random() < cfg.wrong_marker_prob:
+                color = str(rng.choice([c for c in MARKER_COLORS if c != "red"]))
+            self.choice = {"marker": color}
+            self.plan = self._pick_place(objs[f"marker_{color}"], env.fixtures["bowl"], kind="marker")
+        elif task == "cup_stack":
+            order = [f"cup_{i}" for i in rng.permutation(3)]
+            self.choice = {"order": order}
+            base = objs[order[0]][0]
+            self._cup_base = order[0]
+            self.plan = []
+            for level, name in enumerate(order[1:], start=1):
+                self.plan += self._pick_place(objs[name], base[:2], kind="cup", level=level)
+        else:  # pragma: no cover - make_task already rejects unknown tasks
+            raise ValueError(task)
+        return dict(self.choice)
+
+    def _via(self, a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:
+        mid = (a + b) / 2
+        d = b[:2] - a[:2]
+        perp = np.array([-d[1], d[0]]) / (np.linalg.norm(d) + 1e-9)
+        off = self.rng.uniform(-self.cfg.via_offset, self.cfg.via_offset)
+        return np.array([mid[0] + perp[0] * off, mid[1] + perp[1] * off, height])
+
+    def _pick_place(self, obj_pose, target_xy, kind: str, level: int = 1) -> list[Waypoint]:
+        rng, cfg = self.rng, self.cfg
+        pos, quat = obj_pose
+        jit = rng.uniform(-cfg.grasp_jitter, cfg.grasp_jitter, 2)
+        if kind == "block":
+            yaw = _grasp_yaw(_yaw_of(quat), np.pi / 2)
+            grasp_z = BLOCK_HALF + 0.004
+            place_z = HOLE_HEIGHT + BLOCK_HALF + 0.012
+        elif kind == "marker":
+            # Fingers close across the marker's narrow side: hand y along the marker's y.
+            yaw = _grasp_yaw(_yaw_of(quat), np.pi)
+            grasp_z = 0.011
+            place_z = 0.07
+        else:  # cup, grasped around the rim from above
+            yaw = 0.0
+            grasp_z = CUP_HEIGHT - 0.012
+            nest = 0.036
+            place_z = grasp_z + level * nest + 0.012
+        g_pos = np.array([pos[0] + jit[0], pos[1] + jit[1], grasp_z])
+        if kind == "cup" and rng.random() < cfg.cup_grasp_slip_prob:
+            g_pos[:2] += rng.normal(0, 0.008, 2)
+        top = max(self.h_app, place_z + 0.05) if kind == "cup" else self.h_app
+        above_obj = np.array([g_pos[0], g_pos[1], top])
+        t = np.array([target_xy[0], target_xy[1], place_z])
+        above_t = np.array([t[0], t[1], max(top, place_z + 0.05)])
+        lift = np.array([g_pos[0], g_pos[1], max(0.15, top)])
+        place_yaw = 0.0 if kind != "block" else yaw
+        track = slow = None
+        if kind == "cup":
+            held, base = self._cup_names(obj_pose), self._cup_base
+            track = lambda: self._aim_held_over(held, base)  # noqa: E731
+            slow = 0.08
+        return [
+            Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
+            Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
+            Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
+            Waypoint(lift, yaw, 1.0, tol=0.015, label="lift"),
+            Waypoint(self._via(lift, above_t, lift[2]), (yaw + place_yaw) / 2, 1.0, tol=0.03, label="transit"),
+            Waypoint(above_t, place_yaw, 1.0, tol=0.01, label="over_target", track=track),
+            Waypoint(t, place_yaw, 1.0, tol=0.006, label="lower", track=track, max_speed=slow),
+            Waypoint(t, place_yaw, 0.0, hold=6, label="release"),
+            Waypoint(np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"),
+        ]
+
+    def _cup_names(self, obj_pose) -> str:
+        for n, (p, _) in self.env.objects().items():
+            if np.allclose(p, obj_pose[0]):
+                return n
+        raise ValueError("cup not found")
+
+    def _aim_held_over(self, held: str, base: str) -> np.ndarray:
+        """TCP xy that puts the *held cup* (not the TCP) over the stack's current position."""
+        cup = self.env.object_pose(held)[0][:2]
+        tcp = self.env.tcp_pos[:2]
+        return self.env.object_pose(base)[0][:2] - (cup - tcp)
+
+    # -- acting -----------------------------------------------------------------------------
+    @property
+    def phase(self) -> str:
+        return self.plan[self.k].label if self.k < len(self.plan) else "done"
+
+    def act(self) -> np.ndarray:
+        """The clean expert action for the env's current state (8-D)."""
+        env = self.env
+        if self.k >= len(self.plan):
+            self.done = True
+            return np.r_[np.zeros(7), self.plan[-1].gripper if self.plan else 0.0]
+        wp = self.plan[self.k]
+        if wp.track is not None:
+            wp.pos = np.r_[wp.track(), wp.pos[2]]
+        q = env.q_cmd
+        p, R = self.kin.fk(q)
+        err = wp.pos - p
+        dist = float(np.linalg.norm(err))
+        # Slow down near the waypoint (P gain), cap at the episode's speed.
+        v = err * 4.0
+        n = np.linalg.norm(v)
+        cap = min(self.speed, wp.max_speed or self.speed)
+        if n > cap:
+            v *= cap / n
+        R_des = rot_z(wp.yaw) @ self.R_home
+        w = 3.0 * rotation_error(R, R_des)
+        wn = np.linalg.norm(w)
+        if wn > 1.2:
+            w *= 1.2 / wn
+        qdot = self.kin.joint_velocities(q, np.r_[v, w])
+        reached = dist < wp.tol and (wp.label != "descend" or abs(env.gripper - 0.0) < 0.3)
+        if wp.hold and reached:
+            self.hold += 1
+            if self.hold >= wp.hold:
+                self.k, self.hold = self.k + 1, 0
+        elif reached:
+            self.k += 1
+        return np.r_[qdot, wp.gripper].astype(np.float32)
+
+
+@dataclass
+class ExecutionNoise:
+    """Smooth (Ornstein-Uhlenbeck) joint-velocity noise added to the executed action in transit."""
+
+    scale: float = 0.08  # rad/s
+    theta: float = 1.5  # 1/s mean reversion
+    rng: np.random.Generator = field(default_factory=np.random.default_rng)
+    _x: np.ndarray = field(default_factory=lambda: np.zeros(7))
+
+    def reset(self) -> None:
+        self._x = np.zeros(7)
+
+    def __call__(self, action: np.ndarray, active: bool) -> np.ndarray:
+        dt = 1.0 / CONTROL_HZ
+        self._x += -self.theta * self._x * dt + self.scale * np.sqrt(2 * self.theta * dt) * self.rng.normal(size=7)
+        if not active:
+            return action
+        out = np.array(action, dtype=np.float32, copy=True)
+        out[:7] += self._x
+        return out
+
+
+NOISY_PHASES = ("approach", "transit", "retreat")
+
+
+def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig | None = None,
+                       noise: float = 0.0, on_step=None) -> dict:
+    """Run one expert episode; ``on_step(obs, action, info)`` sees every recorded step."""
+    obs, info = env.reset(seed=seed)
+    expert = ScriptedExpert(env, config, seed=seed + 7919)
+    choice = expert.reset()
+    jitter = ExecutionNoise(scale=noise, rng=np.random.default_rng(seed + 104729)) if noise > 0 else None
+    steps = 0
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = expert.act()
+        executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
+        if on_step is not None:
+            on_step(obs, action, info)
+        obs, _, terminated, truncated, info = env.step(executed)
+        steps += 1
+        if expert.done and not terminated:
+            # The plan ran out without success: give the scene a moment to settle, then stop.
+            for _ in range(15):
+                obs, _, terminated, truncated, info = env.step(np.r_[np.zeros(7), 0.0])
+                steps += 1
+                if terminated:
+                    break
+            break
+    return {"success": bool(info["is_success"]), "steps": steps, "choice": choice, "info": info}

@@ -1,0 +1,232 @@
+"""MuJoCo scene: the Panda on a table, DROID-like cameras, and each task's objects.
+
+Frame: the robot base is the world origin, the table top is z = 0, +x points away from the robot,
++y to its left (the keyboard's "left"), +z up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .robot import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, KP, panda_urdf_text
+
+TABLE_SIZE = (0.45, 0.6, 0.02)  # half sizes
+TABLE_CENTER_X = 0.4
+BLOCK_HALF = 0.01  # 2 cm blocks
+
+COLORS = {
+    "red": (0.85, 0.1, 0.1, 1),
+    "black": (0.08, 0.08, 0.08, 1),
+    "yellow": (0.95, 0.85, 0.1, 1),
+    "blue": (0.1, 0.25, 0.9, 1),
+    "green": (0.1, 0.7, 0.2, 1),
+    "wood": (0.62, 0.48, 0.33, 1),
+    "grey": (0.55, 0.55, 0.58, 1),
+    "white": (0.92, 0.92, 0.92, 1),
+    "dark": (0.2, 0.2, 0.22, 1),
+    "bowl": (0.85, 0.75, 0.55, 1),
+    "cup": (0.95, 0.55, 0.15, 1),
+}
+
+
+@dataclass
+class FreeObject:
+    """A free body the task reads back: name, kind (block/marker/cup) and colour."""
+
+    name: str
+    kind: str
+    color: str
+    half_size: tuple[float, float, float] = (BLOCK_HALF, BLOCK_HALF, BLOCK_HALF)
+
+
+@dataclass
+class Fixture:
+    """A static target (hole or bowl) at ``pos`` with its inner half-width / radius."""
+
+    name: str
+    kind: str
+    pos: tuple[float, float]
+    inner: float
+    height: float
+
+
+@dataclass
+class SceneLayout:
+    objects: list[FreeObject] = field(default_factory=list)
+    fixtures: list[Fixture] = field(default_factory=list)
+
+
+def _robot_spec() -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_string(panda_urdf_text())
+    spec.compiler.fusestatic = False  # keep panda_hand_tcp, the frame Pinocchio uses
+    spec.option.timestep = 0.002
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.noslip_iterations = 2
+    for body in spec.bodies:
+        if body.name.startswith("panda_"):
+            body.gravcomp = 1.0
+    for geom in spec.geoms:
+        geom.rgba = COLORS["white"]
+        geom.condim = 4
+        geom.friction = (1.0, 0.01, 0.001)
+    for name in ("panda_leftfinger", "panda_rightfinger", "panda_hand"):
+        for geom in spec.body(name).geoms:
+            geom.rgba = COLORS["dark"]
+            geom.friction = (1.5, 0.02, 0.002)
+            geom.condim = 6
+            geom.solref = (0.01, 1)
+    for i, jname in enumerate(ARM_JOINTS):
+        j = spec.joint(jname)
+        j.armature = 0.1
+        j.damping = (1.0, 0.0, 0.0)
+        act = spec.add_actuator(name=f"act_{jname}", target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=float(KP[i]), kv=float(KP[i]) / 10)
+        act.ctrlrange = j.range
+        act.ctrllimited = True
+    for jname in FINGER_JOINTS:
+        j = spec.joint(jname)
+        j.armature = 0.01
+        j.damping = (2.0, 0.0, 0.0)
+    act = spec.add_actuator(name="act_gripper", target=FINGER_JOINTS[0], trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    act.set_to_position(kp=300.0, kv=20.0)
+    act.ctrlrange = (0.0, FINGER_OPEN)
+    act.ctrllimited = True
+    act.forcerange = (-40.0, 40.0)
+    act.forcelimited = True
+    # Pinch-grasp contact point and a frame for the wrist camera.
+    tcp = spec.body("panda_hand_tcp")
+    tcp.add_site(name="tcp", pos=(0, 0, 0), size=(0.004, 0, 0), rgba=(0, 0, 0, 0))
+    hand = spec.body("panda_hand")
+    # Looks along the hand's +z (toward the fingertips), mounted behind and above the fingers.
+    hand.add_camera(name="wrist", pos=(0.06, 0.0, 0.03), quat=_quat_look_along_z(), fovy=80)
+    return spec
+
+
+def _quat_look_along_z() -> tuple[float, float, float, float]:
+    # MuJoCo cameras look along their -z; a half turn about x makes them look along the body's +z.
+    return (0.0, 1.0, 0.0, 0.0)
+
+
+def _add_world(spec: mujoco.MjSpec, image_size: tuple[int, int]) -> None:
+    spec.visual.quality.offsamples = 0
+    spec.visual.global_.offwidth = max(image_size[1], 64)
+    spec.visual.global_.offheight = max(image_size[0], 64)
+    spec.visual.headlight.ambient = (0.45, 0.45, 0.45)
+    spec.visual.headlight.diffuse = (0.5, 0.5, 0.5)
+    world = spec.worldbody
+    world.add_light(name="sun", pos=(0.6, 0.0, 1.6), dir=(0.1, 0.2, -1), castshadow=False, diffuse=(0.5, 0.5, 0.5),
+                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(2, 2, 0.1), pos=(0, 0, -0.75),
+                   rgba=(0.3, 0.32, 0.35, 1))
+    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=TABLE_SIZE,
+                   pos=(TABLE_CENTER_X, 0, -TABLE_SIZE[2]), rgba=COLORS["wood"], friction=(1.0, 0.01, 0.001))
+    # DROID's external camera sits to the side of the robot, looking at the workspace.
+    world.add_camera(name="scene", pos=SCENE_CAMERA_POS, xyaxes=look_at(SCENE_CAMERA_POS, SCENE_CAMERA_TARGET), fovy=45)
+
+
+SCENE_CAMERA_POS = (0.95, -0.42, 0.42)
+SCENE_CAMERA_TARGET = (0.48, 0.0, 0.02)
+
+
+def look_at(pos, target) -> tuple[float, ...]:
+    """MuJoCo ``xyaxes`` for a camera at ``pos`` looking at ``target`` with world z up."""
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, (0, 0, 1.0))
+    x /= np.linalg.norm(x)
+    y = np.cross(x, f)
+    return (*x, *y)
+
+
+def _add_free_box(spec, obj: FreeObject, pos, rgba, mass=0.02, friction=(1.2, 0.02, 0.002)):
+    body = spec.worldbody.add_body(name=obj.name, pos=pos)
+    body.add_freejoint(name=f"{obj.name}_free")
+    body.add_geom(name=f"{obj.name}_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=obj.half_size, rgba=rgba,
+                  mass=mass, condim=6, friction=friction, solref=(0.01, 1))
+    return body
+
+
+def add_hole(spec, fix: Fixture, wall: float = 0.01) -> None:
+    """A square ring on the table (outer 6 cm, inner 4 cm as in the paper), as four static walls."""
+    x, y = fix.pos
+    h = fix.height / 2
+    inner = fix.inner
+    body = spec.worldbody.add_body(name=fix.name, pos=(x, y, 0))
+    c = inner + wall / 2
+    for i, (dx, dy, sx, sy) in enumerate([(c, 0, wall / 2, inner + wall), (-c, 0, wall / 2, inner + wall),
+                                          (0, c, inner, wall / 2), (0, -c, inner, wall / 2)]):
+        body.add_geom(name=f"{fix.name}_wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(sx, sy, h), pos=(dx, dy, h),
+                      rgba=COLORS["grey"])
+
+
+def add_bowl(spec, fix: Fixture, n: int = 16, wall: float = 0.006) -> None:
+    """A shallow round bowl: a disc base and a ring of n wall segments."""
+    x, y = fix.pos
+    body = spec.worldbody.add_body(name=fix.name, pos=(x, y, 0))
+    r = fix.inner
+    body.add_geom(name=f"{fix.name}_base", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=(r + wall, 0.003, 0),
+                  pos=(0, 0, 0.003), rgba=COLORS["bowl"])
+    seg = np.pi * (r + wall) / n * 1.1
+    for i in range(n):
+        a = 2 * np.pi * i / n
+        body.add_geom(name=f"{fix.name}_wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(wall / 2, seg, fix.height / 2),
+                      pos=((r + wall / 2) * np.cos(a), (r + wall / 2) * np.sin(a), fix.height / 2),
+                      euler=(0, 0, a), rgba=COLORS["bowl"])
+
+
+CUP_RADIUS_BOTTOM = 0.024
+CUP_RADIUS_TOP = 0.034
+CUP_HEIGHT = 0.07
+CUP_WALL = 0.003
+CUP_PANELS = 12
+
+
+def add_cup(spec, obj: FreeObject, pos, rgba, mass=0.03):
+    """A tapered open cup (base disc + tilted wall panels); identical cups nest."""
+    body = spec.worldbody.add_body(name=obj.name, pos=pos)
+    body.add_freejoint(name=f"{obj.name}_free")
+    body.add_geom(name=f"{obj.name}_base", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=(CUP_RADIUS_BOTTOM, 0.002, 0),
+                  pos=(0, 0, 0.002), rgba=rgba, mass=mass * 0.25, condim=4, friction=(1.0, 0.01, 0.001))
+    tilt = np.arctan2(CUP_RADIUS_TOP - CUP_RADIUS_BOTTOM, CUP_HEIGHT)
+    r_mid = (CUP_RADIUS_TOP + CUP_RADIUS_BOTTOM) / 2
+    half_len = np.hypot(CUP_HEIGHT, CUP_RADIUS_TOP - CUP_RADIUS_BOTTOM) / 2
+    seg = np.pi * CUP_RADIUS_TOP / CUP_PANELS * 1.05
+    for i in range(CUP_PANELS):
+        a = 2 * np.pi * i / CUP_PANELS
+        body.add_geom(name=f"{obj.name}_wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(CUP_WALL / 2, seg, half_len),
+                      pos=(r_mid * np.cos(a), r_mid * np.sin(a), CUP_HEIGHT / 2),
+                      quat=_quat_zy(a, tilt), rgba=rgba, mass=mass * 0.75 / CUP_PANELS, condim=6,
+                      friction=(1.5, 0.02, 0.002), solref=(0.01, 1))
+    return body
+
+
+def _quat_zy(yaw: float, tilt: float) -> tuple[float, float, float, float]:
+    """Quaternion (wxyz) of Rz(yaw) @ Ry(tilt): a panel facing outward at ``yaw``, top leaning out."""
+    qz = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+    qy = np.array([np.cos(tilt / 2), 0, np.sin(tilt / 2), 0])
+    w1, x1, y1, z1 = qz
+    w2, x2, y2, z2 = qy
+    return (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+
+
+def build_model(layout: SceneLayout, image_size: tuple[int, int] = (224, 224)) -> mujoco.MjModel:
+    """Compile the robot, the world and the layout's objects (initial poses are set at reset)."""
+    spec = _robot_spec()
+    _add_world(spec, image_size)
+    for fix in layout.fixtures:
+        (add_hole if fix.kind == "hole" else add_bowl)(spec, fix)
+    for k, obj in enumerate(layout.objects):
+        far = (TABLE_CENTER_X, -0.5 + 0.1 * k, 0.05)
+        rgba = COLORS[obj.color]
+        if obj.kind == "cup":
+            add_cup(spec, obj, far, rgba)
+        else:
+            _add_free_box(spec, obj, far, rgba, mass=0.02 if obj.kind == "block" else 0.015)
+    model = spec.compile()
+    model.light_castshadow[:] = 0
+    return model
