@@ -45,6 +45,7 @@ class Waypoint:
     tol: float = 0.008
     label: str = ""
     track: object = None  # callable -> xy: re-aim every step (e.g. the held cup over the stack)
+    obj: str = ""  # the object this pick-and-place moves
     max_speed: float | None = None
 
 
@@ -64,7 +65,10 @@ class ScriptedExpert:
         self.cfg = config or ExpertConfig()
         self.rng = np.random.default_rng(seed)
         self.kin = PandaKinematics()
-        _, self.R_home = self.kin.fk(env.q_cmd if env.q_cmd is not None else env.q)
+        _, R_home = self.kin.fk(env.q_cmd if env.q_cmd is not None else env.q)
+        # At DROID's home the fingers close along the world's (1, -1) diagonal; yaw 0 here means
+        # "fingers close along world y", so a grasp yaw is the object's own yaw.
+        self.R_ref = rot_z(-np.pi / 4) @ R_home
         self.plan: list[Waypoint] = []
         self.choice: dict = {}
         self.k = 0
@@ -77,7 +81,8 @@ class ScriptedExpert:
         env, rng, cfg = self.env, self.rng, self.cfg
         self.speed = float(rng.uniform(*cfg.speed))
         self.h_app = float(rng.uniform(*cfg.approach_height))
-        self.k, self.hold, self.done = 0, 0, False
+        self.k, self.hold, self.done, self.retries = 0, 0, False, 0
+        self._pick_args: dict = {}
         task = env.task_name
         objs = env.objects()
         if task == "two_block":
@@ -119,6 +124,9 @@ class ScriptedExpert:
         jit = rng.uniform(-cfg.grasp_jitter, cfg.grasp_jitter, 2)
         if kind == "block":
             yaw = _grasp_yaw(_yaw_of(quat), np.pi / 2)
+            if self.env.task_name == "five_block":
+                # Blocks touch along y: the fingers must close along x, between the rows.
+                yaw = yaw + np.pi / 2 if yaw < 0 else yaw - np.pi / 2
             grasp_z = BLOCK_HALF + 0.004
             place_z = HOLE_HEIGHT + BLOCK_HALF + 0.012
         elif kind == "marker":
@@ -142,10 +150,11 @@ class ScriptedExpert:
         place_yaw = 0.0 if kind != "block" else yaw
         track = slow = None
         if kind == "cup":
-            held, base = self._cup_names(obj_pose), self._cup_base
+            held, base = self._object_name(obj_pose), self._cup_base
             track = lambda: self._aim_held_over(held, base)  # noqa: E731
             slow = 0.08
-        return [
+        obj_name = self._object_name(obj_pose)
+        wps = [
             Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
             Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
             Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
@@ -156,12 +165,29 @@ class ScriptedExpert:
             Waypoint(t, place_yaw, 0.0, hold=6, label="release"),
             Waypoint(np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"),
         ]
+        for w in wps:
+            w.obj = obj_name
+        self._pick_args[obj_name] = (target_xy, kind, level)
+        return wps
 
-    def _cup_names(self, obj_pose) -> str:
+    def _object_name(self, obj_pose) -> str:
         for n, (p, _) in self.env.objects().items():
             if np.allclose(p, obj_pose[0]):
                 return n
-        raise ValueError("cup not found")
+        raise ValueError("object not found")
+
+    def _retry_if_dropped(self) -> None:
+        """After the lift, an object still on the table means the grasp failed: plan it again."""
+        wp = self.plan[self.k]
+        if wp.label != "transit" or self.retries >= 2:
+            return
+        if self.env.object_pose(wp.obj)[0][2] > 0.03 + (0.0 if "cup" not in wp.obj else 0.03):
+            return
+        start = self.k - 4
+        target_xy, kind, level = self._pick_args[wp.obj]
+        self.plan[start : start + 9] = self._pick_place(self.env.object_pose(wp.obj), target_xy, kind, level)
+        self.k, self.hold = start, 0
+        self.retries += 1
 
     def _aim_held_over(self, held: str, base: str) -> np.ndarray:
         """TCP xy that puts the *held cup* (not the TCP) over the stack's current position."""
@@ -180,6 +206,7 @@ class ScriptedExpert:
         if self.k >= len(self.plan):
             self.done = True
             return np.r_[np.zeros(7), self.plan[-1].gripper if self.plan else 0.0]
+        self._retry_if_dropped()
         wp = self.plan[self.k]
         if wp.track is not None:
             wp.pos = np.r_[wp.track(), wp.pos[2]]
@@ -193,7 +220,7 @@ class ScriptedExpert:
         cap = min(self.speed, wp.max_speed or self.speed)
         if n > cap:
             v *= cap / n
-        R_des = rot_z(wp.yaw) @ self.R_home
+        R_des = rot_z(wp.yaw) @ self.R_ref
         w = 3.0 * rotation_error(R, R_des)
         wn = np.linalg.norm(w)
         if wn > 1.2:
