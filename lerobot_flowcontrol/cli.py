@@ -46,6 +46,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(out_dir=args.out, seed=args.seed)
 
 
+def cmd_make_demos(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
+
+    cfg = DemoConfig(task=args.task, episodes=args.episodes, out=args.out, repo_id=args.repo_id, images=args.images,
+                     image_size=args.image_size, seed=args.seed, noise=args.noise, gap_cm=args.gap_cm,
+                     left_prob=args.left_prob, wrong_marker_prob=args.wrong_marker_prob,
+                     keep_failed=args.keep_failed, resume=args.resume)
+    stats = make_demos(cfg)
+    print(f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
+          f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
+          f"--dataset.root={args.out}" + (" --dataset.video_backend=pyav" if args.images == "video" else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lerobot-flowcontrol",
@@ -63,6 +77,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tokenizer-name", default=None, help="tokenizer for processors built from scratch (e.g. a local directory)")
     _add_steering_args(p)
     p.set_defaults(func=cmd_convert)
+
+    from lerobot_flowcontrol.sim.demos import IMAGE_MODES
+    from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, TASKS
+
+    p = sub.add_parser("make-demos", help="record scripted-expert demonstrations as a LeRobotDataset",
+                       description="Run the task's scripted expert in simulation and write a LeRobotDataset v3 "
+                                   "(only successful episodes unless --keep-failed).")
+    p.add_argument("--task", required=True, choices=TASKS)
+    p.add_argument("--episodes", type=int, required=True, help="number of episodes to keep")
+    p.add_argument("--out", required=True, help="dataset root directory (refused if it exists, unless --resume)")
+    p.add_argument("--repo-id", default=None, help="dataset repo id (default: local/flowcontrol_<task>)")
+    p.add_argument("--images", choices=IMAGE_MODES, default="video", help="camera storage (default: video)")
+    p.add_argument("--image-size", type=int, default=224, help="camera height = width in pixels (default: 224)")
+    p.add_argument("--seed", type=int, default=0, help="episode i uses env seed SEED + i (default: 0)")
+    p.add_argument("--noise", type=float, default=0.08, help="execution noise in rad/s during transit; recorded actions stay clean (default: 0.08)")
+    p.add_argument("--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)")
+    p.add_argument("--left-prob", type=float, default=0.15, help="two_block: share of demos taking the left block (default: 0.15)")
+    p.add_argument("--wrong-marker-prob", type=float, default=0.47, help="marker_bowl: share picking a wrong marker (default: 0.47)")
+    p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
+    p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
+    p.set_defaults(func=cmd_make_demos)
 
     p = sub.add_parser("demo", help="steer a tiny real pi0.5 and print what steering changed (offline, CPU)")
     p.add_argument("--out", default="outputs/demo", help="output directory (default: outputs/demo)")

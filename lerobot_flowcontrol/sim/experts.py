@@ -262,27 +262,29 @@ NOISY_PHASES = ("approach", "transit", "retreat")
 
 
 def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig | None = None,
-                       noise: float = 0.0, on_step=None) -> dict:
-    """Run one expert episode; ``on_step(obs, action, info)`` sees every recorded step."""
+                       noise: float = 0.0, on_step=None, settle_steps: int = 15) -> dict:
+    """Run one expert episode from ``env.reset(seed=seed)``.
+
+    ``on_step(obs, action, info)`` sees each step: the observation the action was chosen from,
+    the clean expert action, and the info after executing it (with noise, if any). When the plan
+    runs out without success, the scene gets ``settle_steps`` more steps (objects still falling).
+    """
     obs, info = env.reset(seed=seed)
     expert = ScriptedExpert(env, config, seed=seed + 7919)
     choice = expert.reset()
     jitter = ExecutionNoise(scale=noise, rng=np.random.default_rng(seed + 104729)) if noise > 0 else None
-    steps = 0
+    steps = settle = 0
     terminated = truncated = False
     while not (terminated or truncated):
         action = expert.act()
         executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
-        if on_step is not None:
-            on_step(obs, action, info)
+        prev_obs = obs
         obs, _, terminated, truncated, info = env.step(executed)
+        if on_step is not None:
+            on_step(prev_obs, action, info)
         steps += 1
-        if expert.done and not terminated:
-            # The plan ran out without success: give the scene a moment to settle, then stop.
-            for _ in range(15):
-                obs, _, terminated, truncated, info = env.step(np.r_[np.zeros(7), 0.0])
-                steps += 1
-                if terminated:
-                    break
-            break
+        if expert.done:
+            settle += 1
+            if settle > settle_steps:
+                break
     return {"success": bool(info["is_success"]), "steps": steps, "choice": choice, "info": info}

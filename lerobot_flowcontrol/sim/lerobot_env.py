@@ -1,0 +1,71 @@
+"""``--env.type=flowcontrol_panda``: the simulation as a LeRobot ``EnvConfig`` for ``lerobot-eval``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+
+from .env import ACTION_MODES, CAMERAS, CONTROL_HZ, _image_hw
+from .tasks import ALLOWED_GAPS_CM, TASKS, make_task
+
+
+def env_state_dim(task: str, gap_cm: int = 4) -> int:
+    layout = make_task(task, gap_cm).layout()
+    return 7 * len(layout.objects) + 2 * len(layout.fixtures)
+
+
+@EnvConfig.register_subclass("flowcontrol_panda")
+@dataclass
+class FlowControlPandaEnvConfig(EnvConfig):
+    """The simulated DROID-like Panda. ``task``: two_block | five_block | marker_bowl | cup_stack.
+
+    ``image_size`` is the camera height = width (0 is rejected; set ``obs_images=false`` for a
+    state-only run without rendering). ``gap_cm`` (five_block): 0, 2 or 4. ``episode_length``:
+    control steps at 15 Hz, default the task's time limit.
+    """
+
+    task: str | None = "two_block"
+    fps: int = CONTROL_HZ
+    image_size: int = 224
+    cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
+    obs_images: bool = True
+    action_mode: str = "joint_velocity"
+    gap_cm: int = 4
+    episode_length: int | None = None
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.task not in TASKS:
+            raise ValueError(f"--env.task must be one of {', '.join(TASKS)}; got {self.task!r}")
+        if self.gap_cm not in ALLOWED_GAPS_CM:
+            raise ValueError(f"--env.gap_cm must be one of {ALLOWED_GAPS_CM}; got {self.gap_cm}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}")
+        h, w = _image_hw(self.image_size)
+        bad = [c for c in self.cameras if c not in CAMERAS]
+        if bad:
+            raise ValueError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
+        self.features = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(8,)),
+                         "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(8,)),
+                         "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(env_state_dim(self.task, self.gap_cm),))}
+        self.features_map = {"action": "action", "agent_pos": "observation.state",
+                             "environment_state": "observation.environment_state"}
+        if self.obs_images:
+            for cam in self.cameras:
+                key = f"observation.images.{cam}"
+                self.features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=(h, w, 3))
+                self.features_map[key] = key
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "image_size": self.image_size,
+            "cameras": tuple(self.cameras),
+            "obs_images": self.obs_images,
+            "action_mode": self.action_mode,
+            "gap_cm": self.gap_cm,
+            "max_episode_steps": self.episode_length,
+        }
