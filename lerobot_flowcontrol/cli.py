@@ -60,6 +60,13 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.bench import main as bench_main
+
+    bench_main(repeats=args.repeats, device=args.device)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lerobot-flowcontrol",
@@ -98,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
+
+    p = sub.add_parser("bench", help="measure what steering costs (steered vs unsteered chunk time)")
+    p.add_argument("--repeats", type=int, default=50, help="timed calls per condition (default: 50)")
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="steer a tiny real pi0.5 and print what steering changed (offline, CPU)")
     p.add_argument("--out", default="outputs/demo", help="output directory (default: outputs/demo)")
