@@ -6,10 +6,10 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-# The first Python >= 3.12 found: python3.13/python3.12/python3 on PATH, then pyenv's.
-find_python = for c in python3.13 python3.12 python3; do \
+# The first Python >= 3.12 found: python3.12/python3.13/python3 on PATH, then pyenv's (oldest first).
+find_python = for c in python3.12 python3.13 python3; do \
 	  if command -v $$c >/dev/null 2>&1 && $$c -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then echo $$c; exit 0; fi; done; \
-	for v in $$(pyenv versions --bare 2>/dev/null | grep -E '^3\.(1[2-9])' | sort -rV); do \
+	for v in $$(pyenv versions --bare 2>/dev/null | grep -E '^3\.(1[2-9])' | sort -V); do \
 	  if PYENV_VERSION=$$v python3 -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then echo "env PYENV_VERSION=$$v python3"; exit 0; fi; done; \
 	exit 1
 
