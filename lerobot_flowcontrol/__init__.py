@@ -12,7 +12,7 @@ if not _os.environ.get("DISPLAY"):
 
 __version__ = "0.1.0"
 
-from . import policies, sim  # noqa: E402,F401  (registration side effect)
+from . import policies, robots, sim, teleoperators  # noqa: E402,F401  (registration side effect)
 from .tiny import maybe_apply_tiny_from_env as _maybe_tiny  # noqa: E402
 
 _maybe_tiny()

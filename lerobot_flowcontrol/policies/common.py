@@ -22,12 +22,21 @@ class FlowControlFields:
             changes, so the next action comes from a fresh steered chunk.
         check_weights_loaded: fail loudly in ``from_pretrained`` when any weight did not load
             (LeRobot's pi0/pi0.5 loaders print a warning and return a random model instead).
+        key_source: steer from keys without the teleop (e.g. under ``lerobot-rollout``):
+            ``desktop`` | ``terminal`` | ``scripted:KEY@START-END,...`` | ``auto``; None = off. The
+            joint state for IK comes from the observation bus, so the robot must be
+            ``flowcontrol_panda_sim`` or wrapped in ``flowcontrol_tap``.
+        keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop.
     """
 
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     tokenizer_name: str = PALIGEMMA_TOKENIZER
     replan_on_steering_change: bool = True
     check_weights_loaded: bool = True
+    key_source: str | None = None
+    keymap: str = "arrows"
+    keyboard_speed: float = 0.10
+    keyboard_action_space: str = "joint_velocity"
 
 
 @contextlib.contextmanager

@@ -20,6 +20,7 @@ the current raw action or None (a key source adapter plugs in here).
 from __future__ import annotations
 
 import contextlib
+from dataclasses import replace
 from typing import Any, Callable
 
 import torch
@@ -91,26 +92,53 @@ class FlowSteeringMixin:
         """Diagnostics of the last chunk, or None if it was not steered."""
         return self._steering_state()["diagnostics"]
 
-    def set_steering(self, action: Tensor | None, *, normalized: bool = False) -> None:
-        """Hold a steering input (raw robot units unless ``normalized``) until cleared."""
+    def set_steering(self, action: Tensor | None, *, normalized: bool = False, dims: list[int] | None = None,
+                     signature: Any = None) -> None:
+        """Hold a steering input (raw robot units unless ``normalized``) until cleared.
+
+        ``action`` is ``(A,)``, ``(T, A)`` or batched; ``dims`` overrides ``steering.dims`` for it.
+        ``signature`` (hashable, e.g. the held keys) is what re-planning compares: a keyboard input
+        whose IK action drifts with the joint state is "unchanged" while the same keys are held.
+        Without it the action values themselves are compared.
+        """
         st = self._steering_state()
         st["held"] = None if action is None else torch.as_tensor(action, dtype=torch.float32)
         st["held_normalized"] = normalized
+        st["held_dims"] = None if dims is None else list(dims)
+        st["held_signature"] = signature
 
     def clear_steering(self) -> None:
         self.set_steering(None)
 
     # -- resolving the input ----------------------------------------------------------------------
-    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool) -> tuple[Tensor | None, bool]:
+    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool) -> tuple[Tensor | None, bool, list[int] | None]:
+        """The steering input for this chunk: (raw or normalised action, normalised?, dims or None)."""
         st = self._steering_state()
         if explicit is not None:
-            return torch.as_tensor(explicit, dtype=torch.float32), explicit_normalized
+            return torch.as_tensor(explicit, dtype=torch.float32), explicit_normalized, None
         if st["held"] is not None:
-            return st["held"], st["held_normalized"]
-        if st["source"] is not None:
-            u = st["source"]()
-            return (None if u is None else torch.as_tensor(u, dtype=torch.float32)), False
-        return None, False
+            return st["held"], st["held_normalized"], st.get("held_dims")
+        if st["source"] is not None or getattr(self.config, "key_source", None):
+            u, normalized, dims, sig = self._poll_source()
+            st["held_signature"] = sig
+            return u, normalized, dims
+        return None, False, None
+
+    def _poll_source(self):
+        """Read the steering source once: (action, normalised?, dims, signature)."""
+        st = self._steering_state()
+        if st["source"] is None and getattr(self.config, "key_source", None):
+            from lerobot_flowcontrol.keyboard.policy_source import KeyboardPolicySource
+
+            st["source"] = KeyboardPolicySource.from_policy_config(self.config)
+        u = st["source"]()
+        if u is None:
+            return None, False, None, None
+        # A source may return a plain action or an object with .action / .dims / .signature (keyboard).
+        dims = getattr(u, "dims", None)
+        sig = getattr(u, "signature", None)
+        u = getattr(u, "action", u)
+        return torch.as_tensor(u, dtype=torch.float32), False, (list(dims) if dims is not None else None), sig
 
     def normalize_steering_action(self, u: Tensor) -> Tensor:
         norm = self.action_normalizer
@@ -151,10 +179,13 @@ class FlowSteeringMixin:
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         steer_action = kwargs.pop("steer_action", None)
         steer_normalized = bool(kwargs.pop("steer_normalized", False))
+        steer_dims = kwargs.pop("steer_dims", None)
         cfg = self.steering_config
         st = self._steering_state()
-        u, normalized = self._current_input(steer_action, steer_normalized)
-        st["last_input"] = None if u is None else u.detach().clone()
+        u, normalized, src_dims = self._current_input(steer_action, steer_normalized)
+        if steer_dims is not None:
+            src_dims = list(steer_dims)
+        st["last_input"] = self._signature(u)
         if u is not None:
             u = check_user_action(u, self.action_dim, cfg)
         if u is None or cfg.tau == 0:
@@ -164,6 +195,8 @@ class FlowSteeringMixin:
         bsize, device = self._batch_size_and_device(batch)
         if u.dim() == 1:
             u = u[None]
+        if u.dim() == 2 and u.shape[0] != bsize:
+            u = u[None]  # (T, A): one time-varying action for the whole batch
         u = u.to(device)
         u_norm = u if normalized else self.normalize_steering_action(u)
         module = getattr(self, self.flow_module_attr)
@@ -171,7 +204,7 @@ class FlowSteeringMixin:
         noise = kwargs.pop("noise", None)
         if noise is None:
             noise = module.sample_noise(shape, device)
-        dims = resolve_dims(cfg, self.action_dim)
+        dims = resolve_dims(cfg if src_dims is None else replace(cfg, dims=src_dims), self.action_dim)
         mask = steer_mask(shape, cfg.tau, dims, device=device)
         u_full = expand_user_action(u_norm, shape)
         x_init = initial_condition(noise, u_full, mask, cfg)
@@ -184,6 +217,22 @@ class FlowSteeringMixin:
         st["steered_chunks"] += 1
         return actions
 
+    def _signature(self, u: Tensor | None):
+        if u is None:
+            return None
+        sig = self._steering_state().get("held_signature")
+        return ("sig", sig) if sig is not None else ("val", u.detach().clone())
+
+    @staticmethod
+    def _same(a, b) -> bool:
+        if a is None or b is None:
+            return a is b
+        if a[0] != b[0]:
+            return False
+        if a[0] == "sig":
+            return a[1] == b[1]
+        return a[1].shape == b[1].shape and torch.equal(a[1], b[1])
+
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """The parent's queued select_action, plus re-planning when the steering input changes.
@@ -193,18 +242,16 @@ class FlowSteeringMixin:
         """
         st = self._steering_state()
         if getattr(self.config, "replan_on_steering_change", True) and len(self._action_queue) > 0:
-            current, _ = self._current_input(None, False)
+            source_sig = None
             if st["source"] is not None and st["held"] is None:
-                # The source is polled again in predict_action_chunk; hold this reading for it.
-                self.set_steering(current)
+                current, _, cur_dims, source_sig = self._poll_source()
+                # The source is polled once per tick; hold this reading for predict_action_chunk.
+                self.set_steering(current, dims=cur_dims, signature=source_sig)
                 held_from_source = True
             else:
+                current, _, cur_dims = self._current_input(None, False)
                 held_from_source = False
-            last = st["last_input"]
-            changed = (current is None) != (last is None) or (
-                current is not None and (current.shape != last.shape or not torch.equal(current, last))
-            )
-            if changed:
+            if not self._same(self._signature(current), st["last_input"]):
                 self._action_queue.clear()
             try:
                 return super().select_action(batch, **kwargs)

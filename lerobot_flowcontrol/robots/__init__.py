@@ -1,0 +1,6 @@
+"""Robots of the plugin: the simulated Panda, and a tap that publishes any robot's observations."""
+
+from .config_flowcontrol_panda_sim import FlowControlPandaSimConfig
+from .config_flowcontrol_tap import FlowControlTapConfig
+
+__all__ = ["FlowControlPandaSimConfig", "FlowControlTapConfig"]

@@ -1,0 +1,30 @@
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from lerobot.robots.config import RobotConfig
+
+
+@RobotConfig.register_subclass("flowcontrol_tap")
+@dataclass(kw_only=True)
+class FlowControlTapConfig(RobotConfig):
+    """``--robot.type=flowcontrol_tap --robot.inner='{"type": "so101_follower", "port": "/dev/ttyACM0"}'``.
+
+    Forwards everything to the inner robot (given as the JSON of its config, since a robot config
+    cannot nest another robot choice in draccus) and publishes each observation on the
+    observation bus, so the ``flowcontrol_keyboard`` teleop can run its policy on it.
+    """
+
+    inner: str = ""
+
+    def inner_config(self) -> RobotConfig:
+        import draccus
+
+        try:
+            spec = json.loads(self.inner)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"--robot.inner must be the JSON of a robot config with a 'type'; got {self.inner!r}") from e
+        if not isinstance(spec, dict) or "type" not in spec:
+            raise ValueError('--robot.inner needs a "type", e.g. \'{"type": "flowcontrol_panda_sim"}\'')
+        return draccus.decode(RobotConfig, spec)

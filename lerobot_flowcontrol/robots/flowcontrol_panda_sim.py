@@ -1,0 +1,111 @@
+"""The simulated DROID-like Panda as a LeRobot ``Robot`` (``--robot.type=flowcontrol_panda_sim``).
+
+Observation: ``joint1.pos`` .. ``joint7.pos``, ``gripper.pos`` (0 open .. 1 closed) and the
+``scene`` / ``wrist`` camera frames; action: ``joint1.vel`` .. ``joint7.vel``, ``gripper.pos``
+(the 8-D DROID action). Every observation is also published on the observation bus with the
+sim's facts (success test, trial number, object state) for the flow-control teleop.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from lerobot.robots.robot import Robot
+
+from lerobot_flowcontrol.bus import BUS, watch_record_phases
+from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
+
+from .config_flowcontrol_panda_sim import FlowControlPandaSimConfig
+
+JOINTS = [f"joint{i}" for i in range(1, 8)]
+STATE_NAMES = [f"{j}.pos" for j in JOINTS] + ["gripper.pos"]
+ACTION_NAMES = [f"{j}.vel" for j in JOINTS] + ["gripper.pos"]
+
+
+class FlowControlPandaSim(Robot):
+    config_class = FlowControlPandaSimConfig
+    name = "flowcontrol_panda_sim"
+
+    def __init__(self, config: FlowControlPandaSimConfig):
+        super().__init__(config)
+        self.config = config
+        self.env: FlowControlPandaEnv | None = None
+        self.cameras = {c: None for c in config.camera_names}
+        self.trial = -1
+        self._ended_at: float | None = None
+        self._info: dict = {}
+        self._obs: dict | None = None
+        self._phases = watch_record_phases()
+        self._seen_starts = 0
+
+    @property
+    def observation_features(self) -> dict:
+        s = self.config.image_size
+        return {**{n: float for n in STATE_NAMES}, **{c: (s, s, 3) for c in self.config.camera_names}}
+
+    @property
+    def action_features(self) -> dict:
+        names = ACTION_NAMES if self.config.action_mode == "joint_velocity" else STATE_NAMES
+        return {n: float for n in names}
+
+    @property
+    def is_connected(self) -> bool:
+        return self.env is not None
+
+    def connect(self, calibrate: bool = True) -> None:
+        self.env = FlowControlPandaEnv(self.config.task, image_size=self.config.image_size, cameras=tuple(self.config.camera_names),
+                                       action_mode=self.config.action_mode, gap_cm=self.config.gap_cm)
+        self._seen_starts = self._phases.episode_starts
+        self._new_trial()
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        pass
+
+    def configure(self) -> None:
+        pass
+
+    def _new_trial(self) -> None:
+        self.trial += 1
+        self._obs, self._info = self.env.reset(seed=self.config.seed + self.trial)
+        self._ended_at = None
+        self._steps_in_trial = 0
+
+    def get_observation(self) -> dict:
+        now = time.monotonic()
+        starts = self._phases.episode_starts
+        hold = self.config.hold_after_end_s
+        if starts > self._seen_starts:
+            # lerobot-record began an episode: the first one keeps the trial made at connect.
+            if self._seen_starts > 0 or self._steps_in_trial > 0:
+                self._new_trial()
+            self._seen_starts = starts
+        elif hold is not None and self._ended_at is not None and now - self._ended_at >= hold:
+            self._new_trial()
+        o = self._obs
+        obs = {n: float(v) for n, v in zip(STATE_NAMES, o["agent_pos"])}
+        for c, img in o["pixels"].items():
+            obs[c] = img
+        BUS.publish(obs, q=o["agent_pos"][:7].astype(float), gripper=float(o["agent_pos"][7]), trial=self.trial,
+                    seed=self.config.seed + self.trial, is_success=bool(self._info.get("is_success", False)),
+                    info=dict(self._info), task=self.env.task_description, environment_state=o["environment_state"],
+                    action_names=list(self.action_features))
+        return obs
+
+    def send_action(self, action: dict) -> dict:
+        names = list(self.action_features)
+        a = np.array([float(action[n]) for n in names])
+        self._obs, _, terminated, truncated, self._info = self.env.step(a)
+        self._steps_in_trial += 1
+        if (terminated or truncated) and self._ended_at is None:
+            self._ended_at = time.monotonic()
+        return action
+
+    def disconnect(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None

@@ -1,0 +1,57 @@
+"""A transparent wrapper robot that publishes observations for the flow-control teleop."""
+
+from __future__ import annotations
+
+from lerobot.robots.robot import Robot
+from lerobot.robots.utils import make_robot_from_config
+
+from lerobot_flowcontrol.bus import BUS
+
+from .config_flowcontrol_tap import FlowControlTapConfig
+
+
+class FlowControlTap(Robot):
+    config_class = FlowControlTapConfig
+    name = "flowcontrol_tap"
+
+    def __init__(self, config: FlowControlTapConfig):  # noqa: D107
+        super().__init__(config)
+        self.inner = make_robot_from_config(config.inner_config())
+        self.robot_type = self.inner.name
+        self.cameras = getattr(self.inner, "cameras", {})
+
+    @property
+    def observation_features(self) -> dict:
+        return self.inner.observation_features
+
+    @property
+    def action_features(self) -> dict:
+        return self.inner.action_features
+
+    @property
+    def is_connected(self) -> bool:
+        return self.inner.is_connected
+
+    def connect(self, calibrate: bool = True) -> None:
+        self.inner.connect(calibrate)
+
+    @property
+    def is_calibrated(self) -> bool:
+        return self.inner.is_calibrated
+
+    def calibrate(self) -> None:
+        self.inner.calibrate()
+
+    def configure(self) -> None:
+        self.inner.configure()
+
+    def get_observation(self):
+        obs = self.inner.get_observation()
+        BUS.publish(obs, action_names=list(self.inner.action_features))
+        return obs
+
+    def send_action(self, action):
+        return self.inner.send_action(action)
+
+    def disconnect(self) -> None:
+        self.inner.disconnect()

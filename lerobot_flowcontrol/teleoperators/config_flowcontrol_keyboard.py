@@ -1,0 +1,36 @@
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lerobot.teleoperators.config import TeleoperatorConfig
+
+
+@TeleoperatorConfig.register_subclass("flowcontrol_keyboard")
+@dataclass(kw_only=True)
+class FlowControlKeyboardConfig(TeleoperatorConfig):
+    """``--teleop.type=flowcontrol_keyboard``: a ``*_fc`` policy acts; held keys steer it.
+
+    Attributes:
+        policy_path: a ``*_fc`` checkpoint directory (``lerobot-flowcontrol convert`` makes one).
+        key_source: ``auto`` | ``desktop`` | ``terminal`` | ``scripted:KEY@START-END,...``.
+        keymap: ``arrows`` (default; LeRobot's keyboard end-effector layout) or ``ijkl``. In a
+            desktop session ``lerobot-record``'s own listener also takes the left / right arrows
+            (re-record / next episode): use ``ijkl`` there.
+        speed: end-effector speed of a held direction key, m/s.
+        action_space: ``joint_velocity`` (pi0.5-DROID) or ``joint_position`` policies.
+        task: the language instruction; default: the simulated robot's task, else empty.
+        device: torch device for the policy.
+        dataset_root: where ``lerobot-record`` writes; default read from its ``--dataset.root``
+            (or ``--dataset.repo_id``). The steering log and labels are attached there on exit.
+        seed: torch seed, so the same seed gives the same actions.
+    """
+
+    policy_path: str
+    key_source: str = "auto"
+    keymap: str = "arrows"
+    speed: float = 0.10
+    action_space: str = "joint_velocity"
+    task: str | None = None
+    device: str = "cpu"
+    dataset_root: str | None = None
+    seed: int = 0
