@@ -308,3 +308,36 @@ def test_desktop_source_without_display_is_a_clear_error(pi05_fc_ckpt, tmp_path)
     # (LeRobot may log torchcodec's own load traceback; ours must not be there.)
     assert "KeySourceUnavailable" not in r.stderr and "flowcontrol/keyboard/keys.py" not in r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("flowcontrol_keyboard:")
+
+
+@pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
+                    reason="needs the Debian packages xvfb and xdotool (.ci/run installs them)")
+def test_desktop_source_sees_presses_and_releases_under_xvfb(tmp_path):
+    display = ":87"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "640x480x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        env = _env(DISPLAY=display)
+        code = (
+            "import time\n"
+            "from lerobot_flowcontrol.keyboard.keys import DesktopKeySource\n"
+            "s = DesktopKeySource(); s.start(); time.sleep(0.5); print('ready', flush=True)\n"
+            "t = time.time(); log = []\n"
+            "while time.time() - t < 3.0:\n"
+            "    log.append(sorted(s.poll().held)); time.sleep(0.02)\n"
+            "s.stop(); print('log', [x for i, x in enumerate(log) if i == 0 or x != log[i - 1]], flush=True)\n"
+        )
+        p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        assert "ready" in p.stdout.readline()
+        for key in ("Left", "Up"):
+            subprocess.run(["xdotool", "keydown", key], env=env, check=True)
+            time.sleep(0.4)
+            subprocess.run(["xdotool", "keyup", key], env=env, check=True)
+            time.sleep(0.3)
+        out, err = p.communicate(timeout=30)
+        assert "['left']" in out and "['forward']" in out, (out, err)
+        assert out.strip().endswith("[]]"), out  # released again: pynput sees key-up events
+    finally:
+        xvfb.terminate()
+        xvfb.wait()
