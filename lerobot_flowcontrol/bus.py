@@ -80,3 +80,17 @@ def watch_record_phases() -> RecordPhases:
     if PHASES not in root.handlers:
         root.addHandler(PHASES)
     return PHASES
+
+
+class NeedsNoCalibration:
+    """Calibration hooks for devices of this plugin, which have nothing to calibrate."""
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        pass
+
+    def configure(self) -> None:
+        pass

@@ -13,7 +13,7 @@ import time
 import numpy as np
 from lerobot.robots.robot import Robot
 
-from lerobot_flowcontrol.bus import BUS, watch_record_phases
+from lerobot_flowcontrol.bus import NeedsNoCalibration, BUS, watch_record_phases
 from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
 
 from .config_flowcontrol_panda_sim import FlowControlPandaSimConfig
@@ -23,7 +23,7 @@ STATE_NAMES = [f"{j}.pos" for j in JOINTS] + ["gripper.pos"]
 ACTION_NAMES = [f"{j}.vel" for j in JOINTS] + ["gripper.pos"]
 
 
-class FlowControlPandaSim(Robot):
+class FlowControlPandaSim(NeedsNoCalibration, Robot):
     config_class = FlowControlPandaSimConfig
     name = "flowcontrol_panda_sim"
 
@@ -58,16 +58,6 @@ class FlowControlPandaSim(Robot):
                                        action_mode=self.config.action_mode, gap_cm=self.config.gap_cm)
         self._seen_starts = self._phases.episode_starts
         self._new_trial()
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        pass
-
-    def configure(self) -> None:
-        pass
 
     def _new_trial(self) -> None:
         self.trial += 1

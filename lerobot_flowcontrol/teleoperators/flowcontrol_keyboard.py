@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from lerobot.teleoperators.teleoperator import Teleoperator
 
-from lerobot_flowcontrol.bus import BUS, watch_record_phases
+from lerobot_flowcontrol.bus import NeedsNoCalibration, BUS, watch_record_phases
 from lerobot_flowcontrol.keyboard import KeyboardSteering, KeyboardSteeringConfig, KeySourceUnavailable, make_key_source
 from lerobot_flowcontrol.recording import SteerLog, attach_steering_log, dataset_root_from_argv, strip_steering_features
 
@@ -34,7 +34,7 @@ class NoObservationError(RuntimeError):
     pass
 
 
-class FlowControlKeyboard(Teleoperator):
+class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
     config_class = FlowControlKeyboardConfig
     name = "flowcontrol_keyboard"
 
@@ -94,16 +94,6 @@ class FlowControlKeyboard(Teleoperator):
         self.policy.reset()
         self._seen_starts = self._phases.episode_starts
         self._connected = True
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        pass
-
-    def configure(self) -> None:
-        pass
 
     def _batch(self, obs: dict[str, Any], names: list[str], task: str) -> dict[str, Any]:
         feats = self.policy.config.input_features

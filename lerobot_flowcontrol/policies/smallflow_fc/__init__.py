@@ -1,0 +1,3 @@
+from .configuration_smallflow_fc import SmallFlowFCConfig
+
+__all__ = ["SmallFlowFCConfig"]

@@ -1,0 +1,91 @@
+"""``smallflow_fc``: a small pi0-style flow-matching policy that runs on a laptop CPU.
+
+Same action expert conventions as pi0.5-DROID (chunk 16, 8 executed, 10 Euler steps, LeRobot's
+t = 1 -> 0 flow, quantile-normalised 8-D joint-velocity actions), conditioned on the robot state
+and the object poses (``observation.environment_state``) at a few past frames
+(``obs_history``), which is what keeps a chosen mode committed between chunks: the arm's recent
+motion tells the policy which block it was heading for. Cameras are left out to fit a 2-core
+training budget. Steered by the same ``FlowSteeringMixin`` as ``pi05_fc``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim.optimizers import AdamWConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+
+from ..common import FlowControlFields
+
+
+@PreTrainedConfig.register_subclass("smallflow_fc")
+@dataclass
+class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
+    n_obs_steps: int = 1
+    obs_history: list[int] = field(default_factory=lambda: [-6, -3, 0])
+    chunk_size: int = 16
+    n_action_steps: int = 8
+    max_action_dim: int = 8  # no padding: the noise has the action's width
+    num_inference_steps: int = 10
+    width: int = 128
+    depth: int = 4
+    heads: int = 4
+    mlp_ratio: int = 4
+    dropout: float = 0.0
+    time_sampling_beta_alpha: float = 1.5
+    time_sampling_beta_beta: float = 1.0
+    time_sampling_scale: float = 0.999
+    time_sampling_offset: float = 0.001
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.QUANTILES,
+        }
+    )
+    optimizer_lr: float = 3e-4
+    optimizer_weight_decay: float = 1e-4
+    optimizer_grad_clip_norm: float = 1.0
+    scheduler_warmup_steps: int = 300
+    scheduler_decay_steps: int = 12_000
+    scheduler_decay_lr: float = 3e-5
+
+    def __post_init__(self):
+        super().__post_init__()
+        self.steering.validate()
+        if not self.obs_history or max(self.obs_history) != 0:
+            raise ValueError(f"obs_history must end at the current frame 0, got {self.obs_history}")
+        if self.n_action_steps > self.chunk_size:
+            raise ValueError("n_action_steps cannot exceed chunk_size")
+
+    def validate_features(self) -> None:
+        if "observation.state" not in self.input_features:
+            raise ValueError("smallflow_fc needs observation.state")
+        if self.action_feature is None:
+            raise ValueError("smallflow_fc needs an action feature")
+        a = self.action_feature.shape[0]
+        if a > self.max_action_dim:
+            self.max_action_dim = a
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay,
+                           grad_clip_norm=self.optimizer_grad_clip_norm)
+
+    def get_scheduler_preset(self):
+        return CosineDecayWithWarmupSchedulerConfig(peak_lr=self.optimizer_lr, decay_lr=self.scheduler_decay_lr,
+                                                    num_warmup_steps=self.scheduler_warmup_steps,
+                                                    num_decay_steps=self.scheduler_decay_steps)
+
+    @property
+    def observation_delta_indices(self) -> list:
+        return list(self.obs_history)
+
+    @property
+    def action_delta_indices(self) -> list:
+        return list(range(self.chunk_size))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

@@ -1,0 +1,105 @@
+"""The small flow-matching policy ``smallflow_fc``: trains, acts, and steers through the shared path."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+
+import lerobot_flowcontrol  # noqa: F401
+from lerobot_flowcontrol.policies.normalization import ActionNormalizer
+from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import SmallFlowFCConfig
+from lerobot_flowcontrol.policies.smallflow_fc.modeling_smallflow_fc import SmallFlowFCPolicy, SmallFlowPolicy
+from lerobot_flowcontrol.steering import SteeringConfig
+
+BIN = Path(sys.executable).parent
+
+
+def _policy(seed=0, **kw):
+    torch.manual_seed(seed)
+    cfg = SmallFlowFCConfig(
+        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (8,)),
+                        "observation.environment_state": PolicyFeature(FeatureType.ENV, (16,))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))}, device="cpu", width=64, depth=2, **kw)
+    return SmallFlowFCPolicy(cfg)
+
+
+def _batch(b=4, hist=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    shape = (b, hist) if hist else (b,)
+    return {"observation.state": torch.randn(*shape, 8, generator=g),
+            "observation.environment_state": torch.randn(*shape, 16, generator=g)}
+
+
+def test_unsteered_matches_the_plain_policy_bit_for_bit():
+    fc = _policy()
+    plain = SmallFlowPolicy(fc.config)
+    plain.load_state_dict(fc.state_dict())
+    noise = torch.randn(4, 16, 8)
+    assert torch.equal(fc.predict_action_chunk(_batch(), noise=noise.clone()), plain.predict_action_chunk(_batch(), noise=noise.clone()))
+
+
+def test_steering_uses_the_shared_ic_path():
+    fc = _policy()
+    with torch.no_grad():
+        fc.model.out.weight.zero_()
+        fc.model.out.bias.zero_()  # zero velocity: the chunk is the initial condition
+    fc.config.steering = SteeringConfig(tau=8, dims=[0, 1])
+    fc.set_action_normalizer(ActionNormalizer(mode="IDENTITY", stats={}))
+    u = torch.full((8,), 0.7)
+    noise = torch.randn(4, 16, 8)
+    out = fc.predict_action_chunk(_batch(), noise=noise.clone(), steer_action=u)
+    assert torch.allclose(out[:, :8, :2], torch.full((4, 8, 2), 0.7))
+    assert torch.equal(out[:, 8:], noise[:, 8:]) and torch.equal(out[:, :, 2:], noise[:, :, 2:])
+    assert torch.allclose(fc.last_steering_diagnostics.alignment, torch.ones(4))
+
+
+def test_training_reduces_the_flow_matching_loss():
+    fc = _policy()
+    b = {**_batch(32, hist=3), "action": torch.randn(32, 16, 8) * 0.1 + 0.5, "action_is_pad": torch.zeros(32, 16, dtype=torch.bool)}
+    opt = torch.optim.AdamW(fc.parameters(), lr=3e-3)
+    first = None
+    for _ in range(60):
+        loss, _ = fc.forward(b)
+        first = first if first is not None else loss.item()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.5 * first
+
+
+def test_select_action_keeps_an_observation_history():
+    fc = _policy(obs_history=[-2, 0])
+    fc.reset()
+    for t in range(3):
+        a = fc.select_action(_batch(1, seed=t))
+        assert a.shape == (1, 8)
+    assert len(fc._history) == 3
+    with pytest.raises(ValueError, match="obs_history"):
+        _policy(obs_history=[-3, -1])
+
+
+@pytest.mark.slow
+def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
+    env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+    demos = tmp_path / "demos"
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "make-demos", "--task", "two_block", "--episodes", "3", "--out", str(demos),
+                        "--images", "none"], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = subprocess.run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/flowcontrol_two_block", f"--dataset.root={demos}",
+                        "--policy.type=smallflow_fc", "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.width=32",
+                        "--policy.depth=1", "--steps=3", "--batch_size=8", "--num_workers=0", "--wandb.enable=false",
+                        f"--output_dir={tmp_path / 'train'}"], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ckpt = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    r = subprocess.run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=flowcontrol_panda", "--env.task=two_block",
+                        "--env.obs_images=false", "--env.episode_length=20", "--eval.n_episodes=2", "--eval.batch_size=2",
+                        "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}"], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
