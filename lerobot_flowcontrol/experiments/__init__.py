@@ -1,0 +1,1 @@
+"""Closed-loop experiments in the simulation (the harness behind the paper's figures)."""
