@@ -226,6 +226,19 @@ def test_lerobot_eval_runs_a_policy_on_the_env(pi05_fc_ckpt, tmp_path):
     assert info["overall"]["n_episodes"] == 2
     assert len(info["per_task"][0]["metrics"]["successes"]) == 2
     assert list((out / "videos").rglob("*.mp4"))
+    # --eval.recording=true: LeRobot writes the rollouts as datasets (one batch = all episodes).
+    rec = tmp_path / "eval_rec"
+    r = subprocess.run([str(BIN / "lerobot-eval"), f"--policy.path={pi05_fc_ckpt}", "--env.type=flowcontrol_panda",
+                        "--env.task=two_block", "--env.image_size=32", "--env.episode_length=6", "--eval.n_episodes=2",
+                        "--eval.batch_size=2", "--eval.recording=true", "--policy.device=cpu", f"--output_dir={rec}"],
+                       capture_output=True, text=True, env=_env(), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    roots = sorted(p.parent.parent for p in (rec / "recordings").rglob("meta/info.json"))
+    assert len(roots) == 2  # one dataset per vectorised env
+    ds = LeRobotDataset("eval_recording", root=roots[0], video_backend="pyav")
+    assert ds.num_frames == 6 and "observation.images.scene" in ds.features and "next.success" in ds.features
 
 
 def test_make_demos_writes_resumes_and_refuses(tmp_path):
