@@ -111,18 +111,16 @@ class FlowSteeringMixin:
         self.set_steering(None)
 
     # -- resolving the input ----------------------------------------------------------------------
-    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool) -> tuple[Tensor | None, bool, list[int] | None]:
-        """The steering input for this chunk: (raw or normalised action, normalised?, dims or None)."""
+    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool):
+        """The steering input for this chunk: (action, normalised?, dims or None, signature or None)."""
         st = self._steering_state()
         if explicit is not None:
-            return torch.as_tensor(explicit, dtype=torch.float32), explicit_normalized, None
+            return torch.as_tensor(explicit, dtype=torch.float32), explicit_normalized, None, None
         if st["held"] is not None:
-            return st["held"], st["held_normalized"], st.get("held_dims")
+            return st["held"], st["held_normalized"], st.get("held_dims"), st.get("held_signature")
         if st["source"] is not None or getattr(self.config, "key_source", None):
-            u, normalized, dims, sig = self._poll_source()
-            st["held_signature"] = sig
-            return u, normalized, dims
-        return None, False, None
+            return self._poll_source()
+        return None, False, None, None
 
     def _poll_source(self):
         """Read the steering source once: (action, normalised?, dims, signature)."""
@@ -182,10 +180,10 @@ class FlowSteeringMixin:
         steer_dims = kwargs.pop("steer_dims", None)
         cfg = self.steering_config
         st = self._steering_state()
-        u, normalized, src_dims = self._current_input(steer_action, steer_normalized)
+        u, normalized, src_dims, sig = self._current_input(steer_action, steer_normalized)
         if steer_dims is not None:
             src_dims = list(steer_dims)
-        st["last_input"] = self._signature(u)
+        st["last_input"] = self._signature(u, sig)
         if u is not None:
             u = check_user_action(u, self.action_dim, cfg)
         if u is None or cfg.tau == 0:
@@ -217,10 +215,10 @@ class FlowSteeringMixin:
         st["steered_chunks"] += 1
         return actions
 
-    def _signature(self, u: Tensor | None):
+    @staticmethod
+    def _signature(u: Tensor | None, sig=None):
         if u is None:
             return None
-        sig = self._steering_state().get("held_signature")
         return ("sig", sig) if sig is not None else ("val", u.detach().clone())
 
     @staticmethod
@@ -249,9 +247,9 @@ class FlowSteeringMixin:
                 self.set_steering(current, dims=cur_dims, signature=source_sig)
                 held_from_source = True
             else:
-                current, _, cur_dims = self._current_input(None, False)
+                current, _, cur_dims, source_sig = self._current_input(None, False)
                 held_from_source = False
-            if not self._same(self._signature(current), st["last_input"]):
+            if not self._same(self._signature(current, source_sig), st["last_input"]):
                 self._action_queue.clear()
             try:
                 return super().select_action(batch, **kwargs)
