@@ -60,6 +60,13 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_checkpoint(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+
+    print(checkpoint_path(args.name))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.bench import main as bench_main
 
@@ -105,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
+
+    from lerobot_flowcontrol.checkpoints import available_checkpoints
+
+    p = sub.add_parser("checkpoint", help="print the path of a checkpoint shipped in the package (for --policy.path)")
+    p.add_argument("name", help=f"one of: {', '.join(available_checkpoints()) or '(none shipped yet)'}")
+    p.set_defaults(func=cmd_checkpoint)
 
     p = sub.add_parser("bench", help="measure what steering costs (steered vs unsteered chunk time)")
     p.add_argument("--repeats", type=int, default=50, help="timed calls per condition (default: 50)")

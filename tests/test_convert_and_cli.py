@@ -73,7 +73,9 @@ def test_unsupported_and_bad_sources_fail_clearly(tiny, pi05_ckpt, tmp_path):
 
 def test_console_script_help_and_convert(pi05_ckpt, tmp_path):
     r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "--help"], capture_output=True, text=True, env=_env())
-    assert r.returncode == 0 and "convert" in r.stdout and "demo" in r.stdout
+    assert r.returncode == 0 and all(c in r.stdout for c in ("convert", "make-demos", "checkpoint", "bench", "demo"))
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", "no_such_task"], capture_output=True, text=True, env=_env())
+    assert r.returncode == 1 and "no shipped checkpoint" in r.stderr
     r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "convert", str(pi05_ckpt), str(tmp_path / "fc"), "--tau", "6"],
                        capture_output=True, text=True, env=_env())
     assert r.returncode == 0, r.stderr[-2000:]
