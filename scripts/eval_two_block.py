@@ -30,7 +30,11 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=100000, help="first env seed (default: 100000, unseen in demos)")
     p.add_argument("--taus", type=int, nargs="*", default=[4, 8, 16])
     p.add_argument("--json", default=None, help="also write the rows to this file")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest for a 1 M-parameter policy)")
     a = p.parse_args()
+    import torch
+
+    torch.set_num_threads(a.threads)
     policy, pre, post = load_policy(a.policy)
     env = FlowControlPandaEnv("two_block", obs_images=False)
     rows = []
