@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
 
 import torch
 from torch import Tensor
@@ -160,15 +159,15 @@ class SteeredVelocity:
         self.dt = -1.0 / num_steps
         self.step = 0
         self.displacement: Tensor | None = None
-        self.delta = cfg.perturb_scale * cfg.scale * u_full * mask
+        # Per-step constants, made once: this runs inside every Euler step.
+        self._mask_f = mask.to(dtype=u_full.dtype, device=u_full.device)
+        self._push = cfg.perturb_scale * cfg.scale * u_full * self._mask_f * (math.sqrt(abs(self.dt)) / self.dt)
 
     def apply(self, v: Tensor) -> Tensor:
-        m = self.mask.to(v.device)
-        norm = torch.linalg.vector_norm((v * m).flatten(1).float(), dim=1) * abs(self.dt)
+        norm = torch.linalg.vector_norm((v * self._mask_f).flatten(1), dim=1) * abs(self.dt)
         self.displacement = norm if self.displacement is None else self.displacement + norm
         if self.step < self.cfg.perturb_steps:
-            push = self.delta.to(dtype=v.dtype, device=v.device) * (math.sqrt(abs(self.dt)) / self.dt)
-            v = v + push
+            v = v + self._push
         self.step += 1
         return v
 
@@ -183,27 +182,6 @@ class SteeredVelocity:
             alignment=torch.nn.functional.cosine_similarity(a, b, dim=1, eps=1e-8),
             ic_distance=torch.linalg.vector_norm(a - b, dim=1),
         )
-
-
-def euler_integrate(
-    velocity_fn: Callable[[Tensor, Tensor], Tensor],
-    x: Tensor,
-    num_steps: int,
-    steer: SteeredVelocity | None = None,
-) -> Tensor:
-    """Reference Euler loop in LeRobot's convention (t = 1 -> 0), for analytic tests and small models.
-
-    Same arithmetic as ``lerobot.policies.common.flow_matching.euler_integrate``:
-    ``time = 1 + step * dt``, ``x <- x + dt * v``; ``velocity_fn(x_t, t)`` gets ``t`` as ``(B,)``.
-    """
-    dt = -1.0 / num_steps
-    for step in range(num_steps):
-        t = torch.tensor(1.0 + step * dt, dtype=torch.float32, device=x.device).expand(x.shape[0])
-        v = velocity_fn(x, t)
-        if steer is not None:
-            v = steer.apply(v)
-        x = x + dt * v
-    return x
 
 
 def check_user_action(u: Tensor, action_dim: int, cfg: SteeringConfig) -> Tensor | None:

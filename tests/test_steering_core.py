@@ -11,7 +11,6 @@ from lerobot.policies.common.flow_matching import euler_integrate as lerobot_eul
 from lerobot_flowcontrol.steering import (
     SteeredVelocity,
     SteeringConfig,
-    euler_integrate,
     expand_user_action,
     initial_condition,
     resolve_dims,
@@ -19,6 +18,13 @@ from lerobot_flowcontrol.steering import (
 )
 
 B, CHUNK, D, A = 3, 16, 32, 8
+
+
+def euler_integrate(field, x, num_steps, steer=None):
+    """LeRobot's own Euler loop, with the steering hook on each step's velocity."""
+    if steer is None:
+        return lerobot_euler(field, x, num_steps)
+    return lerobot_euler(lambda x_t, t: steer.apply(field(x_t, t)), x, num_steps)
 
 
 def _setup(cfg: SteeringConfig, u=None, seed=0):
@@ -107,22 +113,6 @@ def test_k_step_perturbation_acts_on_the_first_k_lerobot_steps():
     # Perturbing the *last* K steps instead would give a different answer: the order is tested.
     wrong = g**n * x0 + sum(g ** (n - 1 - i) * push for i in range(n - k, n))
     assert not torch.allclose(out, wrong, atol=1e-3)
-
-
-def test_hook_in_lerobots_own_euler_loop_matches_reference():
-    cfg = SteeringConfig(tau=8, dims=[0, 1, 2], perturb_steps=4)
-    noise, u, mask, u_full = _setup(cfg)
-    x0 = initial_condition(noise, u_full, mask, cfg)
-
-    def field(x, t):
-        return torch.sin(x) * t[:, None, None] + 0.3
-
-    s1 = SteeredVelocity(u_full, mask, cfg, 10)
-    ours = euler_integrate(field, x0, 10, steer=s1)
-    s2 = SteeredVelocity(u_full, mask, cfg, 10)
-    theirs = lerobot_euler(lambda x, t: s2.apply(field(x, t)), x0, 10)
-    assert torch.equal(ours, theirs)
-    torch.testing.assert_close(s1.displacement, s2.displacement)
 
 
 def test_no_input_is_identical_to_unsteered_loop():

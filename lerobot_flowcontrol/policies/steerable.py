@@ -60,7 +60,7 @@ class FlowSteeringMixin:
         st = self.__dict__.get("_fc_state")
         if st is None:
             st = {"held": None, "held_normalized": False, "source": None, "normalizer": None,
-                  "diagnostics": None, "last_input": None, "steered_chunks": 0}
+                  "diagnostics": None, "last_input": None, "mask": None}
             self.__dict__["_fc_state"] = st
         return st
 
@@ -202,8 +202,7 @@ class FlowSteeringMixin:
         noise = kwargs.pop("noise", None)
         if noise is None:
             noise = module.sample_noise(shape, device)
-        dims = resolve_dims(cfg if src_dims is None else replace(cfg, dims=src_dims), self.action_dim)
-        mask = steer_mask(shape, cfg.tau, dims, device=device)
+        mask = self._mask(shape, cfg, src_dims, device)
         u_full = expand_user_action(u_norm, shape)
         x_init = initial_condition(noise, u_full, mask, cfg)
         num_steps = kwargs.get("num_steps") or self.config.num_inference_steps
@@ -212,24 +211,29 @@ class FlowSteeringMixin:
             actions = super().predict_action_chunk(batch, noise=x_init, **kwargs)
         a = actions.shape[-1]
         st["diagnostics"] = steer.diagnostics(x_init[..., :a], actions, mask[..., :a])
-        st["steered_chunks"] += 1
         return actions
+
+    def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device) -> Tensor:
+        """The steered-entry mask, rebuilt only when its inputs change (not every chunk)."""
+        dims = resolve_dims(cfg if dims is None else replace(cfg, dims=dims), self.action_dim)
+        key = (tuple(shape[1:]), cfg.tau, tuple(dims), str(device))
+        st = self._steering_state()
+        if st["mask"] is None or st["mask"][0] != key:
+            st["mask"] = (key, steer_mask(shape, cfg.tau, dims, device=device))
+        return st["mask"][1]
 
     @staticmethod
     def _signature(u: Tensor | None, sig=None):
+        """What re-planning compares: the input's signature when it has one, else its values."""
         if u is None:
             return None
-        return ("sig", sig) if sig is not None else ("val", u.detach().clone())
+        return sig if sig is not None else u.detach().clone()
 
     @staticmethod
     def _same(a, b) -> bool:
-        if a is None or b is None:
-            return a is b
-        if a[0] != b[0]:
-            return False
-        if a[0] == "sig":
-            return a[1] == b[1]
-        return a[1].shape == b[1].shape and torch.equal(a[1], b[1])
+        if isinstance(a, Tensor) or isinstance(b, Tensor):
+            return isinstance(a, Tensor) and isinstance(b, Tensor) and a.shape == b.shape and torch.equal(a, b)
+        return a == b
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -241,7 +245,7 @@ class FlowSteeringMixin:
         st = self._steering_state()
         if getattr(self.config, "replan_on_steering_change", True) and len(self._action_queue) > 0:
             source_sig = None
-            if st["source"] is not None and st["held"] is None:
+            if st["held"] is None and (st["source"] is not None or getattr(self.config, "key_source", None)):
                 current, _, cur_dims, source_sig = self._poll_source()
                 # The source is polled once per tick; hold this reading for predict_action_chunk.
                 self.set_steering(current, dims=cur_dims, signature=source_sig)
