@@ -1,9 +1,10 @@
 """The ``flowcontrol_keyboard`` teleoperator: runs a steered policy inside ``lerobot-record``.
 
 Each ``get_action()``: read the latest observation from the observation bus (published by
-``flowcontrol_panda_sim`` or the ``flowcontrol_tap`` wrapper), poll the key source once, turn the
-held keys into a user action through IK, hand it to the policy (which drops its queued open-loop
-actions when the input changed) and return the policy's action, so the dataset records exactly
+``flowcontrol_panda_sim`` or the ``flowcontrol_tap`` wrapper) and run the policy on it; the policy
+polls its steering source (:class:`~lerobot_flowcontrol.keyboard.policy_source.KeyboardPolicySource`,
+the same one ``--policy.key_source`` uses) once, turns the held keys into a user action through
+IK, drops its queued open-loop actions when the keys changed, and the teleop returns its action, so the dataset records exactly
 what the robot executed. Latency from a key press to the first steered action: at most one
 control period (the key is seen at the next tick) plus one chunk inference.
 
@@ -23,6 +24,7 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_flowcontrol.bus import NeedsNoCalibration, BUS, watch_record_phases
 from lerobot_flowcontrol.keyboard import KeyboardSteering, KeyboardSteeringConfig, KeySourceUnavailable, make_key_source
+from lerobot_flowcontrol.keyboard.policy_source import KeyboardPolicySource, state_names
 from lerobot_flowcontrol.recording import SteerLog, attach_steering_log, dataset_root_from_argv, strip_steering_features
 
 from .config_flowcontrol_keyboard import FlowControlKeyboardConfig
@@ -42,7 +44,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         super().__init__(config)
         self.config = config
         self.policy = None
-        self.source = None
+        self.keyboard: KeyboardPolicySource | None = None
         self.log = SteerLog()
         self._connected = False
         self._phases = watch_record_phases()
@@ -84,22 +86,22 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         self.pre, self.post = make_pre_post_processors(
             cfg, pretrained_path=self.config.policy_path,
             preprocessor_overrides={"device_processor": {"device": self.config.device}})
-        self.steering = KeyboardSteering(KeyboardSteeringConfig(speed=self.config.speed, action_space=self.config.action_space))
-        self.source = make_key_source(self.config.key_source, fps=15.0, keymap=self.config.keymap)
+        steering = KeyboardSteering(KeyboardSteeringConfig(speed=self.config.speed, action_space=self.config.action_space))
         try:
-            self.source.start()
+            self.keyboard = KeyboardPolicySource(make_key_source(self.config.key_source, fps=15.0, keymap=self.config.keymap),
+                                                 steering, horizon=self.policy.config.steering.tau)
         except KeySourceUnavailable as e:
             # A clear message, not a traceback: nothing has been recorded yet.
             raise SystemExit(f"flowcontrol_keyboard: {e}") from None
+        # The policy polls the keys itself, once per tick, and re-plans when they change.
+        self.policy.steering_source = self.keyboard
         self.policy.reset()
         self._seen_starts = self._phases.episode_starts
         self._connected = True
 
-    def _batch(self, obs: dict[str, Any], names: list[str], task: str) -> dict[str, Any]:
-        feats = self.policy.config.input_features
+    def _batch(self, obs: dict[str, Any], state: np.ndarray, task: str) -> dict[str, Any]:
         batch: dict[str, Any] = {"task": [task]}
-        floats = [k for k, v in obs.items() if not isinstance(v, np.ndarray) or v.ndim == 0]
-        for key, ft in feats.items():
+        for key, ft in self.policy.config.input_features.items():
             if key.startswith("observation.images."):
                 cam = key.removeprefix("observation.images.")
                 if cam not in obs:
@@ -107,9 +109,9 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 img = torch.from_numpy(np.ascontiguousarray(obs[cam])).permute(2, 0, 1).float() / 255.0
                 batch[key] = img[None]
             elif key == "observation.state":
-                state = np.array([float(obs[k]) for k in floats], dtype=np.float32)
                 if state.shape[0] != ft.shape[0]:
-                    raise ValueError(f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} floats {floats}")
+                    raise ValueError(f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "
+                                     f"scalars {state_names(obs)}")
                 batch[key] = torch.from_numpy(state)[None]
         return batch
 
@@ -118,34 +120,24 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         if pub is None:
             raise NoObservationError(
                 "flowcontrol_keyboard has no observation to act on: use --robot.type=flowcontrol_panda_sim, "
-                "or wrap your robot: --robot.type=flowcontrol_tap --robot.robot.type=<your robot> ..."
+                "or wrap your robot: --robot.type=flowcontrol_tap --robot.inner='{\"type\": \"<your robot>\", ...}'"
             )
         obs = pub.observation
         if self._phases.episode_starts > self._seen_starts:
             # A new lerobot-record episode: scripted keys restart, the policy's queue is dropped.
             self._seen_starts = self._phases.episode_starts
-            if hasattr(self.source, "reset_clock"):
-                self.source.reset_clock()
+            self.keyboard.restart()
             self.policy.reset()
-        keys = self.source.poll()
-        floats = [k for k, v in obs.items() if not isinstance(v, np.ndarray) or v.ndim == 0]
-        q = np.asarray(pub.extras.get("q", [obs[k] for k in floats[:7]]), dtype=float)
-        gripper = float(pub.extras.get("gripper", obs.get("gripper.pos", 0.0)))
-        tau = max(1, self.policy.config.steering.tau)
-        inp = self.steering.user_action(q, gripper, keys, horizon=tau)
-        if inp is None:
-            self.policy.clear_steering()
-        else:
-            self.policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+        state = np.array([float(obs[k]) for k in state_names(obs)], dtype=np.float32)
         task = self.config.task if self.config.task is not None else pub.extras.get("task", "")
         with torch.no_grad():
-            batch = self.pre(self._batch(obs, floats, task))
+            batch = self.pre(self._batch(obs, state, task))
             action = self.post(self.policy.select_action(batch))
         a = action.squeeze(0).cpu().numpy().astype(float)
         names = pub.extras.get("action_names") or DROID_ACTION_NAMES
         if len(names) != a.shape[0]:
             raise ValueError(f"the policy outputs {a.shape[0]} action dims but the robot takes {len(names)}: {names}")
-        state = np.array([float(obs[k]) for k in floats], dtype=np.float32)
+        keys, inp = self.keyboard.last_keys, self.keyboard.last_input
         self.log.append(state=state, keys=keys, cartesian=None if inp is None else inp.cartesian,
                         user_action=None if inp is None else inp.action[0], is_success=bool(pub.extras.get("is_success", False)),
                         trial=int(pub.extras.get("trial", -1)))
@@ -155,8 +147,8 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         pass
 
     def disconnect(self) -> None:
-        if self.source is not None:
-            self.source.stop()
+        if self.keyboard is not None:
+            self.keyboard.stop()
         self._connected = False
         if self.dataset_root:
             try:
