@@ -143,7 +143,6 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
 
 def _record_episode(env: FlowControlPandaEnv, seed: int, expert_cfg: ExpertConfig, noise: float, images: bool):
     frames: list[dict] = []
-    choice_idx = [-1]
 
     def on_step(obs, action, info):
         frame = {"observation.state": obs["agent_pos"], "observation.environment_state": obs["environment_state"],
@@ -155,7 +154,7 @@ def _record_episode(env: FlowControlPandaEnv, seed: int, expert_cfg: ExpertConfi
         frames.append(frame)
 
     result = run_expert_episode(env, seed, expert_cfg, noise=noise, on_step=on_step)
-    choice_idx[0] = _choice_index(env, result["choice"])
+    choice = np.array([_choice_index(env, result["choice"])])  # known once the expert has planned
     for f in frames:
-        f["expert.choice"] = np.array([choice_idx[0]])
+        f["expert.choice"] = choice
     return frames, result

@@ -84,29 +84,28 @@ class ScriptedExpert:
         self.k, self.hold, self.done, self.retries = 0, 0, False, 0
         self._pick_args: dict = {}
         task = env.task_name
-        objs = env.objects()
         if task == "two_block":
             side = "left" if rng.random() < cfg.left_prob else "right"
             self.choice = {"block": side}
-            self.plan = self._pick_place(objs[f"block_{side}"], env.fixtures["hole"], kind="block")
+            self.plan = self._pick_place(f"block_{side}", env.fixtures["hole"], kind="block")
         elif task == "five_block":
             color = cfg.target_color or env.facts["correct_color"]
             self.choice = {"block": color}
-            self.plan = self._pick_place(objs[f"block_{color}"], env.fixtures["hole"], kind="block")
+            self.plan = self._pick_place(f"block_{color}", env.fixtures["hole"], kind="block")
         elif task == "marker_bowl":
             color = "red"
             if rng.random() < cfg.wrong_marker_prob:
                 color = str(rng.choice([c for c in MARKER_COLORS if c != "red"]))
             self.choice = {"marker": color}
-            self.plan = self._pick_place(objs[f"marker_{color}"], env.fixtures["bowl"], kind="marker")
+            self.plan = self._pick_place(f"marker_{color}", env.fixtures["bowl"], kind="marker")
         elif task == "cup_stack":
             order = [f"cup_{i}" for i in rng.permutation(3)]
             self.choice = {"order": order}
-            base = objs[order[0]][0]
+            base = env.object_pose(order[0])[0]
             self._cup_base = order[0]
             self.plan = []
             for level, name in enumerate(order[1:], start=1):
-                self.plan += self._pick_place(objs[name], base[:2], kind="cup", level=level)
+                self.plan += self._pick_place(name, base[:2], kind="cup", level=level)
         else:  # pragma: no cover - make_task already rejects unknown tasks
             raise ValueError(task)
         return dict(self.choice)
@@ -118,9 +117,10 @@ class ScriptedExpert:
         off = self.rng.uniform(-self.cfg.via_offset, self.cfg.via_offset)
         return np.array([mid[0] + perp[0] * off, mid[1] + perp[1] * off, height])
 
-    def _pick_place(self, obj_pose, target_xy, kind: str, level: int = 1) -> list[Waypoint]:
+    def _pick_place(self, obj_name: str, target_xy, kind: str, level: int = 1) -> list[Waypoint]:
+        """Waypoints that move ``obj_name`` (from where it is now) to ``target_xy``."""
         rng, cfg = self.rng, self.cfg
-        pos, quat = obj_pose
+        pos, quat = self.env.object_pose(obj_name)
         jit = rng.uniform(-cfg.grasp_jitter, cfg.grasp_jitter, 2)
         if kind == "block":
             yaw = _grasp_yaw(_yaw_of(quat), np.pi / 2)
@@ -150,10 +150,9 @@ class ScriptedExpert:
         place_yaw = 0.0 if kind != "block" else yaw
         track = slow = None
         if kind == "cup":
-            held, base = self._object_name(obj_pose), self._cup_base
+            held, base = obj_name, self._cup_base
             track = lambda: self._aim_held_over(held, base)  # noqa: E731
             slow = 0.08
-        obj_name = self._object_name(obj_pose)
         wps = [
             Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
             Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
@@ -170,12 +169,6 @@ class ScriptedExpert:
         self._pick_args[obj_name] = (target_xy, kind, level)
         return wps
 
-    def _object_name(self, obj_pose) -> str:
-        for n, (p, _) in self.env.objects().items():
-            if np.allclose(p, obj_pose[0]):
-                return n
-        raise ValueError("object not found")
-
     def _retry_if_dropped(self) -> None:
         """After the lift, an object still on the table means the grasp failed: plan it again."""
         wp = self.plan[self.k]
@@ -185,7 +178,7 @@ class ScriptedExpert:
             return
         start = self.k - 4
         target_xy, kind, level = self._pick_args[wp.obj]
-        self.plan[start : start + 9] = self._pick_place(self.env.object_pose(wp.obj), target_xy, kind, level)
+        self.plan[start : start + 9] = self._pick_place(wp.obj, target_xy, kind, level)
         self.k, self.hold = start, 0
         self.retries += 1
 
