@@ -25,22 +25,12 @@ def _time_calls(fn_a, fn_b, repeats: int) -> tuple[list[float], list[float]]:
 
 
 def steering_overhead_tiny_pi05(repeats: int = 50, device: str = "cpu", perturb_steps: int = 0) -> dict:
-    from lerobot.policies.factory import make_pre_post_processors
-
-    from lerobot_flowcontrol.convert import convert_checkpoint
-    from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
     from lerobot_flowcontrol.steering import SteeringConfig
-    from lerobot_flowcontrol.tiny import save_tiny_checkpoint, tiny_observation, tiny_pi_models
+    from lerobot_flowcontrol.tiny import load_tiny_pi05_fc, tiny_observation, tiny_pi_models
 
     with tempfile.TemporaryDirectory() as d, tiny_pi_models():
-        src = save_tiny_checkpoint(Path(d) / "pi05", "pi05")
-        dst = convert_checkpoint(src, Path(d) / "pi05_fc")
-        policy = PI05FCPolicy.from_pretrained(dst)
-        policy.config.device = device
-        policy.to(device)
+        policy, pre, _ = load_tiny_pi05_fc(Path(d), device=device)
         policy.config.steering = SteeringConfig(tau=8, perturb_steps=perturb_steps)
-        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(dst),
-                                          preprocessor_overrides={"device_processor": {"device": device}})
         obs = pre(tiny_observation())
         u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), -1.0)).to(device)
         sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)

@@ -16,21 +16,14 @@ import torch
 
 
 def run_demo(out_dir: str | Path = "outputs/demo", seed: int = 0, batch: int = 16) -> int:
-    from lerobot.policies.factory import make_pre_post_processors
-
-    from lerobot_flowcontrol.convert import convert_checkpoint
-    from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
     from lerobot_flowcontrol.steering import SteeringConfig
-    from lerobot_flowcontrol.tiny import save_tiny_checkpoint, tiny_observation, tiny_pi_models
+    from lerobot_flowcontrol.tiny import load_tiny_pi05_fc, tiny_observation, tiny_pi_models
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tiny_pi_models():
-        src = save_tiny_checkpoint(out / "tiny_pi05", "pi05", seed=seed)
-        dst = convert_checkpoint(src, out / "tiny_pi05_fc", overwrite=True)
-        policy = PI05FCPolicy.from_pretrained(dst)
-        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(dst))
+        policy, pre, dst = load_tiny_pi05_fc(out, seed=seed)
         obs = pre(tiny_observation(batch_size=batch, seed=seed))
         noise = torch.randn(batch, policy.config.chunk_size, policy.config.max_action_dim,
                             generator=torch.Generator().manual_seed(seed))
@@ -62,5 +55,5 @@ def run_demo(out_dir: str | Path = "outputs/demo", seed: int = 0, batch: int = 1
               f"{r['joint1_dist_to_target_unsteered']:>8.3f} {r['joint1_dist_to_target_steered']:>8.3f} | "
               f"{r['other_dims_change']:>10.3f} {r['later_steps_change']:>11.3f} | {r['alignment']:>5.2f} {r['displacement']:>5.2f}")
     (out / "demo_steering.json").write_text(json.dumps(rows, indent=2))
-    print(f"\nwrote {out / 'demo_steering.json'} and checkpoints {src}, {dst} ({time.perf_counter() - t0:.1f} s)")
+    print(f"\nwrote {out / 'demo_steering.json'} and the checkpoint {dst} ({time.perf_counter() - t0:.1f} s)")
     return 0
