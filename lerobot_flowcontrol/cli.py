@@ -41,22 +41,37 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.demo import run_demo
+    from lerobot_flowcontrol.demo import run_demo, run_tiny_pi05_demo
 
-    return run_demo(out_dir=args.out, seed=args.seed)
+    if args.tiny_pi05:
+        return run_tiny_pi05_demo(out_dir=args.out, seed=args.seed if args.seed is not None else 0)
+    return run_demo(out_dir=args.out, seed=args.seed if args.seed is not None else 200000, episodes=args.episodes,
+                    policy_path=args.policy, device=args.device)
 
 
 def cmd_make_demos(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
 
     cfg = DemoConfig(task=args.task, episodes=args.episodes, out=args.out, repo_id=args.repo_id, images=args.images,
-                     image_size=args.image_size, seed=args.seed, noise=args.noise, gap_cm=args.gap_cm,
+                     image_size=args.image_size, seed=args.seed, noise=args.noise, push_prob=args.push_prob, gap_cm=args.gap_cm,
                      left_prob=args.left_prob, wrong_marker_prob=args.wrong_marker_prob,
                      keep_failed=args.keep_failed, resume=args.resume)
     stats = make_demos(cfg)
     print(f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
           f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
           f"--dataset.root={args.out}" + (" --dataset.video_backend=pyav" if args.images == "video" else ""))
+    return 0
+
+
+def cmd_select_successful(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.finetune import select_successful
+
+    r = select_successful(args.src, args.dst, base_policy=args.base_policy, stats=args.stats, repo_id=args.repo_id,
+                          overwrite=args.overwrite)
+    print(f"kept {r['successful']} of {r['episodes']} episodes ({r['failed']} failed; labels from {r['label_source']}); "
+          f"normalisation stats: {r['stats_from']}")
+    print(f"wrote {r['output']}; fine-tune with: lerobot-train --config_path=configs/pi05_fc_finetune.json "
+          f"--dataset.root={r['output']} --policy.path=<base checkpoint>")
     return 0
 
 
@@ -106,12 +121,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=int, default=224, help="camera height = width in pixels (default: 224)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses env seed SEED + i (default: 0)")
     p.add_argument("--noise", type=float, default=0.08, help="execution noise in rad/s during transit; recorded actions stay clean (default: 0.08)")
+    p.add_argument("--push-prob", type=float, default=0.0,
+                   help="share of episodes with a keyboard-like sideways push early on that the expert recovers "
+                        "from; recorded actions stay clean (default: 0)")
     p.add_argument("--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)")
     p.add_argument("--left-prob", type=float, default=0.15, help="two_block: share of demos taking the left block (default: 0.15)")
     p.add_argument("--wrong-marker-prob", type=float, default=0.47, help="marker_bowl: share picking a wrong marker (default: 0.47)")
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
+
+    from lerobot_flowcontrol.finetune import STATS_CHOICES
+
+    p = sub.add_parser("select-successful", help="copy only the successful episodes of a dataset (for fine-tuning)",
+                       description="Write the episodes of SRC labelled successful (meta/flowcontrol_episodes.jsonl from "
+                                   "the keyboard teleop or make-demos, else next.success) to a new dataset DST.")
+    p.add_argument("src", help="recorded dataset root")
+    p.add_argument("dst", help="output dataset root")
+    p.add_argument("--base-policy", default=None,
+                   help="the checkpoint to fine-tune: its normalisation stats are written into DST so the fine-tuned "
+                        "policy keeps the same normalised (steering) space")
+    p.add_argument("--stats", choices=STATS_CHOICES, default="base",
+                   help="base: the base policy's stats (default; needs --base-policy); dataset: the selected episodes'")
+    p.add_argument("--repo-id", default=None, help="repo id of DST (default: local/<DST name>)")
+    p.add_argument("--overwrite", action="store_true", help="replace DST if it exists")
+    p.set_defaults(func=cmd_select_successful)
 
     from lerobot_flowcontrol.checkpoints import available_checkpoints
 
@@ -124,14 +158,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("demo", help="steer a tiny real pi0.5 and print what steering changed (offline, CPU)")
+    sub.add_parser("train", add_help=False,
+                   help="lerobot-train with an in-memory frame reader for state-only datasets (same arguments; "
+                        "several times faster on small policies)")
+
+    p = sub.add_parser("demo", help="the main job: keyboard steering vs autonomous on the shipped two_block policy",
+                       description="Autonomous vs the keyboard user path at tau 4/8/16 on the same seeds, with a table, "
+                                   "a plot and an image strip (offline, CPU, a few minutes).")
     p.add_argument("--out", default="outputs/demo", help="output directory (default: outputs/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="first env seed (default: 200000; 0 for --tiny-pi05)")
+    p.add_argument("--episodes", type=int, default=30, help="paired episodes per condition (default: 30)")
+    p.add_argument("--policy", default=None, help="a smallflow_fc checkpoint (default: the shipped two_block)")
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--tiny-pi05", action="store_true",
+                   help="instead: steer a tiny real pi0.5 (untrained) and print what steering changed in its chunks")
     p.set_defaults(func=cmd_demo)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["train"]:
+        # Everything after "train" is lerobot-train's own (draccus) arguments.
+        from lerobot_flowcontrol.fastdata import train_main
+
+        train_main(argv[1:])
+        return 0
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -1,6 +1,12 @@
-"""A short, offline steering demonstration on a tiny real pi0.5 (``lerobot-flowcontrol demo``).
+"""The main job, ``lerobot-flowcontrol demo`` (``make demo``): flow control on the shipped policy.
 
-Builds a tiny ``pi05`` checkpoint with LeRobot's own classes, converts it to ``pi05_fc``, then
+:func:`run_demo` runs, on the shipped ``two_block`` smallflow_fc checkpoint, the autonomous
+baseline and the keyboard user path ("left" held until the arm heads to the left block) at
+tau 4 / 8 / 16 on the same seeds, prints the table, and writes a bar plot and an image strip of one
+steered episode next to the unsteered one (same seed). Offline, CPU, a few minutes.
+
+:func:`run_tiny_pi05_demo` (``--tiny-pi05``) shows the mechanics on a tiny real pi0.5 instead.
+It builds a tiny ``pi05`` checkpoint with LeRobot's own classes, converts it to ``pi05_fc``, then
 samples chunks for the same observations and the same noise with and without steering, and
 prints what steering changed. The weights are untrained, so this shows the mechanics (where the
 user action enters, how far the flow moves it), not task behaviour.
@@ -15,7 +21,45 @@ from pathlib import Path
 import torch
 
 
-def run_demo(out_dir: str | Path = "outputs/demo", seed: int = 0, batch: int = 16) -> int:
+def run_demo(out_dir: str | Path = "outputs/demo", seed: int = 200000, episodes: int = 30, policy_path: str | None = None,
+             taus=(4, 8, 16), device: str = "cpu") -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments import two_block as tb
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, press_left_until_near_left_block, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    t0 = time.perf_counter()
+    torch.set_num_threads(1)  # a 1 M-parameter policy: threads cost more than they give
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = policy_path or str(checkpoint_path("two_block"))
+    policy, pre, post = load_policy(path, device=device)
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    conds = tb.conditions(keyboard_taus=taus, joint_taus=(), handover=False)
+    seeds = range(seed, seed + episodes)
+    print(f"flow control on the shipped two_block policy ({path}); {episodes} paired episodes per condition")
+    rows, eps = tb.sweep(policy, pre, post, env, conds, seeds)
+    print()
+    print(tb.table(rows))
+    js = tb.save(rows, out, {"policy": path, "seeds": [seed, seed + episodes - 1]})
+    fig = tb.plot(rows, out / "two_block_sweep.png")
+    # One seed where the autonomous policy went right and the keyboard took it left.
+    best_tau = max(rows[1:], key=lambda r: (r["placed_left"], r["reached_left"]))["tau"]
+    auto, steered = eps["autonomous"], eps[f"keyboard left tau={best_tau}"]
+    pick = next((a.seed for a, s in zip(auto, steered) if a.reached == "block_right" and s.placed == "left"), seed)
+    policy.config.steering.tau = best_tau
+    env_img = FlowControlPandaEnv("two_block", image_size=160, obs_images=False)
+    a = run_episode(policy, pre, post, env_img, pick, frame_every=5)
+    s = run_episode(policy, pre, post, env_img, pick, operator=press_left_until_near_left_block(), frame_every=5)
+    strip = tb.image_strip(s, a, out / "two_block_strip.png")
+    print(f"\nwrote {js}, {fig} and {strip} (seed {pick}, tau {best_tau}) in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def run_tiny_pi05_demo(out_dir: str | Path = "outputs/demo", seed: int = 0, batch: int = 16) -> int:
     from lerobot_flowcontrol.steering import SteeringConfig
     from lerobot_flowcontrol.tiny import load_tiny_pi05_fc, tiny_observation, tiny_pi_models
 

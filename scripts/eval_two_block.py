@@ -1,58 +1,63 @@
 #!/usr/bin/env python
-"""two_block in closed loop: autonomous vs the keyboard user path (hold "left" until the arm heads
-to the left block, then let go) at several tau, on the same seeds. Prints reached / picked /
-placed per side, success and time.
+"""two_block in closed loop, paired on the same seeds: autonomous; the keyboard user path (hold
+"left" until the arm heads to the left block, then let go) at several tau; the paper's joint-1
+protocol (set / add joint 1 = +1 normalised at every chunk); expert hand-overs to each block.
+Prints a markdown table (reached / picked / placed per side, success, time, IC alignment), the
+first-chunk decision analysis, and writes JSON + plots to --out.
 
-    python scripts/eval_two_block.py --policy PATH --episodes 60 --taus 4 8 16
+    python scripts/eval_two_block.py --episodes 60            # the shipped policy, full sweep
+    python scripts/eval_two_block.py --policy PATH --episodes 10 --joint-taus --no-handover
 """
 
 import argparse
-import json
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from tqdm import tqdm  # noqa: E402
-
-from lerobot_flowcontrol.experiments.rollouts import (  # noqa: E402
-    load_policy,
-    press_left_until_near_left_block,
-    run_episode,
-    summarize,
-)
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv  # noqa: E402
-
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", required=True, help="steerable policy checkpoint (e.g. smallflow_fc)")
+    p.add_argument("--policy", default=None, help="steerable policy checkpoint (default: the shipped two_block)")
     p.add_argument("--episodes", type=int, default=60)
     p.add_argument("--seed", type=int, default=100000, help="first env seed (default: 100000, unseen in demos)")
-    p.add_argument("--taus", type=int, nargs="*", default=[4, 8, 16])
-    p.add_argument("--json", default=None, help="also write the rows to this file")
+    p.add_argument("--keyboard-taus", type=int, nargs="*", default=[4, 8, 16])
+    p.add_argument("--joint-taus", type=int, nargs="*", default=[2, 4, 6, 8])
+    p.add_argument("--joint-modes", nargs="*", default=["set", "add"], choices=["set", "add"])
+    p.add_argument("--no-handover", action="store_true", help="skip the expert hand-over conditions")
+    p.add_argument("--decision-seeds", type=int, default=5, help="start states for the first-chunk analysis (0: skip)")
+    p.add_argument("--out", default="outputs/eval_two_block")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest for a 1 M-parameter policy)")
     a = p.parse_args()
+    from pathlib import Path
+
     import torch
 
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments import two_block as tb
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
     torch.set_num_threads(a.threads)
-    policy, pre, post = load_policy(a.policy)
+    path = a.policy or str(checkpoint_path("two_block"))
+    policy, pre, post = load_policy(path, device=a.device)
     env = FlowControlPandaEnv("two_block", obs_images=False)
-    rows = []
-    conditions = [("autonomous", None, None)] + [(f"keyboard left, tau={t}", press_left_until_near_left_block(), t) for t in a.taus]
-    for name, op, tau in conditions:
-        if tau is not None:
-            policy.config.steering.tau = tau
-        res = [run_episode(policy, pre, post, env, a.seed + i, operator=op)
-               for i in tqdm(range(a.episodes), desc=name, unit="ep")]
-        rows.append({"condition": name, **summarize(res)})
-    hdr = f"{'condition':<24} {'n':>3} {'succ':>4} | {'reach L':>7} {'pick L':>6} {'place L':>7} | {'reach R':>7} {'pick R':>6} {'place R':>7} | {'time s':>6}"
-    print(hdr)
-    for r in rows:
-        print(f"{r['condition']:<24} {r['episodes']:>3} {r['success']:>4} | {r['reached_left']:>7} {r['picked_left']:>6} {r['placed_left']:>7} | "
-              f"{r['reached_right']:>7} {r['picked_right']:>6} {r['placed_right']:>7} | {r['mean_seconds']:>6.1f}")
-    if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
+    conds = tb.conditions(a.keyboard_taus, a.joint_taus, a.joint_modes, handover=not a.no_handover)
+    seeds = range(a.seed, a.seed + a.episodes)
+    rows, episodes = tb.sweep(policy, pre, post, env, conds, seeds)
+    out = Path(a.out)
+    extra = {"policy": path, "seeds": [a.seed, a.seed + a.episodes - 1]}
+    if a.decision_seeds:
+        extra["decision"] = tb.decision_dims(policy, pre, env, range(a.seed, a.seed + a.decision_seeds))
+    print(tb.table(rows))
+    if "decision" in extra:
+        d = extra["decision"]
+        gaps = ", ".join(f"j{i + 1} {g:.2f}" for i, g in enumerate(d["gap_per_dim"][:7]))
+        print(f"\nfirst chunk at the start state: {100 * d['first_chunk_left_share']:.0f}% head left; "
+              f"left-right gap per dim (normalised, first 8 steps): {gaps}")
+    js = tb.save(rows, out, extra)
+    figs = [tb.plot(rows, out / "two_block_sweep.png"), tb.alignment_plot(episodes, out / "two_block_alignment.png")]
+    print(f"\nwrote {js}, " + ", ".join(str(f) for f in figs if f))
 
 
 if __name__ == "__main__":

@@ -103,3 +103,68 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
                         "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}"], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
+
+
+def test_action_history_conditions_the_chunk_and_is_recorded():
+    fc = _policy(seed=1)
+    with torch.no_grad():
+        # adaLN gates start at zero (blocks are identity): open them so conditioning reaches the output
+        for blk in fc.model.blocks:
+            blk.ada.bias.normal_(0, 0.5)
+    fc.reset()
+    b = _batch(1)
+    torch.manual_seed(0)
+    first = fc.select_action(b)
+    assert len(fc._executed) == 1 and torch.equal(fc._executed[-1], first)
+    for _ in range(fc.config.n_action_steps - 1):
+        fc.select_action(b)
+    hist = fc._with_executed(fc._with_history(b))
+    assert hist["action_history_is_pad"].sum().item() == 0  # 8 executed actions fill the history
+    noise = torch.randn(1, 16, 8)
+    with_past = fc.predict_action_chunk(hist, noise=noise)
+    without = fc.predict_action_chunk(b, noise=noise)
+    assert not torch.allclose(with_past, without, atol=1e-4)
+
+
+def test_training_splits_past_and_future_actions():
+    fc = _policy()
+    with torch.no_grad():
+        for blk in fc.model.blocks:
+            blk.ada.bias.normal_(0, 0.5)  # zero-initialised gates would hide the condition
+    h, c = fc.config.action_history, fc.config.chunk_size
+    assert fc.config.action_delta_indices == list(range(-h, c))
+    acts = torch.randn(4, h + c, 8)
+    pad = torch.zeros(4, h + c, dtype=torch.bool)
+    torch.manual_seed(0)
+    loss_a, _ = fc.forward({**_batch(4, hist=3), "action": acts, "action_is_pad": pad})
+    acts2 = acts.clone()
+    acts2[:, :h] += 1.0  # only the past changes: a different condition, same targets
+    torch.manual_seed(0)
+    loss_b, _ = fc.forward({**_batch(4, hist=3), "action": acts2, "action_is_pad": pad})
+    assert loss_a.item() != loss_b.item()
+    pad[:, h:] = True  # every target padded: nothing to learn
+    loss_c, _ = fc.forward({**_batch(4, hist=3), "action": acts, "action_is_pad": pad})
+    assert loss_c.item() == 0.0
+
+
+def test_in_memory_frames_give_lerobots_items(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.fastdata import preload
+    from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
+
+    make_demos(DemoConfig(task="two_block", episodes=2, out=str(tmp_path / "d"), images="none", push_prob=1.0), progress=False)
+    fps = 15
+    dt = {"observation.state": [i / fps for i in (-6, -3, 0)], "action": [i / fps for i in range(-8, 16)]}
+    ref = LeRobotDataset("local/t", root=tmp_path / "d", delta_timestamps=dt)
+    fast = LeRobotDataset("local/t", root=tmp_path / "d", delta_timestamps=dt)
+    assert preload(fast)
+    n = len(ref)
+    for i in (0, 1, 7, n // 2, n - 3, n - 1):
+        a, b = ref[i], fast[i]
+        assert a.keys() == b.keys()
+        for k in a:
+            if torch.is_tensor(a[k]):
+                assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), (i, k)
+            else:
+                assert a[k] == b[k], (i, k)

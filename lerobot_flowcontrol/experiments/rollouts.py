@@ -7,7 +7,7 @@ Reported per episode: ``reached`` (which object the gripper first went down to),
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -50,6 +50,13 @@ def load_policy(path: str, device: str = "cpu"):
     return policy, pre, post
 
 
+# A fixed steering input held at every chunk (the paper's joint-1 protocol): normalised value per dim.
+@dataclass(frozen=True)
+class JointInput:
+    dims: tuple[int, ...] = (0,)
+    value: float = 1.0  # normalised action units; +1 on joint 1 turns the base toward +y (left)
+
+
 @dataclass
 class EpisodeResult:
     seed: int
@@ -59,21 +66,47 @@ class EpisodeResult:
     placed: str
     seconds: float
     steered_steps: int
+    alignment: list = field(default_factory=list)  # (step, mean IC alignment) of each steered chunk
+    frames: list = field(default_factory=list)  # (step, scene image) when asked for
+
+
+def _batch(obs, env) -> dict:
+    return {"observation.state": torch.from_numpy(obs["agent_pos"])[None],
+            "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
+            "task": [env.task_description]}
 
 
 def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator: Operator | None = None,
-                steering: KeyboardSteering | None = None) -> EpisodeResult:
+                steering: KeyboardSteering | None = None, joint_input: JointInput | None = None,
+                expert_side: str | None = None, handover_steps: int = 0, frame_every: int = 0) -> EpisodeResult:
+    """One closed-loop episode. ``operator`` presses keys (through IK, as a user would);
+    ``joint_input`` holds a normalised input at every chunk; with ``expert_side`` the scripted
+    expert drives the first ``handover_steps`` steps toward that block, then the policy takes over
+    (its observation and action history filled from the expert's steps)."""
     obs, info = env.reset(seed=seed)
     policy.reset()
+    policy.clear_steering()
     torch.manual_seed(seed)
     steering = steering or KeyboardSteering(KeyboardSteeringConfig())
     picked: set[str] = set()
     steered = steps = 0
+    align: list = []
+    frames: list = []
     tau = max(1, policy.config.steering.tau)
-    while True:
-        batch = {"observation.state": torch.from_numpy(obs["agent_pos"])[None],
-                 "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
-                 "task": [env.task_description]}
+    terminated = truncated = False
+    if expert_side is not None and handover_steps > 0:
+        from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
+
+        expert = ScriptedExpert(env, ExpertConfig(left_prob=1.0 if expert_side == "left" else 0.0), seed=seed + 7919)
+        expert.reset()
+        for _ in range(handover_steps):
+            a = expert.act()
+            if hasattr(policy, "_with_history"):  # the policy sees these steps as its own past
+                policy._with_history(pre(_batch(obs, env)))
+                policy._executed.append(policy.normalize_steering_action(torch.from_numpy(a)[None].float()))
+            obs, _, terminated, truncated, info = env.step(a)
+            steps += 1
+    while not (terminated or truncated):
         if operator is not None:
             keys = operator(env, steps)
             inp = steering.user_action(env.q, env.gripper, keys, tau)
@@ -82,17 +115,26 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
             else:
                 policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
                 steered += 1
+        elif joint_input is not None:
+            u = torch.zeros(policy.action_dim)
+            u[list(joint_input.dims)] = joint_input.value
+            policy.set_steering(u, normalized=True, dims=list(joint_input.dims), signature=joint_input)
+            steered += 1
         with torch.no_grad():
-            action = post(policy.select_action(pre(batch)))
+            action = post(policy.select_action(pre(_batch(obs, env))))
+        d = getattr(policy, "last_steering_diagnostics", None)
+        if d is not None and len(policy._action_queue) == policy.config.n_action_steps - 1:  # a fresh chunk
+            align.append((steps, float(d.alignment.mean())))
+        if frame_every and steps % frame_every == 0:
+            frames.append((steps, env.render_camera("scene")))
         obs, _, terminated, truncated, info = env.step(action.squeeze(0).numpy())
         steps += 1
         for name, (p, _) in env.objects().items():
             if p[2] > 0.04:
                 picked.add(name)
-        if terminated or truncated:
-            break
+    policy.clear_steering()
     return EpisodeResult(seed, bool(info["is_success"]), info.get("reached", ""), sorted(picked), info.get("placed", ""),
-                         steps / CONTROL_HZ, steered)
+                         steps / CONTROL_HZ, steered, align, frames)
 
 
 def summarize(results: list[EpisodeResult], objects=("block_left", "block_right")) -> dict:

@@ -291,7 +291,7 @@ class DesktopKeySource:
 
 
 def make_key_source(spec: str, fps: float = 15.0, keymap: str = "arrows") -> KeySource:
-    """``desktop`` | ``terminal`` | ``scripted:<KEY@START-END,...>`` | ``auto``.
+    """``desktop`` | ``terminal`` | ``scripted:<KEY@START-END,...>`` | ``operator:<skill>,...`` | ``auto``.
 
     ``auto`` picks desktop when a display exists, else the terminal when stdin is a TTY, else
     fails with a message that says which source to pick.
@@ -301,6 +301,13 @@ def make_key_source(spec: str, fps: float = 15.0, keymap: str = "arrows") -> Key
         return DesktopKeySource(keymap=km)
     if spec == "terminal":
         return TerminalKeySource(keymap=km)
+    if spec.startswith("operator"):
+        # A simulated person pressing the keys live (reads the sim from the observation bus).
+        from lerobot_flowcontrol.operators import OperatorKeySource, make_operator
+
+        src = OperatorKeySource(make_operator(spec), fps=fps)
+        src.keymap = dict(DEFAULT_KEYMAP)
+        return src
     if spec.startswith("scripted"):
         src = ScriptedKeySource.parse(spec.partition(":")[2], fps=fps)
         src.keymap = km
@@ -315,4 +322,5 @@ def make_key_source(spec: str, fps: float = 15.0, keymap: str = "arrows") -> Key
             "terminal (for key_source=terminal). Pick key_source=scripted:<KEY@START-END,...> for "
             "unattended runs, or run from a terminal / desktop session."
         )
-    raise ValueError(f"unknown key source {spec!r}; choose desktop, terminal, scripted:<schedule> or auto")
+    raise ValueError(f"unknown key source {spec!r}; choose desktop, terminal, scripted:<schedule>, "
+                     "operator:<expert|average|novice>[,goal=...][,seed=N] (simulated person, sim only) or auto")

@@ -78,12 +78,12 @@ class FlowControlPandaSim(NeedsNoCalibration, Robot):
             self._new_trial()
         o = self._obs
         obs = {n: float(v) for n, v in zip(STATE_NAMES, o["agent_pos"])}
-        for c, img in o["pixels"].items():
+        for c, img in o.get("pixels", {}).items():
             obs[c] = img
         BUS.publish(obs, q=o["agent_pos"][:7].astype(float), gripper=float(o["agent_pos"][7]), trial=self.trial,
                     seed=self.config.seed + self.trial, is_success=bool(self._info.get("is_success", False)),
                     info=dict(self._info), task=self.env.task_description, environment_state=o["environment_state"],
-                    action_names=list(self.action_features))
+                    action_names=list(self.action_features), env=self.env)
         return obs
 
     def send_action(self, action: dict) -> dict:

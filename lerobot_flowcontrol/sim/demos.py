@@ -43,6 +43,7 @@ class DemoConfig:
     image_size: int = 224
     seed: int = 0
     noise: float = 0.08
+    push_prob: float = 0.0  # share of episodes with a sideways push (see experts.SidewaysPush)
     gap_cm: int = 4
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
@@ -110,7 +111,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     try:
         while kept < cfg.episodes and attempt < max_attempts:
             seed = cfg.seed + attempt
-            frames, result = _record_episode(env, seed, expert_cfg, cfg.noise, cfg.images != "none")
+            frames, result = _record_episode(env, seed, expert_cfg, cfg.noise, cfg.images != "none",
+                                            cfg.push_prob)
             keep = result["success"] or cfg.keep_failed
             if keep:
                 for f in frames:
@@ -122,7 +124,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
                 stats["failed"] += 1
             rec = {"attempt": attempt, "seed": seed, "success": result["success"], "kept": keep,
                    "episode_index": ds.meta.total_episodes - 1 if keep else None,
-                   "steps": result["steps"], "choice": result["choice"], **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
+                   "steps": result["steps"], "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
             side_file.parent.mkdir(parents=True, exist_ok=True)
             with side_file.open("a") as fh:
                 fh.write(json.dumps(rec) + "\n")
@@ -141,7 +143,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     return stats
 
 
-def _record_episode(env: FlowControlPandaEnv, seed: int, expert_cfg: ExpertConfig, noise: float, images: bool):
+def _record_episode(env: FlowControlPandaEnv, seed: int, expert_cfg: ExpertConfig, noise: float, images: bool,
+                    push_prob: float = 0.0):
     frames: list[dict] = []
 
     def on_step(obs, action, info):
@@ -153,7 +156,7 @@ def _record_episode(env: FlowControlPandaEnv, seed: int, expert_cfg: ExpertConfi
                 frame[f"observation.images.{cam}"] = img
         frames.append(frame)
 
-    result = run_expert_episode(env, seed, expert_cfg, noise=noise, on_step=on_step)
+    result = run_expert_episode(env, seed, expert_cfg, noise=noise, on_step=on_step, push_prob=push_prob)
     choice = np.array([_choice_index(env, result["choice"])])  # known once the expert has planned
     for f in frames:
         f["expert.choice"] = choice

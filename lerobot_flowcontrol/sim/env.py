@@ -209,6 +209,10 @@ class FlowControlPandaEnv(gym.Env):
                 best, best_d = n, d
         self._reached = best
 
+    def evaluate(self) -> dict[str, Any]:
+        """The task's verdict on the current state (what ``step`` returns as ``info``)."""
+        return self._info()
+
     def _info(self) -> dict[str, Any]:
         res = self.task.evaluate(self.objects(), self._fixture_xy, self.facts)
         res["reached"] = self._reached

@@ -254,8 +254,44 @@ class ExecutionNoise:
 NOISY_PHASES = ("approach", "transit", "retreat")
 
 
+@dataclass
+class SidewaysPush:
+    """A keyboard-like push: a Cartesian velocity along +-y (through IK) added to the *executed*
+    action for a short window early in the episode; the recorded action stays the expert's.
+
+    Steering moves the arm sideways in just this way, so demos that recover from such pushes keep
+    steered states in the data's distribution (the prototype's steered episodes that never picked
+    had been pushed into states the expert never visits).
+    """
+
+    prob: float = 0.0  # share of episodes with one push
+    speed: tuple[float, float] = (0.05, 0.12)  # m/s, like a held arrow key (0.1 m/s)
+    duration: tuple[int, int] = (4, 15)  # steps at 15 Hz
+    start: tuple[int, int] = (0, 25)  # steps after reset: while the block choice is made
+    rng: np.random.Generator = field(default_factory=np.random.default_rng)
+
+    def __post_init__(self) -> None:
+        self.kin = PandaKinematics()
+        self.reset()
+
+    def reset(self) -> None:
+        self.window = None
+        if self.prob > 0 and self.rng.random() < self.prob:
+            t0 = int(self.rng.integers(self.start[0], self.start[1] + 1))
+            n = int(self.rng.integers(self.duration[0], self.duration[1] + 1))
+            v = float(self.rng.uniform(*self.speed)) * (1.0 if self.rng.random() < 0.5 else -1.0)
+            self.window = (t0, t0 + n, v)
+
+    def __call__(self, action: np.ndarray, q: np.ndarray, step: int) -> np.ndarray:
+        if self.window is None or not (self.window[0] <= step < self.window[1]):
+            return action
+        out = np.array(action, dtype=np.float32, copy=True)
+        out[:7] += self.kin.joint_velocities(q, np.array([0.0, self.window[2], 0.0, 0.0, 0.0, 0.0]), position_only=True)
+        return out
+
+
 def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig | None = None,
-                       noise: float = 0.0, on_step=None, settle_steps: int = 15) -> dict:
+                       noise: float = 0.0, on_step=None, settle_steps: int = 15, push_prob: float = 0.0) -> dict:
     """Run one expert episode from ``env.reset(seed=seed)``.
 
     ``on_step(obs, action, info)`` sees each step: the observation the action was chosen from,
@@ -266,11 +302,14 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
     expert = ScriptedExpert(env, config, seed=seed + 7919)
     choice = expert.reset()
     jitter = ExecutionNoise(scale=noise, rng=np.random.default_rng(seed + 104729)) if noise > 0 else None
+    push = SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863)) if push_prob > 0 else None
     steps = settle = 0
     terminated = truncated = False
     while not (terminated or truncated):
         action = expert.act()
         executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
+        if push is not None:
+            executed = push(executed, env.q_cmd, steps)
         prev_obs = obs
         obs, _, terminated, truncated, info = env.step(executed)
         if on_step is not None:
@@ -280,4 +319,5 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
             settle += 1
             if settle > settle_steps:
                 break
-    return {"success": bool(info["is_success"]), "steps": steps, "choice": choice, "info": info}
+    return {"success": bool(info["is_success"]), "steps": steps, "choice": choice, "info": info,
+            "push": None if push is None or push.window is None else list(push.window)}

@@ -99,7 +99,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         self._seen_starts = self._phases.episode_starts
         self._connected = True
 
-    def _batch(self, obs: dict[str, Any], state: np.ndarray, task: str) -> dict[str, Any]:
+    def _batch(self, obs: dict[str, Any], state: np.ndarray, task: str, extras: dict | None = None) -> dict[str, Any]:
         batch: dict[str, Any] = {"task": [task]}
         for key, ft in self.policy.config.input_features.items():
             if key.startswith("observation.images."):
@@ -113,6 +113,16 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                     raise ValueError(f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "
                                      f"scalars {state_names(obs)}")
                 batch[key] = torch.from_numpy(state)[None]
+            elif key == "observation.environment_state":
+                env_state = (extras or {}).get("environment_state")
+                if env_state is None:
+                    raise KeyError("the policy needs observation.environment_state (object poses), which only the "
+                                   "simulated robot provides: use --robot.type=flowcontrol_panda_sim")
+                env_state = np.asarray(env_state, dtype=np.float32)
+                if env_state.shape[0] != ft.shape[0]:
+                    raise ValueError(f"the policy expects a {ft.shape[0]}-D environment_state; the sim gives "
+                                     f"{env_state.shape[0]} (was the policy trained on another task?)")
+                batch[key] = torch.from_numpy(env_state)[None]
         return batch
 
     def get_action(self) -> dict[str, float]:
@@ -131,7 +141,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         state = np.array([float(obs[k]) for k in state_names(obs)], dtype=np.float32)
         task = self.config.task if self.config.task is not None else pub.extras.get("task", "")
         with torch.no_grad():
-            batch = self.pre(self._batch(obs, state, task))
+            batch = self.pre(self._batch(obs, state, task, pub.extras))
             action = self.post(self.policy.select_action(batch))
         a = action.squeeze(0).cpu().numpy().astype(float)
         names = pub.extras.get("action_names") or DROID_ACTION_NAMES

@@ -24,6 +24,9 @@ from ..common import FlowControlFields
 class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     n_obs_steps: int = 1
     obs_history: list[int] = field(default_factory=lambda: [-6, -3, 0])
+    # The policy also sees its last executed actions: what keeps a chosen mode committed between
+    # chunks (a state-only history re-chose the majority mode; see the README). 0 turns it off.
+    action_history: int = 8
     chunk_size: int = 16
     n_action_steps: int = 8
     max_action_dim: int = 8  # no padding: the noise has the action's width
@@ -57,6 +60,8 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
         self.steering.validate()
         if not self.obs_history or max(self.obs_history) != 0:
             raise ValueError(f"obs_history must end at the current frame 0, got {self.obs_history}")
+        if self.action_history < 0:
+            raise ValueError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:
             raise ValueError("n_action_steps cannot exceed chunk_size")
 
@@ -84,7 +89,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
 
     @property
     def action_delta_indices(self) -> list:
-        return list(range(self.chunk_size))
+        return list(range(-self.action_history, self.chunk_size))
 
     @property
     def reward_delta_indices(self) -> None:

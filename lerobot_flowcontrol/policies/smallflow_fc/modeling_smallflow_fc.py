@@ -15,6 +15,9 @@ from ..steerable import FlowSteeringMixin
 from .configuration_smallflow_fc import SmallFlowFCConfig
 
 OBS_KEYS = ("observation.state", "observation.environment_state")
+# The last executed (normalised) actions, and which of them do not exist yet (episode start).
+PAST = "action_history"
+PAST_PAD = "action_history_is_pad"
 
 
 def _time_embedding(t: Tensor, dim: int) -> Tensor:
@@ -44,7 +47,8 @@ class Block(nn.Module):
 
 
 class SmallFlowModel(nn.Module):
-    """v(x_t, t | obs): obs tokens (one per history frame) + action tokens -> velocity per action token."""
+    """v(x_t, t | obs, past actions): obs tokens (one per history frame) + one token per executed past
+    action + action tokens -> velocity per action token. ``cond`` is ``(obs, past, past_pad)``."""
 
     def __init__(self, config: SmallFlowFCConfig, obs_dim: int, action_dim: int):
         super().__init__()
@@ -53,7 +57,11 @@ class SmallFlowModel(nn.Module):
         self.action_dim = action_dim
         self.obs_in = nn.Linear(obs_dim, w)
         self.act_in = nn.Linear(config.max_action_dim, w)
-        self.pos = nn.Parameter(torch.zeros(1, len(config.obs_history) + config.chunk_size, w))
+        self.past_in = nn.Linear(config.max_action_dim, w)
+        self.past_pad = nn.Parameter(torch.zeros(1, 1, w))
+        n_cond = len(config.obs_history) + config.action_history
+        self.n_cond = n_cond
+        self.pos = nn.Parameter(torch.zeros(1, n_cond + config.chunk_size, w))
         nn.init.normal_(self.pos, std=0.02)
         self.time_mlp = nn.Sequential(nn.Linear(w, w), nn.SiLU(), nn.Linear(w, w))
         self.blocks = nn.ModuleList(Block(w, config.heads, config.mlp_ratio, config.dropout) for _ in range(config.depth))
@@ -63,18 +71,30 @@ class SmallFlowModel(nn.Module):
     def sample_noise(self, shape, device) -> Tensor:
         return sample_noise(shape, device)
 
-    def denoise_step(self, cond: Tensor, x_t: Tensor, timestep: Tensor) -> Tensor:
+    def encode_cond(self, cond: tuple[Tensor, Tensor, Tensor]) -> Tensor:
+        obs, past, past_pad = cond
+        tokens = [self.obs_in(obs)]
+        if self.config.action_history:
+            pad = past_pad[..., None].to(obs.dtype)
+            tokens.append(self.past_in(past) * (1 - pad) + self.past_pad * pad)
+        return torch.cat(tokens, dim=1)
+
+    def denoise_step(self, cond, x_t: Tensor, timestep: Tensor) -> Tensor:
         c = self.time_mlp(_time_embedding(timestep, self.config.width))
-        h = torch.cat([self.obs_in(cond), self.act_in(x_t)], dim=1) + self.pos
+        h_cond = cond if isinstance(cond, Tensor) else self.encode_cond(cond)
+        h = torch.cat([h_cond, self.act_in(x_t)], dim=1) + self.pos
         for blk in self.blocks:
             h = blk(h, c)
-        return self.out(self.norm(h[:, cond.shape[1]:]))
+        return self.out(self.norm(h[:, h_cond.shape[1]:]))
 
     @torch.no_grad()
-    def sample_actions(self, cond: Tensor, noise: Tensor | None = None, num_steps: int | None = None) -> Tensor:
+    def sample_actions(self, cond, noise: Tensor | None = None, num_steps: int | None = None) -> Tensor:
         num_steps = num_steps or self.config.num_inference_steps
+        obs = cond[0]
         if noise is None:
-            noise = self.sample_noise((cond.shape[0], self.config.chunk_size, self.config.max_action_dim), cond.device)
+            noise = self.sample_noise((obs.shape[0], self.config.chunk_size, self.config.max_action_dim), obs.device)
+        # The condition tokens do not depend on x_t or t: encode them once per chunk.
+        cond = self.encode_cond(cond)
         return euler_integrate(lambda x, t: self.denoise_step(cond=cond, x_t=x, timestep=t), noise, num_steps)
 
 
@@ -99,15 +119,38 @@ class SmallFlowPolicy(PreTrainedPolicy):
     def reset(self):
         self._action_queue = deque([], maxlen=self.config.n_action_steps)
         self._history: deque = deque([], maxlen=-min(self.config.obs_history) + 1)
+        self._executed: deque = deque([], maxlen=max(self.config.action_history, 1))
 
-    def _cond(self, batch: dict[str, Tensor]) -> Tensor:
+    def _cond(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         parts = []
         for k in self.obs_keys:
             v = batch[k]
             if v.dim() == 2:  # no history given: the current frame stands for all of them
                 v = v[:, None].expand(-1, len(self.config.obs_history), -1)
             parts.append(v)
-        return torch.cat(parts, dim=-1).float()
+        obs = torch.cat(parts, dim=-1).float()
+        b, h, a = obs.shape[0], self.config.action_history, self.config.max_action_dim
+        past = batch.get(PAST)
+        if past is None:  # nothing executed yet: every past slot is padding
+            past = obs.new_zeros(b, h, a)
+            pad = torch.ones(b, h, dtype=torch.bool, device=obs.device)
+        else:
+            past = F.pad(past.float(), (0, a - past.shape[-1]))
+            pad = batch[PAST_PAD]
+        return obs, past, pad
+
+    def _with_executed(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Add the last ``action_history`` executed actions (oldest first; missing ones padded)."""
+        h = self.config.action_history
+        if h == 0 or not self._executed:
+            return batch
+        done = list(self._executed)
+        ref = done[-1]
+        missing = h - len(done)
+        past = torch.stack([torch.zeros_like(ref)] * missing + done, dim=1)
+        pad = torch.zeros(ref.shape[0], h, dtype=torch.bool, device=ref.device)
+        pad[:, :missing] = True
+        return {**batch, PAST: past, PAST_PAD: pad}
 
     def _with_history(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         self._history.append({k: batch[k] for k in self.obs_keys})
@@ -129,15 +172,26 @@ class SmallFlowPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         self.eval()
-        hist = self._with_history(batch)
+        hist = self._with_executed(self._with_history(batch))
         if len(self._action_queue) == 0:
             chunk = self.predict_action_chunk(hist)[:, : self.config.n_action_steps]
             self._action_queue.extend(chunk.transpose(0, 1))
-        return self._action_queue.popleft()
+        action = self._action_queue.popleft()
+        self._executed.append(action)
+        return action
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
-        cond = self._cond(batch)
+        h = self.config.action_history
         actions = batch["action"].float()
+        is_pad = batch.get("action_is_pad")
+        if h and actions.shape[1] == h + self.config.chunk_size:
+            # LeRobot loads action frames -h..chunk-1: the first h are this frame's executed past.
+            batch = {**batch, PAST: actions[:, :h], PAST_PAD: is_pad[:, :h] if is_pad is not None
+                     else torch.zeros(actions.shape[0], h, dtype=torch.bool, device=actions.device)}
+            actions = actions[:, h:]
+            if is_pad is not None:
+                is_pad = is_pad[:, h:]
+        cond = self._cond(batch)
         a = actions.shape[-1]
         if a < self.config.max_action_dim:
             actions = F.pad(actions, (0, self.config.max_action_dim - a))
@@ -149,8 +203,8 @@ class SmallFlowPolicy(PreTrainedPolicy):
         u_t = noise - actions
         v_t = self.model.denoise_step(cond, x_t, t)
         loss = F.mse_loss(v_t, u_t, reduction="none")[..., :a]
-        if "action_is_pad" in batch:
-            loss = loss * (~batch["action_is_pad"])[..., None]
+        if is_pad is not None:
+            loss = loss * (~is_pad)[..., None]
         if reduction == "none":
             return loss.mean(dim=(1, 2)), {}
         loss = loss.mean()

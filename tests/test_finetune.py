@@ -1,0 +1,153 @@
+"""Fine-tune pipeline pieces: episode selection (labels, base stats, refusals) and simulated operators."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import lerobot_flowcontrol  # noqa: F401
+from lerobot_flowcontrol.keyboard.keys import make_key_source
+from lerobot_flowcontrol.operators import SimulatedOperator, parse_operator_spec
+from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
+
+BIN = Path(sys.executable).parent
+ENV = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+
+
+def _base_policy(tmp_path: Path, dataset_root: Path) -> Path:
+    """A small smallflow_fc checkpoint with processors made from a dataset's stats (untrained)."""
+    from lerobot.configs import FeatureType, PolicyFeature
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import SmallFlowFCConfig
+    from lerobot_flowcontrol.policies.smallflow_fc.modeling_smallflow_fc import SmallFlowFCPolicy
+
+    meta = LeRobotDatasetMetadata("local/x", root=dataset_root)
+    env_dim = meta.features["observation.environment_state"]["shape"][0]
+    cfg = SmallFlowFCConfig(input_features={"observation.state": PolicyFeature(FeatureType.STATE, (8,)),
+                                            "observation.environment_state": PolicyFeature(FeatureType.ENV, (env_dim,))},
+                            output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))}, device="cpu",
+                            width=32, depth=1)
+    stats = {k: {s: np.asarray(v) * 1.5 if s in ("q01", "q99") and k == "action" else np.asarray(v) for s, v in st.items()}
+             for k, st in meta.stats.items()}  # distinct from the subset's stats, so the test can tell them apart
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    out = tmp_path / "base"
+    SmallFlowFCPolicy(cfg).save_pretrained(out)
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+    return out
+
+
+def _labels(root: Path) -> list[bool]:
+    recs = [json.loads(x) for x in (root / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines() if x.strip()]
+    return [r["success"] for r in recs if r.get("episode_index") is not None]
+
+
+@pytest.fixture(scope="module")
+def mixed_demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sel") / "mixed"
+    make_demos(DemoConfig(task="marker_bowl", episodes=6, out=str(root), images="none", wrong_marker_prob=0.5,
+                          keep_failed=True, seed=0), progress=False)
+    labels = _labels(root)
+    assert 0 < sum(labels) < len(labels), labels  # both outcomes present
+    return root
+
+
+def test_select_successful_keeps_successes_and_the_base_stats(mixed_demos, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from safetensors.torch import load_file
+
+    base = _base_policy(tmp_path, mixed_demos)
+    dst = tmp_path / "ok"
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "select-successful", str(mixed_demos), str(dst),
+                        "--base-policy", str(base)], capture_output=True, text=True, env=ENV)
+    assert r.returncode == 0, r.stderr[-2000:]
+    n_ok = sum(_labels(mixed_demos))
+    assert f"kept {n_ok} of 6 episodes" in r.stdout
+    ds = LeRobotDataset("local/ok", root=dst)
+    assert ds.meta.total_episodes == n_ok
+    assert all(_labels(dst)) and len(_labels(dst)) == n_ok
+    # every kept episode ends with the red marker in the bowl (the sim's own label)
+    ends = ds.meta.episodes["dataset_to_index"]
+    assert all(bool(ds.hf_dataset[int(e) - 1]["next.success"]) for e in ends)
+    norm = load_file(str(next(base.glob("policy_preprocessor_step_*_normalizer_processor.safetensors"))))
+    stats = json.loads((dst / "meta" / "stats.json").read_text())
+    assert np.allclose(stats["action"]["q01"], norm["action.q01"].numpy())
+    assert np.allclose(stats["action"]["q99"], norm["action.q99"].numpy())
+
+
+def test_select_successful_refuses_clearly(mixed_demos, tmp_path):
+    cmd = [str(BIN / "lerobot-flowcontrol"), "select-successful"]
+    r = subprocess.run(cmd + [str(mixed_demos), str(tmp_path / "a")], capture_output=True, text=True, env=ENV)
+    assert r.returncode == 1 and "--base-policy" in r.stderr and "Traceback" not in r.stderr
+    none_ok = tmp_path / "none_ok"
+    make_demos(DemoConfig(task="marker_bowl", episodes=2, out=str(none_ok), images="none", wrong_marker_prob=1.0,
+                          keep_failed=True), progress=False)
+    r = subprocess.run(cmd + [str(none_ok), str(tmp_path / "b"), "--stats", "dataset"], capture_output=True, text=True, env=ENV)
+    assert r.returncode == 1 and "none of its 2 episodes is labelled successful" in r.stderr
+    (none_ok / "meta" / "flowcontrol_episodes.jsonl").unlink()
+    from lerobot.datasets.dataset_tools import remove_feature
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    remove_feature(LeRobotDataset("local/n", root=none_ok), "next.success", output_dir=tmp_path / "unlabelled")
+    r = subprocess.run(cmd + [str(tmp_path / "unlabelled"), str(tmp_path / "c"), "--stats", "dataset"],
+                       capture_output=True, text=True, env=ENV)
+    assert r.returncode == 1 and "no success labels" in r.stderr
+
+
+def _drive(task, side_prob, operator, steps=45, seed=3):
+    env = FlowControlPandaEnv(task, obs_images=False)
+    env.reset(seed=seed)
+    ex = ScriptedExpert(env, ExpertConfig(left_prob=side_prob, wrong_marker_prob=side_prob), seed=seed)
+    ex.reset()
+    pressed = []
+    for t in range(steps):
+        pressed.append(operator(env, t).held)
+        env.step(ex.act())
+    return pressed
+
+
+def test_operator_steers_only_when_the_policy_heads_the_wrong_way():
+    op = SimulatedOperator("average", goal="left")
+    wrong = _drive("two_block", 0.0, op)  # the arm heads right; the operator wants left
+    assert any("left" in k for k in wrong)
+    first = next(i for i, k in enumerate(wrong) if k)
+    assert first >= round(op.skill.reaction_s * 15)  # not before it could have seen anything
+    right = _drive("two_block", 1.0, SimulatedOperator("average", goal="left"))
+    assert not any(k - {"mark_success"} for k in right)
+    # marker_bowl: red is the goal; a wrong marker makes it steer, the red one does not
+    assert any(k for k in _drive("marker_bowl", 1.0, SimulatedOperator("average")))
+    assert not any(k - {"mark_success"} for k in _drive("marker_bowl", 0.0, SimulatedOperator("average")))
+
+
+def test_operator_key_source_reads_the_sim_robot():
+    from lerobot_flowcontrol.robots import FlowControlPandaSimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
+
+    assert parse_operator_spec("operator:novice,goal=left,seed=3") == ("novice", {"goal": "left", "seed": 3})
+    with pytest.raises(ValueError, match="skill"):
+        parse_operator_spec("operator:wizard")
+    robot = FlowControlPandaSim(FlowControlPandaSimConfig(task="two_block", camera_names=[], seed=3))
+    robot.connect()
+    src = make_key_source("operator:expert,goal=left")
+    src.start()
+    ex = ScriptedExpert(robot.env, ExpertConfig(left_prob=0.0), seed=3)
+    ex.reset()
+    seen = set()
+    for _ in range(40):
+        robot.get_observation()
+        seen |= src.poll().held
+        a = ex.act()
+        robot.send_action({n: float(v) for n, v in zip(robot.action_features, a)})
+    robot.disconnect()
+    assert "left" in seen
