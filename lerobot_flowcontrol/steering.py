@@ -29,7 +29,10 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-STEER_MODES = ("set", "add")
+from lerobot_flowcontrol.baselines import BASELINE_MODES
+
+#: "set" / "add" are flow control; the others are the rival methods in ``baselines.py``.
+STEER_MODES = ("set", "add") + BASELINE_MODES
 
 #: Arm joints of a Franka Panda; the gripper (dim 7 of the DROID action) is not steered by default.
 DEFAULT_ARM_DIMS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
@@ -50,6 +53,7 @@ class SteeringConfig:
         perturb_scale: multiplier on the per-step push ``u * sqrt(|dt|)``.
         on_invalid: what to do with a NaN/inf user action: ``"raise"`` or ``"ignore"`` (warn and
             run unsteered).
+        gamma: noise level for ``mode="partial"`` (a point of the Euler grid, e.g. 0.5 for 10 steps).
     """
 
     mode: str = "set"
@@ -59,6 +63,7 @@ class SteeringConfig:
     perturb_steps: int = 0
     perturb_scale: float = 1.0
     on_invalid: str = "raise"
+    gamma: float = 0.5
 
     def __post_init__(self) -> None:
         self.validate()
@@ -72,6 +77,8 @@ class SteeringConfig:
             raise ValueError(f"steering perturb_steps (K) must be >= 0, got {self.perturb_steps}")
         if self.on_invalid not in ("raise", "ignore"):
             raise ValueError(f"steering on_invalid must be 'raise' or 'ignore', got {self.on_invalid!r}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"steering gamma (partial noising level) must be in [0, 1], got {self.gamma}")
         if any(d < 0 for d in self.dims):
             raise ValueError(f"steering dims must be non-negative action indices, got {self.dims}")
 

@@ -151,3 +151,55 @@ def test_operator_key_source_reads_the_sim_robot():
         robot.send_action({n: float(v) for n, v in zip(robot.action_features, a)})
     robot.disconnect()
     assert "left" in seen
+
+
+@pytest.mark.slow
+def test_pi05_fc_finetune_config_trains_the_expert_only_and_keeps_base_stats(pi05_ckpt, tmp_path, tiny):
+    """configs/pi05_fc_finetune.json through the real lerobot-train, on a tiny real pi05_fc."""
+    from safetensors.torch import load_file
+
+    from lerobot_flowcontrol.convert import convert_checkpoint
+    from lerobot_flowcontrol.finetune import base_policy_stats, write_stats
+    from lerobot_flowcontrol.tiny import make_tiny_dataset
+
+    base = convert_checkpoint(pi05_ckpt, tmp_path / "pi05_fc", check=False)
+    make_tiny_dataset(tmp_path / "data", episodes=2, frames=10)
+    write_stats(tmp_path / "data", base_policy_stats(base))  # what select-successful --base-policy does
+    cfg = Path(__file__).parents[1] / "configs" / "pi05_fc_finetune.json"
+    r = subprocess.run([str(BIN / "lerobot-train"), f"--config_path={cfg}", f"--policy.path={base}",
+                        "--dataset.repo_id=local/tiny_fc", f"--dataset.root={tmp_path / 'data'}", "--policy.device=cpu",
+                        "--policy.gradient_checkpointing=false", "--steps=2", "--batch_size=2", "--num_workers=0",
+                        "--save_freq=2", f"--output_dir={tmp_path / 'ft'}"],
+                       capture_output=True, text=True, env=dict(ENV, FLOWCONTROL_TINY_PI="1"), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ft = tmp_path / "ft" / "checkpoints" / "last" / "pretrained_model"
+    cfgj = json.loads((ft / "config.json").read_text())
+    assert cfgj["type"] == "pi05_fc" and cfgj["train_expert_only"] and cfgj["optimizer_lr"] == 2.5e-05
+    before, after = load_file(str(base / "model.safetensors")), load_file(str(ft / "model.safetensors"))
+    vlm = [k for k in before if "paligemma" in k]
+    expert = [k for k in before if "gemma_expert" in k or "action_" in k]
+    assert vlm and expert
+    assert all(torch.equal(before[k], after[k]) for k in vlm)  # frozen
+    assert any(not torch.equal(before[k], after[k]) for k in expert)  # trained
+    norm = lambda d: load_file(str(next(d.glob("policy_preprocessor_step_*_normalizer_processor.safetensors"))))  # noqa: E731
+    nb, na = norm(base), norm(ft)
+    assert nb.keys() == na.keys() and all(torch.allclose(nb[k], na[k]) for k in nb)  # steering space unchanged
+
+
+@pytest.mark.slow
+def test_finetune_chain_smoke(tmp_path):
+    """scripts/finetune_chain.py --smoke: lerobot-eval -> lerobot-record (simulated operator) ->
+    select-successful -> fine-tune -> lerobot-eval of the fine-tuned checkpoint (it loads and acts)."""
+    from lerobot_flowcontrol.checkpoints import available_checkpoints
+
+    task = "marker_bowl" if "marker_bowl" in available_checkpoints() else "two_block"
+    assert task in available_checkpoints()
+    script = Path(__file__).parents[1] / "scripts" / "finetune_chain.py"
+    r = subprocess.run([sys.executable, str(script), "--smoke", "--task", task, "--out", str(tmp_path / "chain")],
+                       capture_output=True, text=True, env=ENV, timeout=1200)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    s = json.loads((tmp_path / "chain" / "summary.json").read_text())
+    assert s["recorded"]["episodes"] == 3 and s["selected"]["successful"] >= 1
+    assert s["recorded"]["label_sources"]  # labels came from the operator's keys or the sim
+    assert s["finetuned"]["episodes"] == 2
+    assert Path(s["finetuned_policy"], "model.safetensors").is_file()

@@ -106,7 +106,7 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
 
 
 def test_action_history_conditions_the_chunk_and_is_recorded():
-    fc = _policy(seed=1)
+    fc = _policy(seed=1, action_history=8)
     with torch.no_grad():
         # adaLN gates start at zero (blocks are identity): open them so conditioning reaches the output
         for blk in fc.model.blocks:
@@ -127,7 +127,7 @@ def test_action_history_conditions_the_chunk_and_is_recorded():
 
 
 def test_training_splits_past_and_future_actions():
-    fc = _policy()
+    fc = _policy(action_history=8)
     with torch.no_grad():
         for blk in fc.model.blocks:
             blk.ada.bias.normal_(0, 0.5)  # zero-initialised gates would hide the condition
@@ -168,3 +168,85 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
                 assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), (i, k)
             else:
                 assert a[k] == b[k], (i, k)
+
+
+# -- the shipped checkpoint (regression guards: re-measure when retrained) ---------------------------
+
+SHIPPED_SEEDS = range(500000, 500008)
+SHIPPED_AUTONOMOUS_SUCCESS = None  # filled in from the measurement below
+
+
+def _shipped():
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+
+    torch.set_num_threads(1)
+    return load_policy(str(checkpoint_path("two_block")))
+
+
+def test_shipped_checkpoint_path_and_size():
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", "two_block"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    path = Path(r.stdout.strip())
+    assert (path / "config.json").is_file() and json.loads((path / "config.json").read_text())["type"] == "smallflow_fc"
+    assert sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) < 20e6
+
+
+def test_shipped_checkpoint_seeded_success_count():
+    from lerobot_flowcontrol.experiments.rollouts import run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped()
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    res = [run_episode(policy, pre, post, env, s) for s in SHIPPED_SEEDS]
+    assert sum(r.success for r in res) == SHIPPED_AUTONOMOUS_SUCCESS, [(r.seed, r.success, r.reached) for r in res]
+
+
+def test_a_short_left_press_reaches_left_more_often_than_no_press():
+    from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped()
+    policy.config.steering.tau = 16
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    seeds = range(500100, 500106)
+    none = [run_episode(policy, pre, post, env, s) for s in seeds]
+    left = [run_episode(policy, pre, post, env, s, operator=press_left_until_near_left_block()) for s in seeds]
+    n_none = sum(r.reached == "block_left" for r in none)
+    n_left = sum(r.reached == "block_left" for r in left)
+    assert n_left > n_none and n_left >= 5, (n_none, n_left)
+    assert all(r.steered_steps > 0 for r in left) and not any(r.steered_steps for r in none)
+
+
+@pytest.mark.slow
+def test_shipped_checkpoint_acts_through_lerobot_eval(tmp_path):
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+
+    env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+    r = subprocess.run([str(BIN / "lerobot-eval"), f"--policy.path={checkpoint_path('two_block')}", "--env.type=flowcontrol_panda",
+                        "--env.task=two_block", "--env.obs_images=false", "--eval.n_episodes=2", "--eval.batch_size=2",
+                        "--policy.device=cpu", "--seed=500000", f"--output_dir={tmp_path / 'eval'}"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]
+    assert info["n_episodes"] == 2 and info["pc_success"] > 0  # a trained policy, not a random one
+
+
+def test_baseline_modes_through_the_policy():
+    fc = _policy(seed=2)
+    b = _batch(2, hist=3)
+    noise = torch.randn(2, 16, 8)
+    u = torch.full((8,), 0.7)
+    plain = fc.predict_action_chunk(b, noise=noise.clone())
+    fc.config.steering = SteeringConfig(mode="override", tau=4, dims=[0, 2])
+    out = fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True)
+    torch.testing.assert_close(out[:, :4, [0, 2]], torch.full((2, 4, 2), 0.7))
+    torch.testing.assert_close(out[:, 4:], plain[:, 4:])
+    fc.config.steering = SteeringConfig(mode="partial", tau=4, dims=[0, 2], gamma=0.0)
+    torch.testing.assert_close(fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True), out)
+    fc.config.steering = SteeringConfig(mode="partial", tau=4, dims=[0, 2], gamma=1.0)
+    torch.testing.assert_close(fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True), plain)
+    fc.config.steering = SteeringConfig(mode="inversion", tau=4, dims=[0, 2])
+    inv = fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True)
+    assert inv.shape == plain.shape and torch.isfinite(inv).all()
+    assert fc.last_steering_diagnostics is not None

@@ -171,3 +171,31 @@ def test_bad_configs_and_inputs_fail_clearly():
         resolve_dims(SteeringConfig(dims=[9]), A)
     with pytest.raises(ValueError, match="dims but the model"):
         expand_user_action(torch.zeros(B, 40), (B, CHUNK, D))
+
+
+# -- baselines (partial noising, inversion, override) on analytic flows ------------------------------
+
+def test_inversion_round_trips_a_constant_velocity_field():
+    from lerobot.policies.common.flow_matching import euler_integrate
+
+    from lerobot_flowcontrol.baselines import invert
+
+    c = torch.randn(2, 16, 8)
+    target = torch.randn(2, 16, 8)
+    z = invert(lambda x, t: c.expand_as(x), target, 10)
+    torch.testing.assert_close(z, target + c)  # dx/dt = c from t=0 to 1
+    back = euler_integrate(lambda x, t: c.expand_as(x), z, 10)
+    torch.testing.assert_close(back, target)
+
+
+def test_partial_noising_grid_and_limits():
+    from lerobot_flowcontrol.baselines import partial_noising, partial_start
+
+    assert partial_start(1.0, 10) == 0 and partial_start(0.5, 10) == 5 and partial_start(0.0, 10) == 10
+    with pytest.raises(ValueError, match="grid"):
+        partial_start(0.55, 10)
+    noise, target = torch.randn(1, 4, 2), torch.randn(1, 4, 2)
+    torch.testing.assert_close(partial_noising(noise, target, 1.0), noise)
+    torch.testing.assert_close(partial_noising(noise, target, 0.0), target)
+    with pytest.raises(ValueError, match="gamma"):
+        SteeringConfig(mode="partial", gamma=1.5)

@@ -20,12 +20,14 @@ the current raw action or None (a key source adapter plugs in here).
 from __future__ import annotations
 
 import contextlib
+import functools
 from dataclasses import replace
 from typing import Any, Callable
 
 import torch
 from torch import Tensor
 
+from lerobot_flowcontrol.baselines import BASELINE_MODES, invert, override, partial_noising, partial_start, target_chunk
 from lerobot_flowcontrol.steering import (
     SteeredVelocity,
     SteeringConfig,
@@ -90,7 +92,10 @@ class FlowSteeringMixin:
     @property
     def last_steering_diagnostics(self) -> SteeringDiagnostics | None:
         """Diagnostics of the last chunk, or None if it was not steered."""
-        return self._steering_state()["diagnostics"]
+        st = self._steering_state()
+        if callable(st["diagnostics"]):
+            st["diagnostics"] = st["diagnostics"]()
+        return st["diagnostics"]
 
     def set_steering(self, action: Tensor | None, *, normalized: bool = False, dims: list[int] | None = None,
                      signature: Any = None) -> None:
@@ -206,11 +211,57 @@ class FlowSteeringMixin:
         u_full = expand_user_action(u_norm, shape)
         x_init = initial_condition(noise, u_full, mask, cfg)
         num_steps = kwargs.get("num_steps") or self.config.num_inference_steps
+        if cfg.mode in BASELINE_MODES:
+            return self._baseline_chunk(batch, noise, u_full, mask, cfg, num_steps, kwargs)
         steer = SteeredVelocity(u_full, mask, cfg, num_steps)
         with self._velocity_hook(steer):
             actions = super().predict_action_chunk(batch, noise=x_init, **kwargs)
         a = actions.shape[-1]
-        st["diagnostics"] = steer.diagnostics(x_init[..., :a], actions, mask[..., :a])
+        # Computed when first read: most control loops never look at them.
+        st["diagnostics"] = functools.partial(steer.diagnostics, x_init[..., :a], actions, mask[..., :a])
+        return actions
+
+    def _baseline_chunk(self, batch, noise: Tensor, u_full: Tensor, mask: Tensor, cfg: SteeringConfig, num_steps: int,
+                        kwargs: dict) -> Tensor:
+        """Partial noising, flow inversion or override (``baselines.py``), for comparison."""
+        module = getattr(self, self.flow_module_attr)
+        original = module.denoise_step
+        captured: dict = {}
+
+        def capture(*args, **kw):  # the model's other inputs, for the inverse ODE
+            captured["args"], captured["kw"] = args, kw
+            return original(*args, **kw)
+
+        module.denoise_step = capture
+        try:
+            reference = super().predict_action_chunk(batch, noise=noise.clone(), **kwargs)
+        finally:
+            del module.denoise_step
+        a = reference.shape[-1]
+        ref_full = noise.clone()
+        ref_full[..., :a] = reference
+        target = target_chunk(ref_full, u_full, mask, cfg.scale)
+        if cfg.mode == "override":
+            actions = override(ref_full, u_full, mask, cfg.scale)[..., :a]
+        elif cfg.mode == "partial":
+            skip = partial_start(cfg.gamma, num_steps)
+            step = {"k": 0}
+
+            def skipping(*args, **kw):  # steps above t = gamma are not taken (nor paid for)
+                step["k"] += 1
+                return torch.zeros_like(kw["x_t"]) if step["k"] <= skip else original(*args, **kw)
+
+            module.denoise_step = skipping
+            try:
+                actions = super().predict_action_chunk(batch, noise=partial_noising(noise, target, cfg.gamma), **kwargs)
+            finally:
+                del module.denoise_step
+        else:  # inversion
+            args, kw = captured["args"], captured["kw"]
+            z = invert(lambda x, t: original(*args, **{**kw, "x_t": x, "timestep": t}), target, num_steps)
+            actions = super().predict_action_chunk(batch, noise=z, **kwargs)
+        diag = SteeredVelocity(u_full, mask, replace(cfg, perturb_steps=0), num_steps)
+        self._steering_state()["diagnostics"] = functools.partial(diag.diagnostics, target[..., :a], actions, mask[..., :a])
         return actions
 
     def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device) -> Tensor:

@@ -110,6 +110,32 @@ class ScriptedExpert:
             raise ValueError(task)
         return dict(self.choice)
 
+    def retarget_nearest(self) -> bool:
+        """Still approaching? Then go for the candidate object nearest the TCP (xy) instead.
+
+        Called after a sideways push: a person who pushes the arm toward the other block means that
+        block, so the demo continues to the object the arm now heads for (re-planned from here).
+        Returns whether the target changed.
+        """
+        env = self.env
+        if self.k != 0 or env.task_name not in ("two_block", "marker_bowl"):
+            return False
+        names = ([f"block_{s}" for s in ("left", "right")] if env.task_name == "two_block"
+                 else [f"marker_{c}" for c in MARKER_COLORS])
+        tcp = env.tcp_pos[:2]
+        nearest = min(names, key=lambda n: float(np.linalg.norm(env.object_pose(n)[0][:2] - tcp)))
+        current = self.plan[0].obj
+        if nearest == current:
+            return False
+        if env.task_name == "two_block":
+            self.choice = {"block": nearest.removeprefix("block_"), "retargeted_from": current.removeprefix("block_")}
+            self.plan = self._pick_place(nearest, env.fixtures["hole"], kind="block")
+        else:
+            self.choice = {"marker": nearest.removeprefix("marker_"), "retargeted_from": current.removeprefix("marker_")}
+            self.plan = self._pick_place(nearest, env.fixtures["bowl"], kind="marker")
+        self.k = self.hold = 0
+        return True
+
     def _via(self, a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:
         mid = (a + b) / 2
         d = b[:2] - a[:2]
@@ -261,7 +287,9 @@ class SidewaysPush:
 
     Steering moves the arm sideways in just this way, so demos that recover from such pushes keep
     steered states in the data's distribution (the prototype's steered episodes that never picked
-    had been pushed into states the expert never visits).
+    had been pushed into states the expert never visits). After the push the expert goes for the
+    object the arm is now nearest to (:meth:`ScriptedExpert.retarget_nearest`): a push toward the
+    other block means that block, so the data never teaches the policy to undo a steer.
     """
 
     prob: float = 0.0  # share of episodes with one push
@@ -310,6 +338,8 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
         executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
         if push is not None:
             executed = push(executed, env.q_cmd, steps)
+            if push.window is not None and steps == push.window[1]:
+                expert.retarget_nearest()
         prev_obs = obs
         obs, _, terminated, truncated, info = env.step(executed)
         if on_step is not None:
@@ -319,5 +349,5 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
             settle += 1
             if settle > settle_steps:
                 break
-    return {"success": bool(info["is_success"]), "steps": steps, "choice": choice, "info": info,
+    return {"success": bool(info["is_success"]), "steps": steps, "choice": dict(expert.choice), "info": info,
             "push": None if push is None or push.window is None else list(push.window)}

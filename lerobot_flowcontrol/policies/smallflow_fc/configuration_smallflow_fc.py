@@ -24,9 +24,13 @@ from ..common import FlowControlFields
 class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     n_obs_steps: int = 1
     obs_history: list[int] = field(default_factory=lambda: [-6, -3, 0])
-    # The policy also sees its last executed actions: what keeps a chosen mode committed between
-    # chunks (a state-only history re-chose the majority mode; see the README). 0 turns it off.
-    action_history: int = 8
+    # Optionally also condition on the last executed actions. Off by default: with 8 past actions the
+    # policy copied them (0/10 two_block successes after 4000 steps, lagging at every reversal),
+    # the classic copycat failure of behaviour cloning with action history (README).
+    action_history: int = 0
+    # Share of training samples whose action history is hidden (all padding): the policy must act
+    # from the state alone, and uses the history as a hint of the chosen mode rather than copying it.
+    action_history_dropout: float = 0.0
     chunk_size: int = 16
     n_action_steps: int = 8
     max_action_dim: int = 8  # no padding: the noise has the action's width

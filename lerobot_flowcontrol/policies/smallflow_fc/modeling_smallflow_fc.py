@@ -191,6 +191,9 @@ class SmallFlowPolicy(PreTrainedPolicy):
             actions = actions[:, h:]
             if is_pad is not None:
                 is_pad = is_pad[:, h:]
+            if self.training and self.config.action_history_dropout > 0:
+                hide = torch.rand(actions.shape[0], 1, device=actions.device) < self.config.action_history_dropout
+                batch[PAST_PAD] = batch[PAST_PAD] | hide
         cond = self._cond(batch)
         a = actions.shape[-1]
         if a < self.config.max_action_dim:
