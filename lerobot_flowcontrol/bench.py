@@ -52,9 +52,60 @@ def steering_overhead_tiny_pi05(repeats: int = 50, device: str = "cpu", perturb_
             "unsteered_ms": 1e3 * ma, "steered_ms": 1e3 * mb, "ratio": mb / ma}
 
 
+def steering_cost_shipped(repeats: int = 50, device: str = "cpu", name: str = "two_block") -> list[dict]:
+    """Every steering mode (flow control and the baselines) vs unsteered, on a shipped policy."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.steering import SteeringConfig
+
+    policy, pre, _ = load_policy(str(checkpoint_path(name)), device=device)
+    env = FlowControlPandaEnv(name, obs_images=False)
+    o, _ = env.reset(seed=0)
+    obs = pre({"observation.state": torch.from_numpy(o["agent_pos"])[None],
+               "observation.environment_state": torch.from_numpy(o["environment_state"])[None], "task": [""]})
+    u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), 0.5)).to(device)
+    rows = []
+    for mode, k in (("set", 0), ("set", 4), ("add", 0), ("partial", 0), ("inversion", 0), ("override", 0)):
+        policy.config.steering = SteeringConfig(mode=mode, tau=8, perturb_steps=k, gamma=0.5)
+        a, b = _time_calls(lambda: policy.predict_action_chunk(obs), lambda: policy.predict_action_chunk(obs, steer_action=u),
+                           repeats)
+        ma, mb = statistics.median(a), statistics.median(b)
+        rows.append({"model": f"smallflow_fc {name} (shipped)", "mode": mode, "K": k, "unsteered_ms": 1e3 * ma,
+                     "steered_ms": 1e3 * mb, "ratio": mb / ma})
+    return rows
+
+
+def ik_solve_time(repeats: int = 500) -> float:
+    """Median time of one damped-least-squares IK solve (keyboard command -> joint velocities), ms."""
+    import numpy as np
+
+    from lerobot_flowcontrol.kinematics import PandaKinematics
+    from lerobot_flowcontrol.sim.robot import HOME_Q
+
+    kin = PandaKinematics()
+    twist = np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    times = []
+    for i in range(repeats):
+        q = HOME_Q + 0.01 * np.sin(np.arange(7) + i)
+        t = time.perf_counter()
+        kin.joint_velocities(q, twist, position_only=True)
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
 def main(repeats: int = 50, device: str = "cpu") -> None:
     print("Steering overhead: median predict_action_chunk time, interleaved calls, same model and input")
     for k in (0, 4):
         r = steering_overhead_tiny_pi05(repeats, device, perturb_steps=k)
         print(f"  {r['model']} on {r['device']}, K={k}: unsteered {r['unsteered_ms']:.2f} ms, "
               f"steered {r['steered_ms']:.2f} ms, ratio {r['ratio']:.3f} ({r['repeats']} calls each)")
+    try:
+        rows = steering_cost_shipped(repeats, device)
+    except FileNotFoundError as e:
+        print(f"  (shipped policy skipped: {e})")
+        rows = []
+    for r in rows:
+        print(f"  {r['model']}, mode={r['mode']} K={r['K']}: unsteered {r['unsteered_ms']:.2f} ms, "
+              f"steered {r['steered_ms']:.2f} ms, ratio {r['ratio']:.3f}")
+    print(f"IK solve (Pinocchio DLS, 7 joints): {ik_solve_time():.3f} ms median")

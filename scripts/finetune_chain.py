@@ -35,6 +35,9 @@ def _run(cmd: list[str], log: Path, desc: str) -> None:
     print(f"  $ {' '.join(cmd[:1] + [c for c in cmd[1:] if len(c) < 120])}", flush=True)
     env = dict(os.environ, HF_HUB_OFFLINE="1", PYTHONUNBUFFERED="1")
     env.setdefault("MUJOCO_GL", "egl")
+    # One torch thread: a 1 M-parameter policy gains nothing from more, and the real-time record
+    # loop must not spin-wait against other work on a small machine.
+    env.setdefault("OMP_NUM_THREADS", "1")
     with log.open("w") as fh:
         p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
         while p.poll() is None:

@@ -173,7 +173,7 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
 # -- the shipped checkpoint (regression guards: re-measure when retrained) ---------------------------
 
 SHIPPED_SEEDS = range(500000, 500008)
-SHIPPED_AUTONOMOUS_SUCCESS = None  # filled in from the measurement below
+SHIPPED_AUTONOMOUS_SUCCESS = 7  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
 
 
 def _shipped():
@@ -250,3 +250,14 @@ def test_baseline_modes_through_the_policy():
     inv = fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True)
     assert inv.shape == plain.shape and torch.isfinite(inv).all()
     assert fc.last_steering_diagnostics is not None
+
+
+@pytest.mark.slow
+def test_demo_job_writes_table_plot_and_strip(tmp_path):
+    env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "demo", "--episodes", "2", "--out", str(tmp_path / "demo")],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "| autonomous | 2 |" in r.stdout and "keyboard left tau=16" in r.stdout
+    for f in ("two_block_sweep.json", "two_block_sweep.png", "two_block_strip.png"):
+        assert (tmp_path / "demo" / f).stat().st_size > 1000, f

@@ -20,15 +20,16 @@ from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
 Operator = Callable[[FlowControlPandaEnv, int], KeyState]
 
 
-def press_left_until_near_left_block(margin: float = 0.05) -> Operator:
-    """The paper's user path on two_block: hold "left" until the TCP is within ``margin`` of the
-    left block in y, then let go for the rest of the episode."""
+def press_left_until_near_left_block(margin: float = 0.05, start_s: float = 0.0) -> Operator:
+    """The paper's user path on two_block: from ``start_s`` on, hold "left" until the TCP is within
+    ``margin`` of the left block in y, then let go for the rest of the episode (a late start is
+    the paper's "change of mind")."""
     state = {"released": False}
 
     def op(env: FlowControlPandaEnv, step: int) -> KeyState:
         if step == 0:
             state["released"] = False
-        if state["released"]:
+        if state["released"] or step < round(start_s * CONTROL_HZ):
             return KeyState()
         if env.tcp_pos[1] >= env.object_pose("block_left")[0][1] - margin:
             state["released"] = True

@@ -28,6 +28,9 @@ class Condition:
     mode: str = "set"
     value: float = 1.0
     side: str = ""
+    start_s: float = 0.0  # keyboard: when the press begins
+    perturb_steps: int = 0  # K
+    gamma: float = 0.5  # partial noising level
 
 
 def conditions(keyboard_taus=(4, 8, 16), joint_taus=(2, 4, 6, 8), joint_modes=("set", "add"),
@@ -44,11 +47,13 @@ def run_condition(policy, pre, post, env, cond: Condition, seeds, progress: bool
                   frame_every: int = 0) -> list[EpisodeResult]:
     steering = policy.config.steering
     steering.mode = cond.mode
+    steering.perturb_steps = cond.perturb_steps
+    steering.gamma = cond.gamma
     if cond.tau:
         steering.tau = cond.tau
     kw: dict = {}
     if cond.kind == "keyboard":
-        kw["operator"] = press_left_until_near_left_block()
+        kw["operator"] = press_left_until_near_left_block(start_s=cond.start_s)
     elif cond.kind == "joint":
         kw["joint_input"] = JointInput((0,), cond.value)
     elif cond.kind == "handover":

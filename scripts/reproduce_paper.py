@@ -1,0 +1,133 @@
+#!/usr/bin/env python
+"""The paper's experiments in simulation on the shipped policies, paired on the same seeds.
+
+    python scripts/reproduce_paper.py fig3 --episodes 60        # set vs add, tau sweep, joint-1 and keyboard
+    python scripts/reproduce_paper.py fig6 --episodes 60        # change of mind: press onset x K
+    python scripts/reproduce_paper.py baselines --episodes 60   # flow control vs partial noising / inversion / override
+    python scripts/reproduce_paper.py table1 --episodes 50      # marker_bowl: autonomous vs simulated operators
+    python scripts/reproduce_paper.py all --smoke               # everything at tiny counts (CI)
+
+Each writes ``<out>/<name>.json``, a markdown table ``<out>/<name>.md`` and a plot. Episode
+counts and seeds are in every file. Not yet covered: Fig. 5 (five_block precision) needs a
+five_block policy, which is not shipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _save(out: Path, name: str, rows: list[dict], md: str, meta: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps({**meta, "rows": rows}, indent=2))
+    (out / f"{name}.md").write_text(md + "\n")
+    print(md)
+
+
+def fig3(a, policy, pre, post, env, tb):
+    conds = [tb.Condition("autonomous")]
+    for mode in ("set", "add"):
+        conds += [tb.Condition(f"joint1 {mode} +1 tau={t}", "joint", tau=t, mode=mode) for t in a.taus if t > 0]
+        conds += [tb.Condition(f"keyboard {mode} tau={t}", "keyboard", tau=t, mode=mode) for t in a.taus if t > 0]
+    rows, eps = tb.sweep(policy, pre, post, env, conds, a.seeds)
+    tb.plot(rows, a.out / "fig3.png")
+    tb.alignment_plot({k: v for k, v in eps.items() if "keyboard set" in k or "joint1 set" in k}, a.out / "fig4d_alignment.png")
+    return rows, tb.table(rows)
+
+
+def fig6(a, policy, pre, post, env, tb):
+    conds = [tb.Condition("autonomous")]
+    for start in a.onsets:
+        conds += [tb.Condition(f"left from {start:g} s, K={k}", "keyboard", tau=16, start_s=start, perturb_steps=k)
+                  for k in a.ks]
+    rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds)
+    tb.plot(rows, a.out / "fig6.png")
+    return rows, tb.table(rows)
+
+
+def baselines(a, policy, pre, post, env, tb):
+    conds = [tb.Condition("autonomous"), tb.Condition("flow control set tau=16", "keyboard", tau=16),
+             tb.Condition("flow control add tau=16", "keyboard", tau=16, mode="add"),
+             tb.Condition("override tau=16", "keyboard", tau=16, mode="override"),
+             tb.Condition("inversion tau=16", "keyboard", tau=16, mode="inversion")]
+    conds += [tb.Condition(f"partial noising gamma={g:g} tau=16", "keyboard", tau=16, mode="partial", gamma=g) for g in a.gammas]
+    rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds)
+    tb.plot(rows, a.out / "baselines.png")
+    return rows, tb.table(rows) + ("\n\nfidelity = reached L (the operator meant the left block); conformity = success; "
+                                   "IC align = cos(executed chunk, target) on the steered entries.")
+
+
+def table1(a, *_):
+    import numpy as np
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
+    from lerobot_flowcontrol.operators import SimulatedOperator
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    rows = []
+    lines = ["| marker_bowl | n | success | mean time s (successes) | steered steps |", "|---|---|---|---|---|"]
+    policy, pre, post = load_policy(str(checkpoint_path("marker_bowl")), device=a.device)
+    policy.config.steering.tau = 16
+    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+    from tqdm import tqdm
+
+    for name in ["autonomous"] + [f"operator {s}" for s in ("expert", "average", "novice")]:
+        op = None if name == "autonomous" else SimulatedOperator(name.split()[1], seed=7)
+        res = [run_episode(policy, pre, post, env, s, operator=op) for s in tqdm(a.seeds, desc=name, leave=False)]
+        ok = [r for r in res if r.success]
+        row = {"condition": name, "episodes": len(res), "success": len(ok),
+               "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
+               "mean_steered_steps": float(np.mean([r.steered_steps for r in res]))}
+        rows.append(row)
+        t = "-" if row["mean_seconds_success"] is None else f"{row['mean_seconds_success']:.1f}"
+        lines.append(f"| {name} | {len(res)} | {len(ok)} | {t} | {row['mean_steered_steps']:.0f} |")
+    return rows, "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("experiment", choices=["fig3", "fig6", "baselines", "table1", "all"])
+    p.add_argument("--episodes", type=int, default=60)
+    p.add_argument("--seed", type=int, default=100000)
+    p.add_argument("--taus", type=int, nargs="*", default=[2, 4, 6, 8, 16])
+    p.add_argument("--onsets", type=float, nargs="*", default=[1.0, 2.0, 3.0])
+    p.add_argument("--ks", type=int, nargs="*", default=[0, 2, 4, 7, 10])
+    p.add_argument("--gammas", type=float, nargs="*", default=[0.3, 0.5, 0.7])
+    p.add_argument("--out", default="docs/results")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.add_argument("--smoke", action="store_true", help="2 episodes, one value per sweep (CI)")
+    a = p.parse_args()
+    if a.smoke:
+        a.episodes, a.taus, a.onsets, a.ks, a.gammas = 2, [8], [1.0], [0, 4], [0.5]
+    import torch
+
+    torch.set_num_threads(1)
+    a.out = Path(a.out)
+    a.seeds = range(a.seed, a.seed + a.episodes)
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments import two_block as tb
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    todo = ["fig3", "fig6", "baselines", "table1"] if a.experiment == "all" else [a.experiment]
+    policy = pre = post = env = None
+    for name in todo:
+        t0 = time.time()
+        if name != "table1" and policy is None:
+            policy, pre, post = load_policy(str(checkpoint_path("two_block")), device=a.device)
+            env = FlowControlPandaEnv("two_block", obs_images=False)
+        rows, md = {"fig3": fig3, "fig6": fig6, "baselines": baselines, "table1": table1}[name](a, policy, pre, post, env, tb)
+        meta = {"experiment": name, "episodes": a.episodes, "seeds": [a.seed, a.seed + a.episodes - 1],
+                "seconds": time.time() - t0}
+        _save(a.out, name, rows, f"### {name} ({a.episodes} paired episodes, seeds {a.seed}+)\n\n" + md, meta)
+
+
+if __name__ == "__main__":
+    main()
