@@ -34,14 +34,19 @@ ADDED_FEATURES = {
     "steer.user_action": {"dtype": "float32", "shape": (8,), "names": None},
     "next.success": {"dtype": "bool", "shape": (1,), "names": None},
 }
+# The simulated robot's object poses: lerobot-record only stores a robot's scalar and image
+# features, so a state-only policy's ``observation.environment_state`` is attached from the log.
+ENV_STATE = "observation.environment_state"
 
 
 @dataclass
 class SteerLog:
     entries: list[dict] = field(default_factory=list)
 
-    def append(self, *, state, keys, cartesian, user_action, is_success: bool, trial: int = -1) -> None:
+    def append(self, *, state, keys, cartesian, user_action, is_success: bool, trial: int = -1,
+               environment_state=None) -> None:
         self.entries.append({
+            "environment_state": None if environment_state is None else np.asarray(environment_state, dtype=np.float32).tolist(),
             "state": np.asarray(state, dtype=np.float32).tolist(),
             "keys": int(keys.bitmask()),
             "active": bool(keys.active),
@@ -103,7 +108,8 @@ def strip_steering_features(root: str | Path) -> bool:
     info_file = root / "meta" / "info.json"
     if not info_file.is_file():
         return False
-    present = [k for k in ADDED_FEATURES if k in json.loads(info_file.read_text())["features"]]
+    present = [k for k in (*ADDED_FEATURES, ENV_STATE) if k in json.loads(info_file.read_text())["features"]
+               and (k != ENV_STATE or (root / LOG_FILE).is_file())]
     if not present:
         return False
     _rewrite(root, None, present)
@@ -168,7 +174,7 @@ def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
         trials = sorted({entries[k]["trial"] for k in idx[rows] if k >= 0})
         records.append({"episode_index": int(ep), "success": ok, "label_source": source, "frames": int(len(rows)),
                         "steered_frames": int(active[rows].sum()), "trials": trials})
-    present = [k for k in ADDED_FEATURES if k in info["features"]]
+    present = [k for k in (*ADDED_FEATURES, ENV_STATE) if k in info["features"]]
     add = {
         "steer.active": (active, ADDED_FEATURES["steer.active"]),
         "steer.keys": (keys, ADDED_FEATURES["steer.keys"]),
@@ -176,6 +182,11 @@ def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
         "steer.user_action": (user, ADDED_FEATURES["steer.user_action"]),
         "next.success": (success[:, None], ADDED_FEATURES["next.success"]),
     }
+    env_rows = [entries[k].get("environment_state") if k >= 0 else None for k in idx]
+    width = next((len(e) for e in env_rows if e is not None), 0)
+    if width:
+        env = np.asarray([e if e is not None else [0.0] * width for e in env_rows], dtype=np.float32)
+        add[ENV_STATE] = (env, {"dtype": "float32", "shape": (width,), "names": None})
     (root / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in records))
     _rewrite(root, add, present)
     return {"frames": int(n), "matched": int((idx >= 0).sum()), "episodes": len(records),

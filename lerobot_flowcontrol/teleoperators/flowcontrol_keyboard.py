@@ -150,7 +150,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         keys, inp = self.keyboard.last_keys, self.keyboard.last_input
         self.log.append(state=state, keys=keys, cartesian=None if inp is None else inp.cartesian,
                         user_action=None if inp is None else inp.action[0], is_success=bool(pub.extras.get("is_success", False)),
-                        trial=int(pub.extras.get("trial", -1)))
+                        trial=int(pub.extras.get("trial", -1)), environment_state=pub.extras.get("environment_state"))
         return {n: float(v) for n, v in zip(names, a)}
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
