@@ -176,7 +176,7 @@ def test_pi05_fc_finetune_config_trains_the_expert_only_and_keeps_base_stats(pi0
     cfgj = json.loads((ft / "config.json").read_text())
     assert cfgj["type"] == "pi05_fc" and cfgj["train_expert_only"] and cfgj["optimizer_lr"] == 2.5e-05
     before, after = load_file(str(base / "model.safetensors")), load_file(str(ft / "model.safetensors"))
-    vlm = [k for k in before if "paligemma" in k]
+    vlm = [k for k in before if ".paligemma_with_expert.paligemma." in k]
     expert = [k for k in before if "gemma_expert" in k or "action_" in k]
     assert vlm and expert
     assert all(torch.equal(before[k], after[k]) for k in vlm)  # frozen
