@@ -89,10 +89,18 @@ def base_policy_stats(policy_path: str | Path) -> dict[str, dict[str, list]]:
     if not files:
         raise FileNotFoundError(f"{policy_path} has no normaliser stats (policy_preprocessor_step_*_normalizer_processor"
                                 ".safetensors); is it a LeRobot checkpoint's pretrained_model directory?")
+    # The saved normaliser also carries the base dataset's bookkeeping columns (index, timestamp,
+    # ...); only the features the policy normalises define its normalised space.
+    cfg_file = policy_path / "config.json"
+    keep = None
+    if cfg_file.is_file():
+        cfg = json.loads(cfg_file.read_text())
+        keep = set(cfg.get("input_features", {})) | set(cfg.get("output_features", {}))
     out: dict[str, dict[str, list]] = {}
     for k, v in load_file(str(files[0])).items():
         feat, stat = k.rsplit(".", 1)
-        out.setdefault(feat, {})[stat] = v.tolist()
+        if keep is None or feat in keep:
+            out.setdefault(feat, {})[stat] = v.tolist()
     return out
 
 

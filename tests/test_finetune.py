@@ -183,9 +183,11 @@ def test_pi05_fc_finetune_config_trains_the_expert_only_and_keeps_base_stats(pi0
     assert any(not torch.equal(before[k], after[k]) for k in expert)  # trained
     norm = lambda d: load_file(str(next(d.glob("policy_preprocessor_step_*_normalizer_processor.safetensors"))))  # noqa: E731
     nb, na = norm(base), norm(ft)
-    # LeRobot saves every dataset feature's stats; the policy's own (action, state) must be the base's
-    assert any(k.startswith("action.") for k in nb) and set(nb) <= set(na)
-    assert all(torch.allclose(nb[k], na[k]) for k in nb)  # steering space unchanged
+    # LeRobot saves every dataset feature's stats; the policy's own features must keep the base's
+    feats = set(cfgj["input_features"]) | set(cfgj["output_features"])
+    own = [k for k in nb if k.rsplit(".", 1)[0] in feats]
+    assert any(k.startswith("action.") for k in own) and set(own) <= set(na)
+    assert all(torch.allclose(nb[k], na[k]) for k in own)  # steering space unchanged
 
 
 @pytest.mark.slow
