@@ -110,6 +110,7 @@ def main() -> None:
 
     torch.set_num_threads(1)
     a.out = Path(a.out)
+    a.out.mkdir(parents=True, exist_ok=True)
     a.seeds = range(a.seed, a.seed + a.episodes)
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments import two_block as tb

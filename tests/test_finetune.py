@@ -207,3 +207,19 @@ def test_finetune_chain_smoke(tmp_path):
     assert s["recorded"]["label_sources"]  # labels came from the operator's keys or the sim
     assert s["finetuned"]["episodes"] == 2
     assert Path(s["finetuned_policy"], "model.safetensors").is_file()
+
+
+@pytest.mark.slow
+def test_reproduce_paper_smoke(tmp_path):
+    """scripts/reproduce_paper.py all --smoke: every experiment runs and writes its table and plot."""
+    script = Path(__file__).parents[1] / "scripts" / "reproduce_paper.py"
+    r = subprocess.run([sys.executable, str(script), "all", "--smoke", "--out", str(tmp_path)],
+                       capture_output=True, text=True, env=dict(ENV, OMP_NUM_THREADS="1"), timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for name in ("fig3", "fig6", "baselines", "table1"):
+        rows = json.loads((tmp_path / f"{name}.json").read_text())["rows"]
+        assert rows and all(row["episodes"] == 2 for row in rows), name
+    assert {r["condition"] for r in json.loads((tmp_path / "baselines.json").read_text())["rows"]} >= {
+        "override tau=16", "inversion tau=16", "partial noising gamma=0.5 tau=16"}
+    for png in ("fig3.png", "fig4d_alignment.png", "fig6.png", "baselines.png"):
+        assert (tmp_path / png).stat().st_size > 1000, png
