@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
+from lerobot_flowcontrol.recording import EPISODES_FILE
+
 STATS_CHOICES = ("base", "dataset")
 
 

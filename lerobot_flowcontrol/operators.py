@@ -21,13 +21,12 @@ calls it with the env, and inside ``lerobot-record`` it presses keys of a
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_flowcontrol.keyboard.keys import DEFAULT_KEYMAP, KeyState, ScriptedKeySource
-
-CONTROL_HZ = 15.0
+from lerobot_flowcontrol.keyboard.keys import KeyState, ScriptedKeySource
+from lerobot_flowcontrol.sim.env import CONTROL_HZ
 LIFTED_Z = 0.04
 GRASP_ZONE_Z = 0.13  # below this, a descending TCP is going for whatever is under it
 
@@ -49,7 +48,9 @@ SKILLS: dict[str, OperatorSkill] = {
     "novice": OperatorSkill(reaction_s=0.7, aim_noise_m=0.02, wrong_angle_deg=70.0, min_press_s=0.7, lapse_prob=0.1),
 }
 
-_KEY_OF = {command: key for key, command in DEFAULT_KEYMAP.items() if key.endswith("_arrow") or key in "cyon"}
+# The key (of the default "arrows" map) the operator presses for each command it uses.
+_KEY_OF = {"forward": "up_arrow", "backward": "down_arrow", "left": "left_arrow", "right": "right_arrow",
+           "gripper_open": "o", "mark_success": "y"}
 
 
 class SimulatedOperator:
@@ -86,8 +87,7 @@ class SimulatedOperator:
 
     def _snapshot(self, env) -> dict:
         objs = {n: p.copy() for n, (p, _) in env.objects().items()}
-        return {"tcp": np.array(env.tcp_pos, dtype=float), "objects": objs, "success": bool(env.evaluate()["is_success"]),
-                "gripper": float(env.gripper)}
+        return {"tcp": np.array(env.tcp_pos, dtype=float), "objects": objs, "success": bool(env.evaluate()["is_success"])}
 
     def _goal_xy(self, env, snap: dict) -> tuple[np.ndarray | None, bool]:
         """The goal's xy as the operator sees it, and whether a wrong object is in hand."""
@@ -219,5 +219,4 @@ def make_operator(spec: str) -> SimulatedOperator:
     return SimulatedOperator(skill=skill, **kw)
 
 
-__all__ = ["OperatorSkill", "SKILLS", "SimulatedOperator", "OperatorKeySource", "make_operator", "parse_operator_spec",
-           "replace"]
+__all__ = ["OperatorSkill", "SKILLS", "SimulatedOperator", "OperatorKeySource", "make_operator", "parse_operator_spec"]

@@ -79,6 +79,8 @@ def main() -> None:
         a.eval_episodes, a.record_episodes, a.finetune_steps = 2, 3, a.finetune_steps or 4
     out = Path(a.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    from lerobot_flowcontrol.recording import EPISODES_FILE
+
     if a.policy is None:
         from lerobot_flowcontrol.checkpoints import checkpoint_path
 
@@ -102,7 +104,7 @@ def main() -> None:
           f"--dataset.root={rec}", f"--dataset.num_episodes={a.record_episodes}", f"--dataset.episode_time_s={a.episode_time_s}",
           "--dataset.reset_time_s=0", "--dataset.single_task=flow control", "--dataset.push_to_hub=false",
           "--play_sounds=false", "--dataset.fps=15", "--display_data=false"], out / "record.log", "lerobot-record")
-    recs = [json.loads(x) for x in (rec / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines() if x.strip()]
+    recs = [json.loads(x) for x in (rec / EPISODES_FILE).read_text().splitlines() if x.strip()]
     ok = [r for r in recs if r["success"]]
     summary["recorded"] = {"episodes": len(recs), "successful": len(ok),
                            "success_pct": 100.0 * len(ok) / max(len(recs), 1),

@@ -94,6 +94,10 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
     align: list = []
     frames: list = []
     tau = max(1, policy.config.steering.tau)
+    joint_u = None
+    if joint_input is not None:  # the same input every chunk: built once
+        joint_u = torch.zeros(policy.action_dim)
+        joint_u[list(joint_input.dims)] = joint_input.value
     terminated = truncated = False
     if expert_side is not None and handover_steps > 0:
         from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
@@ -103,8 +107,10 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
         for _ in range(handover_steps):
             a = expert.act()
             if hasattr(policy, "_with_history"):  # the policy sees these steps as its own past
+                # (its history is private state of smallflow_fc; other types start fresh)
                 policy._with_history(pre(_batch(obs, env)))
-                policy._executed.append(policy.normalize_steering_action(torch.from_numpy(a)[None].float()))
+                if policy.config.action_history:
+                    policy._executed.append(policy.normalize_steering_action(torch.from_numpy(a)[None].float()))
             obs, _, terminated, truncated, info = env.step(a)
             steps += 1
     while not (terminated or truncated):
@@ -117,9 +123,7 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
                 policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
                 steered += 1
         elif joint_input is not None:
-            u = torch.zeros(policy.action_dim)
-            u[list(joint_input.dims)] = joint_input.value
-            policy.set_steering(u, normalized=True, dims=list(joint_input.dims), signature=joint_input)
+            policy.set_steering(joint_u, normalized=True, dims=list(joint_input.dims), signature=joint_input)
             steered += 1
         with torch.no_grad():
             action = post(policy.select_action(pre(_batch(obs, env))))

@@ -28,8 +28,9 @@ import numpy as np
 from .env import CONTROL_HZ, FlowControlPandaEnv
 from .experts import ExpertConfig, run_expert_episode
 
+from lerobot_flowcontrol.recording import EPISODES_FILE
+
 IMAGE_MODES = ("video", "image", "none")
-SIDE_CAR = "meta/flowcontrol_episodes.jsonl"
 JOINT_NAMES = [f"joint{i}" for i in range(1, 8)]
 
 
@@ -93,7 +94,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     if out.exists() and any(out.iterdir()):
         if not cfg.resume:
             raise FileExistsError(f"{out} already exists; pass --resume to add episodes to it, or choose another --out")
-        side = out / SIDE_CAR
+        side = out / EPISODES_FILE
         if side.is_file():
             done_records = [json.loads(line) for line in side.read_text().splitlines() if line.strip()]
         ds = LeRobotDataset.resume(repo_id, root=out)
@@ -107,7 +108,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     max_attempts = attempt + int(cfg.max_attempts_factor * (cfg.episodes - kept)) + 1
     stats = {"kept": kept, "failed": sum(not r["success"] for r in done_records), "attempts": len(done_records)}
     bar = tqdm(total=cfg.episodes, initial=kept, desc=f"make-demos {cfg.task}", unit="ep", disable=not progress)
-    side_file = out / SIDE_CAR
+    side_file = out / EPISODES_FILE
     try:
         while kept < cfg.episodes and attempt < max_attempts:
             seed = cfg.seed + attempt

@@ -297,9 +297,11 @@ class SidewaysPush:
     duration: tuple[int, int] = (4, 15)  # steps at 15 Hz
     start: tuple[int, int] = (0, 25)  # steps after reset: while the block choice is made
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
+    kin: PandaKinematics | None = None  # pass the expert's: building the Panda model costs per episode
 
     def __post_init__(self) -> None:
-        self.kin = PandaKinematics()
+        if self.kin is None:
+            self.kin = PandaKinematics()
         self.reset()
 
     def reset(self) -> None:
@@ -330,7 +332,8 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
     expert = ScriptedExpert(env, config, seed=seed + 7919)
     choice = expert.reset()
     jitter = ExecutionNoise(scale=noise, rng=np.random.default_rng(seed + 104729)) if noise > 0 else None
-    push = SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863)) if push_prob > 0 else None
+    push = (SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863), kin=expert.kin)
+            if push_prob > 0 else None)
     steps = settle = 0
     terminated = truncated = False
     while not (terminated or truncated):

@@ -119,7 +119,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
     def reset(self):
         self._action_queue = deque([], maxlen=self.config.n_action_steps)
         self._history: deque = deque([], maxlen=-min(self.config.obs_history) + 1)
-        self._executed: deque = deque([], maxlen=max(self.config.action_history, 1))
+        self._executed: deque = deque([], maxlen=self.config.action_history or None)
 
     def _cond(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         parts = []
@@ -177,7 +177,8 @@ class SmallFlowPolicy(PreTrainedPolicy):
             chunk = self.predict_action_chunk(hist)[:, : self.config.n_action_steps]
             self._action_queue.extend(chunk.transpose(0, 1))
         action = self._action_queue.popleft()
-        self._executed.append(action)
+        if self.config.action_history:
+            self._executed.append(action)
         return action
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
