@@ -94,7 +94,90 @@ def ik_solve_time(repeats: int = 500) -> float:
     return 1e3 * statistics.median(times)
 
 
-def main(repeats: int = 50, device: str = "cpu") -> None:
+def key_press_latency(trials: int = 20, device: str = "cpu", name: str = "two_block", seed: int = 0) -> dict:
+    """Wall time from a key press to the first action of a steered chunk leaving for the robot.
+
+    The loop is ``lerobot-record``'s: the simulated robot and our teleop at 15 Hz (observation ->
+    teleop action -> send, then sleep to the next tick). A second thread presses the key at a random
+    moment, as the desktop listener does; the latency is the wait for the next tick plus one steered
+    chunk. ``trials`` presses, each held until its steered action has been sent, then released.
+    """
+    import threading
+
+    import numpy as np
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.robots.config_flowcontrol_panda_sim import FlowControlPandaSimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
+    from lerobot_flowcontrol.sim.env import CONTROL_HZ
+    from lerobot_flowcontrol.teleoperators.config_flowcontrol_keyboard import FlowControlKeyboardConfig
+    from lerobot_flowcontrol.teleoperators.flowcontrol_keyboard import FlowControlKeyboard
+
+    robot = FlowControlPandaSim(FlowControlPandaSimConfig(task=name, camera_names=[], seed=seed, hold_after_end_s=0.0))
+    teleop = FlowControlKeyboard(FlowControlKeyboardConfig(policy_path=str(checkpoint_path(name)), key_source="scripted:",
+                                                           device=device, seed=seed))
+    robot.connect()
+    teleop.connect()
+    keys = teleop.keyboard.keys
+    rng = np.random.default_rng(seed)
+    period = 1.0 / CONTROL_HZ
+    latencies, waits = [], []
+    pressed: dict = {}
+
+    def press():
+        pressed["t"] = time.perf_counter()
+        keys.press("left_arrow")
+
+    try:
+        for _ in range(trials):
+            pressed.clear()
+            timer = threading.Timer(rng.uniform(0.3, 0.3 + period), press)
+            timer.start()
+            next_tick = time.perf_counter()
+            for _tick in range(int(2 * CONTROL_HZ)):
+                tick_start = time.perf_counter()
+                robot.get_observation()
+                robot.send_action(teleop.get_action())
+                sent = time.perf_counter()
+                if "t" in pressed and teleop.keyboard.last_keys.active:
+                    latencies.append(sent - pressed["t"])
+                    waits.append(max(0.0, tick_start - pressed["t"]))
+                    break
+                next_tick += period
+                time.sleep(max(0.0, next_tick - time.perf_counter()))
+            timer.join()
+            keys.release("left_arrow")
+            for _tick in range(4):  # a few unsteered ticks before the next press
+                robot.get_observation()
+                robot.send_action(teleop.get_action())
+                time.sleep(period)
+    finally:
+        teleop.disconnect()
+        robot.disconnect()
+    ms = 1e3 * np.asarray(latencies)
+    return {"trials": len(latencies), "mean_ms": float(ms.mean()), "median_ms": float(np.median(ms)),
+            "p95_ms": float(np.percentile(ms, 95)), "max_ms": float(ms.max()),
+            "mean_wait_for_tick_ms": 1e3 * float(np.mean(waits)), "tick_ms": 1e3 * period}
+
+
+def eval_episodes_per_minute(episodes: int = 5, device: str = "cpu", name: str = "two_block", seed: int = 900000) -> dict:
+    """Autonomous closed-loop episodes of a shipped policy per wall-clock minute (no cameras)."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = load_policy(str(checkpoint_path(name)), device=device)
+    env = FlowControlPandaEnv(name, obs_images=False)
+    t = time.perf_counter()
+    sim_s = 0.0
+    for i in range(episodes):
+        sim_s += run_episode(policy, pre, post, env, seed + i).seconds
+    wall = time.perf_counter() - t
+    env.close()
+    return {"episodes": episodes, "episodes_per_min": 60 * episodes / wall, "x_realtime": sim_s / wall}
+
+
+def main(repeats: int = 50, device: str = "cpu", presses: int = 20, eval_episodes: int = 5) -> None:
     print("Steering overhead: median predict_action_chunk time, interleaved calls, same model and input")
     for k in (0, 4):
         r = steering_overhead_tiny_pi05(repeats, device, perturb_steps=k)
@@ -109,3 +192,18 @@ def main(repeats: int = 50, device: str = "cpu") -> None:
         print(f"  {r['model']}, mode={r['mode']} K={r['K']}: unsteered {r['unsteered_ms']:.2f} ms, "
               f"steered {r['steered_ms']:.2f} ms, ratio {r['ratio']:.3f}")
     print(f"IK solve (Pinocchio DLS, 7 joints): {ik_solve_time():.3f} ms median")
+    from lerobot_flowcontrol.sim.bench import step_rates
+
+    for label, r in step_rates().items():
+        print(f"Env step ({label}): {r['ms_per_control_step']:.2f} ms per 15 Hz step, {r['x_realtime']:.1f}x real time")
+    try:
+        lat = key_press_latency(trials=presses, device=device)
+        print(f"Key press -> first steered action sent (teleop + sim robot at 15 Hz, {lat['trials']} presses): "
+              f"mean {lat['mean_ms']:.1f} ms, median {lat['median_ms']:.1f}, p95 {lat['p95_ms']:.1f}, max "
+              f"{lat['max_ms']:.1f} (of which waiting for the next {lat['tick_ms']:.1f} ms tick: mean "
+              f"{lat['mean_wait_for_tick_ms']:.1f})")
+        ev = eval_episodes_per_minute(episodes=eval_episodes, device=device)
+        print(f"Evaluation (shipped two_block policy, autonomous, no cameras): {ev['episodes_per_min']:.1f} episodes/min "
+              f"({ev['x_realtime']:.1f}x real time, {ev['episodes']} episodes)")
+    except FileNotFoundError as e:
+        print(f"  (shipped policy skipped: {e})")

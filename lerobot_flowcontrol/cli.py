@@ -55,7 +55,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
     cfg = DemoConfig(task=args.task, episodes=args.episodes, out=args.out, repo_id=args.repo_id, images=args.images,
                      image_size=args.image_size, seed=args.seed, noise=args.noise, push_prob=args.push_prob, gap_cm=args.gap_cm,
                      left_prob=args.left_prob, wrong_marker_prob=args.wrong_marker_prob,
-                     keep_failed=args.keep_failed, resume=args.resume)
+                     keep_failed=args.keep_failed, start_phase=args.start_phase, resume=args.resume)
     stats = make_demos(cfg)
     print(f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
           f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
@@ -85,7 +85,7 @@ def cmd_checkpoint(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.bench import main as bench_main
 
-    bench_main(repeats=args.repeats, device=args.device)
+    bench_main(repeats=args.repeats, device=args.device, presses=args.presses, eval_episodes=args.eval_episodes)
     return 0
 
 
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_steering_args(p)
     p.set_defaults(func=cmd_convert)
 
-    from lerobot_flowcontrol.sim.demos import IMAGE_MODES
+    from lerobot_flowcontrol.sim.demos import IMAGE_MODES, PHASES
     from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, TASKS
 
     p = sub.add_parser("make-demos", help="record scripted-expert demonstrations as a LeRobotDataset",
@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--left-prob", type=float, default=0.15, help="two_block: share of demos taking the left block (default: 0.15)")
     p.add_argument("--wrong-marker-prob", type=float, default=0.47, help="marker_bowl: share picking a wrong marker (default: 0.47)")
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
+    p.add_argument("--start-phase", choices=PHASES, default=None,
+                   help="keep each episode's frames only from the expert's first step in this phase on (less 6 "
+                        "frames of observation history): more executions of a mode without more of its choice")
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
 
@@ -153,8 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help=f"one of: {', '.join(available_checkpoints()) or '(none shipped yet)'}")
     p.set_defaults(func=cmd_checkpoint)
 
-    p = sub.add_parser("bench", help="measure what steering costs (steered vs unsteered chunk time)")
+    p = sub.add_parser("bench", help="measure what steering costs: chunk time steered vs unsteered, key press to "
+                                     "steered action, IK, env step rate, evaluation episodes per minute")
     p.add_argument("--repeats", type=int, default=50, help="timed calls per condition (default: 50)")
+    p.add_argument("--presses", type=int, default=20, help="key presses timed in the 15 Hz loop (default: 20)")
+    p.add_argument("--eval-episodes", type=int, default=5, help="episodes timed for episodes/min (default: 5)")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.set_defaults(func=cmd_bench)
 

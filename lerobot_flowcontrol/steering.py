@@ -165,27 +165,37 @@ class SteeredVelocity:
         self.cfg = cfg
         self.dt = -1.0 / num_steps
         self.step = 0
-        self.displacement: Tensor | None = None
-        # Per-step constants, made once: this runs inside every Euler step.
-        self._mask_f = mask.to(dtype=u_full.dtype, device=u_full.device)
-        self._push = cfg.perturb_scale * cfg.scale * u_full * self._mask_f * (math.sqrt(abs(self.dt)) / self.dt)
+        # The model's velocities, kept by reference: the displacement is computed from them only
+        # when a diagnostic is read, so a control loop that never reads one pays nothing per step.
+        self._velocities: list[Tensor] = []
+        self._push = None
+        if cfg.perturb_steps > 0:
+            mask_f = mask.to(dtype=u_full.dtype, device=u_full.device)
+            self._push = cfg.perturb_scale * cfg.scale * u_full * mask_f * (math.sqrt(abs(self.dt)) / self.dt)
 
     def apply(self, v: Tensor) -> Tensor:
-        norm = torch.linalg.vector_norm((v * self._mask_f).flatten(1), dim=1) * abs(self.dt)
-        self.displacement = norm if self.displacement is None else self.displacement + norm
+        self._velocities.append(v)
         if self.step < self.cfg.perturb_steps:
             v = v + self._push
         self.step += 1
         return v
+
+    @property
+    def displacement(self) -> Tensor | None:
+        if not self._velocities:
+            return None
+        mask_f = self.mask.to(dtype=self._velocities[0].dtype, device=self._velocities[0].device)
+        norms = [torch.linalg.vector_norm((v * mask_f).flatten(1), dim=1) for v in self._velocities]
+        return torch.stack(norms).sum(0) * abs(self.dt)
 
     def diagnostics(self, x_init: Tensor, x_final: Tensor, mask: Tensor | None = None) -> SteeringDiagnostics:
         """``x_init`` / ``x_final`` may be sliced to the real action dims; pass the sliced mask."""
         m = (self.mask if mask is None else mask).to(x_final.device)
         a = (x_final * m).flatten(1).float()
         b = (x_init * m).flatten(1).float()
-        zero = torch.zeros(a.shape[0], device=a.device)
+        displacement = self.displacement
         return SteeringDiagnostics(
-            displacement=self.displacement if self.displacement is not None else zero,
+            displacement=displacement if displacement is not None else torch.zeros(a.shape[0], device=a.device),
             alignment=torch.nn.functional.cosine_similarity(a, b, dim=1, eps=1e-8),
             ic_distance=torch.linalg.vector_norm(a - b, dim=1),
         )

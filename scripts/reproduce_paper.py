@@ -4,12 +4,12 @@
     python scripts/reproduce_paper.py fig3 --episodes 60        # set vs add, tau sweep, joint-1 and keyboard
     python scripts/reproduce_paper.py fig6 --episodes 60        # change of mind: press onset x K
     python scripts/reproduce_paper.py baselines --episodes 60   # flow control vs partial noising / inversion / override
+    python scripts/reproduce_paper.py fig5 --episodes 60        # five_block precision at gaps 0 / 2 / 4 cm, and K = 7 at 0 cm
     python scripts/reproduce_paper.py table1 --episodes 50      # marker_bowl: autonomous vs simulated operators
     python scripts/reproduce_paper.py all --smoke               # everything at tiny counts (CI)
 
 Each writes ``<out>/<name>.json``, a markdown table ``<out>/<name>.md`` and a plot. Episode
-counts and seeds are in every file. Not yet covered: Fig. 5 (five_block precision) needs a
-five_block policy, which is not shipped.
+counts and seeds are in every file.
 """
 
 from __future__ import annotations
@@ -63,6 +63,23 @@ def baselines(a, policy, pre, post, env, tb):
                                    "IC align = cos(executed chunk, target) on the steered entries.")
 
 
+def fig5(a, *_):
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments import five_block as fb
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+
+    policy, pre, post = load_policy(str(checkpoint_path("five_block")), device=a.device)
+    rows = []
+    for gap in a.gaps:
+        conds = [fb.FiveBlockCondition("autonomous"), fb.FiveBlockCondition("operator average", "average")]
+        if gap == min(a.gaps):  # the paper's change of mind at the tightest gap
+            conds.append(fb.FiveBlockCondition("operator average, K=7", "average", perturb_steps=7))
+        rows += [fb.run_condition(policy, pre, post, gap, c, a.seeds) for c in conds]
+    fb.plot(rows, a.out / "fig5.png")
+    return rows, fb.table(rows) + ("\n\nThe drawn colour is not in the policy's observation: autonomously it picks "
+                                   "by its prior (chance = 20%); the operator knows it and steers.")
+
+
 def table1(a, *_):
     import numpy as np
 
@@ -93,19 +110,20 @@ def table1(a, *_):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("experiment", choices=["fig3", "fig6", "baselines", "table1", "all"])
+    p.add_argument("experiment", choices=["fig3", "fig5", "fig6", "baselines", "table1", "all"])
     p.add_argument("--episodes", type=int, default=60)
     p.add_argument("--seed", type=int, default=100000)
     p.add_argument("--taus", type=int, nargs="*", default=[2, 4, 6, 8, 16])
     p.add_argument("--onsets", type=float, nargs="*", default=[1.0, 2.0, 3.0])
     p.add_argument("--ks", type=int, nargs="*", default=[0, 2, 4, 7, 10])
     p.add_argument("--gammas", type=float, nargs="*", default=[0.3, 0.5, 0.7])
+    p.add_argument("--gaps", type=int, nargs="*", default=[0, 2, 4], help="five_block gaps in cm (fig5)")
     p.add_argument("--out", default="docs/results")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--smoke", action="store_true", help="2 episodes, one value per sweep (CI)")
     a = p.parse_args()
     if a.smoke:
-        a.episodes, a.taus, a.onsets, a.ks, a.gammas = 2, [8], [1.0], [0, 4], [0.5]
+        a.episodes, a.taus, a.onsets, a.ks, a.gammas, a.gaps = 2, [8], [1.0], [0, 4], [0.5], [0]
     import torch
 
     torch.set_num_threads(1)
@@ -117,14 +135,15 @@ def main() -> None:
     from lerobot_flowcontrol.experiments.rollouts import load_policy
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 
-    todo = ["fig3", "fig6", "baselines", "table1"] if a.experiment == "all" else [a.experiment]
+    todo = ["fig3", "fig5", "fig6", "baselines", "table1"] if a.experiment == "all" else [a.experiment]
     policy = pre = post = env = None
     for name in todo:
         t0 = time.time()
-        if name != "table1" and policy is None:
+        if name not in ("table1", "fig5") and policy is None:
             policy, pre, post = load_policy(str(checkpoint_path("two_block")), device=a.device)
             env = FlowControlPandaEnv("two_block", obs_images=False)
-        rows, md = {"fig3": fig3, "fig6": fig6, "baselines": baselines, "table1": table1}[name](a, policy, pre, post, env, tb)
+        rows, md = {"fig3": fig3, "fig5": fig5, "fig6": fig6, "baselines": baselines,
+                    "table1": table1}[name](a, policy, pre, post, env, tb)
         meta = {"experiment": name, "episodes": a.episodes, "seeds": [a.seed, a.seed + a.episodes - 1],
                 "seconds": time.time() - t0}
         _save(a.out, name, rows, f"### {name} ({a.episodes} paired episodes, seeds {a.seed}+)\n\n" + md, meta)

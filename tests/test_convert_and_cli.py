@@ -119,3 +119,14 @@ def test_lerobot_train_trains_and_finetunes_a_tiny_fc_policy(policy_type, tmp_pa
     assert r.returncode == 0, r.stderr[-3000:]
     assert (tmp_path / "ft" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
     shutil.rmtree(tmp_path / "data")
+
+
+@pytest.mark.slow
+def test_bench_prints_every_figure():
+    """Benchmarks are figures, not pass/fail: this only checks that each one is measured and printed."""
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "bench", "--repeats", "3", "--presses", "3", "--eval-episodes", "1"],
+                       capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for label in ("tiny pi05", "mode=inversion", "IK solve", "Env step (env_no_cameras)", "Env step (env_2_cameras",
+                  "Key press -> first steered action", "episodes/min"):
+        assert label in r.stdout, (label, r.stdout[-2000:])

@@ -12,6 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+import torch
 
 import lerobot_flowcontrol  # noqa: F401  (registers the env ids)
 from lerobot_flowcontrol.kinematics import PandaKinematics
@@ -260,6 +261,31 @@ def test_make_demos_writes_resumes_and_refuses(tmp_path):
     assert frame["action"].shape == (8,) and frame["observation.environment_state"].shape == (16,)
     last = ds[ds.num_frames - 1]
     assert bool(last["next.success"])
+
+
+def test_make_demos_start_phase_drops_the_choice_frames(tmp_path):
+    """--start-phase keeps each episode from the expert's descent on (less the history margin)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
+
+    full = DemoConfig(task="two_block", episodes=2, out=str(tmp_path / "full"), images="none", left_prob=1.0, seed=5)
+    make_demos(full, progress=False)
+    make_demos(DemoConfig(**{**full.__dict__, "out": str(tmp_path / "crop"), "start_phase": "descend"}), progress=False)
+    a = LeRobotDataset("local/a", root=tmp_path / "full")
+    b = LeRobotDataset("local/b", root=tmp_path / "crop")
+    recs = [json.loads(line) for line in (tmp_path / "crop" / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()]
+    for ep in range(2):
+        first = recs[ep]["first_step"]
+        assert first > 10  # the approach (where the block is chosen) is gone
+        fa = a.meta.episodes[ep]["dataset_from_index"]
+        fb, tb = b.meta.episodes[ep]["dataset_from_index"], b.meta.episodes[ep]["dataset_to_index"]
+        assert tb - fb == recs[ep]["steps"] - first
+        # Same seed, same expert: the kept frames are the full episode's frames from `first` on.
+        assert torch.equal(b[fb]["observation.state"], a[fa + first]["observation.state"])
+        assert torch.equal(b[tb - 1]["action"], a[fa + recs[ep]["steps"] - 1]["action"])
+    with pytest.raises(ValueError, match="--start-phase"):
+        make_demos(DemoConfig(**{**full.__dict__, "out": str(tmp_path / "bad"), "start_phase": "fly"}), progress=False)
 
 
 @pytest.mark.slow

@@ -31,6 +31,8 @@ from .experts import ExpertConfig, run_expert_episode
 from lerobot_flowcontrol.recording import EPISODES_FILE
 
 IMAGE_MODES = ("video", "image", "none")
+# The expert's waypoint labels, in plan order (experts.ScriptedExpert._pick_place).
+PHASES = ("approach", "descend", "grasp", "lift", "transit", "over_target", "lower", "release", "retreat")
 JOINT_NAMES = [f"joint{i}" for i in range(1, 8)]
 
 
@@ -49,6 +51,10 @@ class DemoConfig:
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
     keep_failed: bool = False
+    # Keep each episode's frames only from the expert's first step in this phase on (e.g. "descend"),
+    # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.
+    start_phase: str | None = None
+    start_margin: int = 6
     resume: bool = False
     max_attempts_factor: float = 3.0
 
@@ -85,6 +91,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         raise ValueError(f"--images must be one of {IMAGE_MODES}, got {cfg.images!r}")
     if cfg.episodes <= 0:
         raise ValueError("--episodes must be positive")
+    if cfg.start_phase is not None and cfg.start_phase not in PHASES:
+        raise ValueError(f"--start-phase must be one of {PHASES}, got {cfg.start_phase!r}")
     out = Path(cfg.out)
     repo_id = cfg.repo_id or f"local/flowcontrol_{cfg.task}"
     env = FlowControlPandaEnv(cfg.task, image_size=cfg.image_size, gap_cm=cfg.gap_cm, obs_images=cfg.images != "none")
@@ -114,7 +122,12 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
             seed = cfg.seed + attempt
             frames, result = _record_episode(env, seed, expert_cfg, cfg.noise, cfg.images != "none",
                                             cfg.push_prob)
-            keep = result["success"] or cfg.keep_failed
+            first = 0
+            if cfg.start_phase is not None:
+                hits = [i for i, ph in enumerate(result["phases"]) if ph == cfg.start_phase]
+                first = max(0, hits[0] - cfg.start_margin) if hits else len(frames)
+                frames = frames[first:]
+            keep = bool(frames) and (result["success"] or cfg.keep_failed)
             if keep:
                 for f in frames:
                     ds.add_frame(f)
@@ -125,7 +138,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
                 stats["failed"] += 1
             rec = {"attempt": attempt, "seed": seed, "success": result["success"], "kept": keep,
                    "episode_index": ds.meta.total_episodes - 1 if keep else None,
-                   "steps": result["steps"], "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
+                   "steps": result["steps"], "first_step": first, "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
             side_file.parent.mkdir(parents=True, exist_ok=True)
             with side_file.open("a") as fh:
                 fh.write(json.dumps(rec) + "\n")

@@ -335,9 +335,11 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
     push = (SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863), kin=expert.kin)
             if push_prob > 0 else None)
     steps = settle = 0
+    phases: list[str] = []
     terminated = truncated = False
     while not (terminated or truncated):
         action = expert.act()
+        phases.append(expert.phase)
         executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
         if push is not None:
             executed = push(executed, env.q_cmd, steps)
@@ -353,4 +355,4 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
             if settle > settle_steps:
                 break
     return {"success": bool(info["is_success"]), "steps": steps, "choice": dict(expert.choice), "info": info,
-            "push": None if push is None or push.window is None else list(push.window)}
+            "phases": phases, "push": None if push is None or push.window is None else list(push.window)}
