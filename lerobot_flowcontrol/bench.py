@@ -52,7 +52,11 @@ def steering_overhead_tiny_pi05(repeats: int = 50, device: str = "cpu", perturb_
             "unsteered_ms": 1e3 * ma, "steered_ms": 1e3 * mb, "ratio": mb / ma}
 
 
-def steering_cost_shipped(repeats: int = 50, device: str = "cpu", name: str = "two_block") -> list[dict]:
+SHIPPED_MODES = (("set", 0, 0.5), ("set", 4, 0.5), ("add", 0, 0.5), ("partial", 0, 0.5), ("inversion", 0, 0.5),
+                 ("override", 0, 0.5))
+
+
+def steering_cost_shipped(repeats: int = 50, device: str = "cpu", name: str = "two_block", modes=SHIPPED_MODES) -> list[dict]:
     """Every steering mode (flow control and the baselines) vs unsteered, on a shipped policy."""
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy
@@ -66,12 +70,12 @@ def steering_cost_shipped(repeats: int = 50, device: str = "cpu", name: str = "t
                "observation.environment_state": torch.from_numpy(o["environment_state"])[None], "task": [""]})
     u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), 0.5)).to(device)
     rows = []
-    for mode, k in (("set", 0), ("set", 4), ("add", 0), ("partial", 0), ("inversion", 0), ("override", 0)):
-        policy.config.steering = SteeringConfig(mode=mode, tau=8, perturb_steps=k, gamma=0.5)
+    for mode, k, gamma in modes:
+        policy.config.steering = SteeringConfig(mode=mode, tau=8, perturb_steps=k, gamma=gamma)
         a, b = _time_calls(lambda: policy.predict_action_chunk(obs), lambda: policy.predict_action_chunk(obs, steer_action=u),
                            repeats)
         ma, mb = statistics.median(a), statistics.median(b)
-        rows.append({"model": f"smallflow_fc {name} (shipped)", "mode": mode, "K": k, "unsteered_ms": 1e3 * ma,
+        rows.append({"model": f"smallflow_fc {name} (shipped)", "mode": mode, "K": k, "gamma": gamma, "unsteered_ms": 1e3 * ma,
                      "steered_ms": 1e3 * mb, "ratio": mb / ma})
     return rows
 

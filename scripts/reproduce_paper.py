@@ -52,15 +52,34 @@ def fig6(a, policy, pre, post, env, tb):
 
 
 def baselines(a, policy, pre, post, env, tb):
+    from lerobot_flowcontrol.bench import steering_cost_shipped
+
     conds = [tb.Condition("autonomous"), tb.Condition("flow control set tau=16", "keyboard", tau=16),
              tb.Condition("flow control add tau=16", "keyboard", tau=16, mode="add"),
              tb.Condition("override tau=16", "keyboard", tau=16, mode="override"),
              tb.Condition("inversion tau=16", "keyboard", tau=16, mode="inversion")]
     conds += [tb.Condition(f"partial noising gamma={g:g} tau=16", "keyboard", tau=16, mode="partial", gamma=g) for g in a.gammas]
-    rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds)
+    rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds, sample_distance=a.samples)
+    # Added latency: steered / unsteered chunk time of each mode, interleaved, same model and input.
+    cost = steering_cost_shipped(a.repeats, a.device, modes=[(c.mode, 0, c.gamma) for c in conds[1:]])
+    for r, c in zip(rows[1:], cost):
+        r["chunk_ms"], r["chunk_time_ratio"] = c["steered_ms"], c["ratio"]
+    rows[0]["chunk_ms"], rows[0]["chunk_time_ratio"] = cost[0]["unsteered_ms"], 1.0
     tb.plot(rows, a.out / "baselines.png")
-    return rows, tb.table(rows) + ("\n\nfidelity = reached L (the operator meant the left block); conformity = success; "
-                                   "IC align = cos(executed chunk, target) on the steered entries.")
+    n = rows[0]["episodes"]
+    lines = ["| method | n | fidelity: reached L | picked L | placed L = success L | success | distance to own samples | "
+             "IC align | chunk ms | latency ratio |", "|---" * 10 + "|"]
+    for r in rows:
+        al = "" if r.get("mean_alignment") is None else f"{r['mean_alignment']:.2f}"
+        lines.append(f"| {r['condition']} | {n} | {r['reached_left']} | {r['picked_left']} | {r['placed_left']} | {r['success']} | "
+                     f"{r.get('sample_distance', float('nan')):.3f} | {al} | {r['chunk_ms']:.2f} | {r['chunk_time_ratio']:.2f} |")
+    return rows, "\n".join(lines) + (
+        "\n\nfidelity = reached L (the operator meant the left block); conformity = success, and the RMS distance "
+        f"(normalised action units, executed steps) from each steered chunk to the nearest of {a.samples} of the policy's "
+        "own unsteered samples at the same observation (autonomous row: over all its chunks, the policy's own spread); "
+        "IC align = cos(executed chunk, target) on the steered entries; latency = steered / unsteered "
+        f"predict_action_chunk time ({a.repeats} interleaved calls, tau 8)."
+    )
 
 
 def fig5(a, *_):
@@ -118,12 +137,14 @@ def main() -> None:
     p.add_argument("--ks", type=int, nargs="*", default=[0, 2, 4, 7, 10])
     p.add_argument("--gammas", type=float, nargs="*", default=[0.3, 0.5, 0.7])
     p.add_argument("--gaps", type=int, nargs="*", default=[0, 2, 4], help="five_block gaps in cm (fig5)")
+    p.add_argument("--samples", type=int, default=8, help="own samples per chunk for the conformity distance (baselines)")
+    p.add_argument("--repeats", type=int, default=50, help="timed chunk calls per mode (baselines latency)")
     p.add_argument("--out", default="docs/results")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--smoke", action="store_true", help="2 episodes, one value per sweep (CI)")
     a = p.parse_args()
     if a.smoke:
-        a.episodes, a.taus, a.onsets, a.ks, a.gammas, a.gaps = 2, [8], [1.0], [0, 4], [0.5], [0]
+        a.episodes, a.taus, a.onsets, a.ks, a.gammas, a.gaps, a.samples, a.repeats = 2, [8], [1.0], [0, 4], [0.5], [0], 2, 3
     import torch
 
     torch.set_num_threads(1)

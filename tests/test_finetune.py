@@ -216,10 +216,17 @@ def test_reproduce_paper_smoke(tmp_path):
     r = subprocess.run([sys.executable, str(script), "all", "--smoke", "--out", str(tmp_path)],
                        capture_output=True, text=True, env=dict(ENV, OMP_NUM_THREADS="1"), timeout=1200)
     assert r.returncode == 0, r.stderr[-3000:]
-    for name in ("fig3", "fig6", "baselines", "table1"):
+    for name in ("fig3", "fig5", "fig6", "baselines", "table1"):
         rows = json.loads((tmp_path / f"{name}.json").read_text())["rows"]
         assert rows and all(row["episodes"] == 2 for row in rows), name
-    assert {r["condition"] for r in json.loads((tmp_path / "baselines.json").read_text())["rows"]} >= {
-        "override tau=16", "inversion tau=16", "partial noising gamma=0.5 tau=16"}
-    for png in ("fig3.png", "fig4d_alignment.png", "fig6.png", "baselines.png"):
+    base = json.loads((tmp_path / "baselines.json").read_text())["rows"]
+    assert {r["condition"] for r in base} >= {"override tau=16", "inversion tau=16", "partial noising gamma=0.5 tau=16"}
+    # conformity and latency are measured for every method
+    assert all(r["sample_distance"] >= 0 and r["chunk_time_ratio"] > 0 for r in base)
+    fig5 = json.loads((tmp_path / "fig5.json").read_text())["rows"]
+    assert {r["condition"] for r in fig5} == {"autonomous", "operator average", "operator average, K=7"}
+    for r in fig5:  # every episode is classified exactly once by what was placed and by what was reached
+        assert sum(r[f"placed_{c}"] for c in ("correct", "off_by_one", "further", "none")) == 2
+        assert sum(r[f"reached_{c}"] for c in ("correct", "off_by_one", "further", "none")) == 2
+    for png in ("fig3.png", "fig4d_alignment.png", "fig5.png", "fig6.png", "baselines.png"):
         assert (tmp_path / png).stat().st_size > 1000, png

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
@@ -173,7 +174,7 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
 # -- the shipped checkpoint (regression guards: re-measure when retrained) ---------------------------
 
 SHIPPED_SEEDS = range(500000, 500008)
-SHIPPED_AUTONOMOUS_SUCCESS = 7  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
+SHIPPED_AUTONOMOUS_SUCCESS = 6  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
 
 
 def _shipped():
@@ -184,11 +185,13 @@ def _shipped():
     return load_policy(str(checkpoint_path("two_block")))
 
 
-def test_shipped_checkpoint_path_and_size():
-    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", "two_block"], capture_output=True, text=True)
+@pytest.mark.parametrize("name", ["two_block", "marker_bowl", "five_block"])
+def test_shipped_checkpoint_path_and_size(name):
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", name], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     path = Path(r.stdout.strip())
-    assert (path / "config.json").is_file() and json.loads((path / "config.json").read_text())["type"] == "smallflow_fc"
+    cfg = json.loads((path / "config.json").read_text())
+    assert cfg["type"] == "smallflow_fc" and cfg["chunk_size"] == 16 and cfg["n_action_steps"] == 8
     assert sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) < 20e6
 
 
@@ -261,3 +264,23 @@ def test_demo_job_writes_table_plot_and_strip(tmp_path):
     assert "| autonomous | 2 |" in r.stdout and "keyboard left tau=16" in r.stdout
     for f in ("two_block_sweep.json", "two_block_sweep.png", "two_block_strip.png"):
         assert (tmp_path / "demo" / f).stat().st_size > 1000, f
+
+
+def test_sample_distance_probe_leaves_the_episode_unchanged():
+    """The conformity probe draws extra samples; with the RNG and steering state restored the
+    episode is the same one, action for action."""
+    from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped()
+    policy.config.steering.tau = 16
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    plain = run_episode(policy, pre, post, env, 500200, operator=press_left_until_near_left_block())
+    q_plain = env.q.copy()
+    probed = run_episode(policy, pre, post, env, 500200, operator=press_left_until_near_left_block(), sample_distance=3)
+    assert (plain.seconds, plain.reached, plain.success, plain.alignment) == (probed.seconds, probed.reached, probed.success,
+                                                                             probed.alignment)
+    assert np.array_equal(q_plain, env.q)
+    chunks = probed.sample_distance
+    assert len(chunks) >= round(probed.seconds * 15 / 8) and any(s for s, _ in chunks) and not all(s for s, _ in chunks)
+    assert all(d >= 0 for _, d in chunks)

@@ -69,6 +69,49 @@ class EpisodeResult:
     steered_steps: int
     alignment: list = field(default_factory=list)  # (step, mean IC alignment) of each steered chunk
     frames: list = field(default_factory=list)  # (step, scene image) when asked for
+    sample_distance: list = field(default_factory=list)  # (steered?, distance to the policy's own samples) per chunk
+
+
+class SampleDistanceProbe:
+    """Conformity of each fresh chunk: its distance to the policy's own unsteered samples.
+
+    Wraps ``policy.predict_action_chunk`` for an episode. After every chunk it draws ``samples``
+    unsteered chunks for the same (history-stacked) observation and records the RMS distance, in
+    normalised action units over the executed steps, from the chunk to the nearest of them. The
+    torch RNG and the steering state are restored afterwards, so the episode itself is exactly
+    the one it would have been without the probe.
+    """
+
+    _KEYS = ("diagnostics", "last_input", "held", "held_normalized", "held_dims", "held_signature")
+
+    def __init__(self, policy, samples: int = 8) -> None:
+        self.policy, self.samples, self.records = policy, samples, []
+
+    def __enter__(self) -> "SampleDistanceProbe":
+        policy, original = self.policy, self.policy.predict_action_chunk
+
+        def probed(batch, **kw):
+            out = original(batch, **kw)
+            st = policy._steering_state()
+            steered = st["diagnostics"] is not None
+            saved = {k: st.get(k) for k in self._KEYS}
+            rng = torch.get_rng_state()
+            st["held"] = None
+            rep = {k: (v.repeat_interleave(self.samples, 0) if torch.is_tensor(v) else
+                       v * self.samples if isinstance(v, list) else v) for k, v in batch.items()}
+            ref = original(rep)
+            torch.set_rng_state(rng)
+            st.update(saved)
+            n = policy.config.n_action_steps
+            d = (ref[:, :n] - out[:, :n].repeat_interleave(self.samples, 0)).pow(2).mean(dim=(1, 2)).sqrt()
+            self.records.append((steered, float(d.min())))
+            return out
+
+        policy.predict_action_chunk = probed
+        return self
+
+    def __exit__(self, *exc) -> None:
+        del self.policy.predict_action_chunk
 
 
 def _batch(obs, env) -> dict:
@@ -79,11 +122,19 @@ def _batch(obs, env) -> dict:
 
 def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator: Operator | None = None,
                 steering: KeyboardSteering | None = None, joint_input: JointInput | None = None,
-                expert_side: str | None = None, handover_steps: int = 0, frame_every: int = 0) -> EpisodeResult:
+                expert_side: str | None = None, handover_steps: int = 0, frame_every: int = 0,
+                sample_distance: int = 0) -> EpisodeResult:
     """One closed-loop episode. ``operator`` presses keys (through IK, as a user would);
     ``joint_input`` holds a normalised input at every chunk; with ``expert_side`` the scripted
     expert drives the first ``handover_steps`` steps toward that block, then the policy takes over
-    (its observation and action history filled from the expert's steps)."""
+    (its observation and action history filled from the expert's steps). ``sample_distance=S``
+    measures every chunk's distance to S of the policy's own samples (:class:`SampleDistanceProbe`)."""
+    if sample_distance:
+        with SampleDistanceProbe(policy, sample_distance) as probe:
+            res = run_episode(policy, pre, post, env, seed, operator, steering, joint_input, expert_side, handover_steps,
+                              frame_every)
+        res.sample_distance = probe.records
+        return res
     obs, info = env.reset(seed=seed)
     policy.reset()
     policy.clear_steering()
@@ -151,4 +202,8 @@ def summarize(results: list[EpisodeResult], objects=("block_left", "block_right"
         out[f"picked_{short}"] = sum(o in r.picked for r in results)
         out[f"placed_{short}"] = sum(r.placed == short for r in results)
     out["mean_seconds"] = float(np.mean([r.seconds for r in results])) if results else 0.0
+    recs = [rec for r in results for rec in r.sample_distance]
+    if recs:  # over the steered chunks; over all chunks when nothing was steered
+        steered = [d for s, d in recs if s]
+        out["sample_distance"] = float(np.mean(steered if steered else [d for _, d in recs]))
     return out

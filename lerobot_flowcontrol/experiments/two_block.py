@@ -44,7 +44,7 @@ def conditions(keyboard_taus=(4, 8, 16), joint_taus=(2, 4, 6, 8), joint_modes=("
 
 
 def run_condition(policy, pre, post, env, cond: Condition, seeds, progress: bool = True,
-                  frame_every: int = 0) -> list[EpisodeResult]:
+                  frame_every: int = 0, sample_distance: int = 0) -> list[EpisodeResult]:
     steering = policy.config.steering
     steering.mode = cond.mode
     steering.perturb_steps = cond.perturb_steps
@@ -59,15 +59,17 @@ def run_condition(policy, pre, post, env, cond: Condition, seeds, progress: bool
     elif cond.kind == "handover":
         kw.update(expert_side=cond.side, handover_steps=15)
     it = tqdm(list(seeds), desc=cond.name, unit="ep", leave=False, disable=not progress)
-    return [run_episode(policy, pre, post, env, s, frame_every=frame_every, **kw) for s in it]
+    return [run_episode(policy, pre, post, env, s, frame_every=frame_every, sample_distance=sample_distance, **kw)
+            for s in it]
 
 
-def sweep(policy, pre, post, env, conds: list[Condition], seeds, progress: bool = True) -> tuple[list[dict], dict]:
+def sweep(policy, pre, post, env, conds: list[Condition], seeds, progress: bool = True,
+          sample_distance: int = 0) -> tuple[list[dict], dict]:
     rows, episodes = [], {}
     bar = tqdm(conds, desc="two_block sweep", unit="condition", disable=not progress)
     for c in bar:
         bar.set_postfix_str(c.name)
-        res = run_condition(policy, pre, post, env, c, seeds, progress=progress)
+        res = run_condition(policy, pre, post, env, c, seeds, progress=progress, sample_distance=sample_distance)
         episodes[c.name] = res
         row = {"condition": c.name, **asdict(c), **summarize(res)}
         al = [a for r in res for _, a in r.alignment]
