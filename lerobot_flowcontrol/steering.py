@@ -120,11 +120,13 @@ def expand_user_action(u: Tensor, shape: tuple[int, int, int]) -> Tensor:
     if u.shape[-1] > width:
         raise ValueError(f"user action has {u.shape[-1]} dims but the model's action width is {width}")
     steps = u.shape[1]
-    if steps < chunk:
-        u = torch.cat([u, u[:, -1:].expand(-1, chunk - steps, -1)], dim=1)
-    u = u[:, :chunk]
     out = torch.zeros(u.shape[0], chunk, width, dtype=u.dtype, device=u.device)
-    out[..., : u.shape[-1]] = u
+    if steps == 1:  # one held action (the keyboard): a broadcast copy, no concatenation
+        out[..., : u.shape[-1]] = u
+    else:
+        if steps < chunk:
+            u = torch.cat([u, u[:, -1:].expand(-1, chunk - steps, -1)], dim=1)
+        out[..., : u.shape[-1]] = u[:, :chunk]
     return out.expand(batch, -1, -1)
 
 
@@ -208,7 +210,7 @@ def check_user_action(u: Tensor, action_dim: int, cfg: SteeringConfig) -> Tensor
             f"steering input has {u.shape[-1]} dims but the policy's action has {action_dim}; "
             "give one value per action dim in the robot's units"
         )
-    if not torch.isfinite(u).all():
+    if not bool(torch.isfinite(u).all()):
         if cfg.on_invalid == "ignore":
             import warnings
 

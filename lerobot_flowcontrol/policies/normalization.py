@@ -44,14 +44,26 @@ class ActionNormalizer:
             return int(v.shape[-1])
         return None
 
+    def _cached(self, like: Tensor) -> tuple[Tensor, Tensor]:
+        """(lo or mean, range or std) on ``like``'s dtype and device, made once: this runs every chunk."""
+        key = (like.dtype, like.device)
+        cache = self.__dict__.setdefault("_stats_cache", {})
+        if key not in cache:
+            if self.mode == "MEAN_STD":
+                a, b = self.stats["mean"], self.stats["std"] + _EPS
+            else:
+                lo, hi = self._lo_hi()
+                a, b = lo, torch.clamp(hi - lo, min=_EPS)
+            cache[key] = (a.to(like), b.to(like))
+        return cache[key]
+
     def normalize(self, x: Tensor) -> Tensor:
         if self.mode == "IDENTITY":
             return x
+        a, b = self._cached(x)
         if self.mode == "MEAN_STD":
-            mean, std = self.stats["mean"].to(x), self.stats["std"].to(x)
-            return (x - mean) / (std + _EPS)
-        lo, hi = (s.to(x) for s in self._lo_hi())
-        return 2 * (x - lo) / torch.clamp(hi - lo, min=_EPS) - 1
+            return (x - a) / b
+        return 2 * (x - a) / b - 1
 
     def unnormalize(self, y: Tensor) -> Tensor:
         if self.mode == "IDENTITY":

@@ -159,9 +159,10 @@ class FlowSteeringMixin:
     def _velocity_hook(self, steer: SteeredVelocity):
         module = getattr(self, self.flow_module_attr)
         original = module.denoise_step
+        apply = steer.apply
 
         def hooked(*args, **kwargs):
-            return steer.apply(original(*args, **kwargs))
+            return apply(original(*args, **kwargs))
 
         module.denoise_step = hooked
         try:
