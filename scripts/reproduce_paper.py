@@ -48,7 +48,35 @@ def fig6(a, policy, pre, post, env, tb):
                   for k in a.ks]
     rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds)
     tb.plot(rows, a.out / "fig6.png")
+    change_of_mind_plot(rows, a.out / "fig6_k.png")
     return rows, tb.table(rows)
+
+
+def change_of_mind_plot(rows: list[dict], path: Path) -> None:
+    """Fig. 6 as the paper draws it: share reaching the left block against K, one line per onset."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 3.5))
+    for start in sorted({r["start_s"] for r in rows if r["kind"] == "keyboard"}):
+        sub = sorted((r for r in rows if r["kind"] == "keyboard" and r["start_s"] == start), key=lambda r: r["perturb_steps"])
+        ks = [r["perturb_steps"] for r in sub]
+        ax.plot(ks, [100 * r["reached_left"] / r["episodes"] for r in sub], marker="o", label=f"left from {start:g} s: reached")
+        ax.plot(ks, [100 * r["placed_left"] / r["episodes"] for r in sub], marker="x", ls="--", color=ax.lines[-1].get_color(),
+                label=f"left from {start:g} s: placed")
+    auto = [r for r in rows if r["kind"] == "autonomous"]
+    if auto:
+        ax.axhline(100 * auto[0]["reached_left"] / auto[0]["episodes"], color="grey", lw=1, label="autonomous: reached left")
+    ax.set_xlabel("K (perturbed Euler steps of 10)")
+    ax.set_ylabel("% of episodes")
+    ax.set_ylim(0, 105)
+    ax.set_title("change of mind: steering from 1 / 2 / 3 s", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def baselines(a, policy, pre, post, env, tb):

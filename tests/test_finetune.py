@@ -228,5 +228,5 @@ def test_reproduce_paper_smoke(tmp_path):
     for r in fig5:  # every episode is classified exactly once by what was placed and by what was reached
         assert sum(r[f"placed_{c}"] for c in ("correct", "off_by_one", "further", "none")) == 2
         assert sum(r[f"reached_{c}"] for c in ("correct", "off_by_one", "further", "none")) == 2
-    for png in ("fig3.png", "fig4d_alignment.png", "fig5.png", "fig6.png", "baselines.png"):
+    for png in ("fig3.png", "fig4d_alignment.png", "fig5.png", "fig6.png", "fig6_k.png", "baselines.png"):
         assert (tmp_path / png).stat().st_size > 1000, png
