@@ -247,7 +247,9 @@ def test_policy_configured_key_source_steers_without_the_teleop(tiny, identity_f
 
 # -- lerobot-record end to end ----------------------------------------------------------------------
 
-def _record_cmd(policy, root, episodes=2, keys="scripted:left_arrow@0.2-1.0,y@1.6-2.0", seconds=2, extra=()):
+# The success mark comes 1 s into the key schedule (15 polls) so that a loaded machine running
+# below 15 Hz still reaches it within the 2 s (wall-clock) episode.
+def _record_cmd(policy, root, episodes=2, keys="scripted:left_arrow@0.2-0.9,y@1.0-1.4", seconds=2, extra=()):
     return [str(BIN / "lerobot-record"), "--robot.type=flowcontrol_panda_sim", "--robot.image_size=32",
             "--teleop.type=flowcontrol_keyboard", f"--teleop.policy_path={policy}", f"--teleop.key_source={keys}",
             "--dataset.repo_id=local/steered", f"--dataset.root={root}", f"--dataset.num_episodes={episodes}",
@@ -266,7 +268,7 @@ def test_lerobot_record_writes_steering_features_and_labels(pi05_fc_ckpt, tmp_pa
     for k in ("steer.active", "steer.keys", "steer.cartesian", "steer.user_action", "next.success"):
         assert k in ds.features
     active = np.array([bool(ds[i]["steer.active"]) for i in range(ds.num_frames)])
-    assert 0 < active.sum() < ds.num_frames  # left held from 0.2 s to 1.0 s of each episode
+    assert 0 < active.sum() < ds.num_frames  # left held from 0.2 s to 0.9 s of each episode
     first = next(i for i in range(ds.num_frames) if active[i])
     np.testing.assert_allclose(ds[first]["steer.cartesian"].numpy(), [0, 0.1, 0], atol=1e-6)
     recs = [json.loads(line) for line in (root / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()]
