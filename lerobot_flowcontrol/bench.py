@@ -59,15 +59,14 @@ SHIPPED_MODES = (("set", 0, 0.5), ("set", 4, 0.5), ("add", 0, 0.5), ("partial", 
 def steering_cost_shipped(repeats: int = 50, device: str = "cpu", name: str = "two_block", modes=SHIPPED_MODES) -> list[dict]:
     """Every steering mode (flow control and the baselines) vs unsteered, on a shipped policy."""
     from lerobot_flowcontrol.checkpoints import checkpoint_path
-    from lerobot_flowcontrol.experiments.rollouts import load_policy
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.steering import SteeringConfig
 
     policy, pre, _ = load_policy(str(checkpoint_path(name)), device=device)
     env = FlowControlPandaEnv(name, obs_images=False)
     o, _ = env.reset(seed=0)
-    obs = pre({"observation.state": torch.from_numpy(o["agent_pos"])[None],
-               "observation.environment_state": torch.from_numpy(o["environment_state"])[None], "task": [""]})
+    obs = pre(observation_batch(o, env))
     u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), 0.5)).to(device)
     rows = []
     for mode, k, gamma in modes:

@@ -53,9 +53,8 @@ def run_condition(policy, pre, post, gap_cm: int, cond: FiveBlockCondition, seed
         r = run_episode(policy, pre, post, env, s, operator=op)
         drawn = env.facts["correct_color"]
         # At 0 cm two blocks may drop in together: the drawn one among them counts as correct (paper).
-        placed = [p for p in r.placed.split(",") if p]
-        placed_cls = "correct" if drawn in placed else min((classify(p, drawn) for p in placed),
-                                                            key=["off_by_one", "further"].index, default="none")
+        placed = {classify(p, drawn) for p in r.placed.split(",") if p}
+        placed_cls = next((c for c in ("correct", "off_by_one", "further") if c in placed), "none")
         counts[f"placed_{placed_cls}"] += 1
         counts[f"reached_{classify(r.reached, drawn)}"] += 1
         success += r.success

@@ -114,7 +114,8 @@ class SampleDistanceProbe:
         del self.policy.predict_action_chunk
 
 
-def _batch(obs, env) -> dict:
+def observation_batch(obs, env) -> dict:
+    """A sim observation as the policy batch the pre-processor takes (state-only policies)."""
     return {"observation.state": torch.from_numpy(obs["agent_pos"])[None],
             "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
             "task": [env.task_description]}
@@ -159,7 +160,7 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
             a = expert.act()
             if hasattr(policy, "_with_history"):  # the policy sees these steps as its own past
                 # (its history is private state of smallflow_fc; other types start fresh)
-                policy._with_history(pre(_batch(obs, env)))
+                policy._with_history(pre(observation_batch(obs, env)))
                 if policy.config.action_history:
                     policy._executed.append(policy.normalize_steering_action(torch.from_numpy(a)[None].float()))
             obs, _, terminated, truncated, info = env.step(a)
@@ -177,7 +178,7 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
             policy.set_steering(joint_u, normalized=True, dims=list(joint_input.dims), signature=joint_input)
             steered += 1
         with torch.no_grad():
-            action = post(policy.select_action(pre(_batch(obs, env))))
+            action = post(policy.select_action(pre(observation_batch(obs, env))))
         d = getattr(policy, "last_steering_diagnostics", None)
         if d is not None and len(policy._action_queue) == policy.config.n_action_steps - 1:  # a fresh chunk
             align.append((steps, float(d.alignment.mean())))

@@ -267,10 +267,11 @@ class FlowSteeringMixin:
 
     def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device) -> Tensor:
         """The steered-entry mask, rebuilt only when its inputs change (not every chunk)."""
-        dims = resolve_dims(cfg if dims is None else replace(cfg, dims=dims), self.action_dim)
-        key = (tuple(shape[1:]), cfg.tau, tuple(dims), str(device))
+        # Keyed on the requested dims: resolving and validating them runs only when they change.
+        key = (tuple(shape[1:]), cfg.tau, tuple(cfg.dims if dims is None else dims), str(device))
         st = self._steering_state()
         if st["mask"] is None or st["mask"][0] != key:
+            dims = resolve_dims(cfg if dims is None else replace(cfg, dims=dims), self.action_dim)
             st["mask"] = (key, steer_mask(shape, cfg.tau, dims, device=device))
         return st["mask"][1]
 
