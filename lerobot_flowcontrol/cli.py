@@ -55,7 +55,8 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
     cfg = DemoConfig(task=args.task, episodes=args.episodes, out=args.out, repo_id=args.repo_id, images=args.images,
                      image_size=args.image_size, seed=args.seed, noise=args.noise, push_prob=args.push_prob, gap_cm=args.gap_cm,
                      left_prob=args.left_prob, wrong_marker_prob=args.wrong_marker_prob,
-                     keep_failed=args.keep_failed, start_phase=args.start_phase, resume=args.resume)
+                     keep_failed=args.keep_failed, careful_place=args.careful_place, start_phase=args.start_phase,
+                     resume=args.resume)
     stats = make_demos(cfg)
     print(f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
           f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
@@ -128,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--left-prob", type=float, default=0.15, help="two_block: share of demos taking the left block (default: 0.15)")
     p.add_argument("--wrong-marker-prob", type=float, default=0.47, help="marker_bowl: share picking a wrong marker (default: 0.47)")
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
+    p.add_argument("--careful-place", action="store_true",
+                   help="two_block / five_block: aim the held block (not the TCP) at the hole, settle above it, "
+                        "lower slowly and release just above the rim (a more precise place to learn)")
     p.add_argument("--start-phase", choices=PHASES, default=None,
                    help="keep each episode's frames only from the expert's first step in this phase on (less 6 "
                         "frames of observation history): more executions of a mode without more of its choice")

@@ -288,6 +288,29 @@ def test_make_demos_start_phase_drops_the_choice_frames(tmp_path):
         make_demos(DemoConfig(**{**full.__dict__, "out": str(tmp_path / "bad"), "start_phase": "fly"}), progress=False)
 
 
+def test_careful_place_puts_the_block_on_the_hole_centre():
+    """--careful-place: at release the held block is over the hole's centre (the default aims the
+    TCP, so the grasp offset remains), and the demo still succeeds."""
+    from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
+
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    err = {}
+    for careful in (False, True):
+        offs = []
+        for seed in range(3):
+            track = []
+
+            def on_step(obs, action, info):
+                held = max(env.objects().values(), key=lambda v: v[0][2])[0]
+                track.append(np.linalg.norm(held[:2] - np.asarray(env.fixtures["hole"])))
+
+            r = run_expert_episode(env, seed, ExpertConfig(careful_place=careful), noise=0.08, on_step=on_step)
+            assert r["success"]
+            offs.append(track[r["phases"].index("release")])
+        err[careful] = float(np.mean(offs))
+    assert err[True] < 0.002 and err[True] < 0.5 * err[False], err
+
+
 @pytest.mark.slow
 def test_lerobot_train_reads_a_video_demo_dataset(tmp_path, tokenizer_dir):
     out = tmp_path / "demos"

@@ -86,6 +86,49 @@ def test_select_action_keeps_an_observation_history():
         _policy(obs_history=[-3, -1])
 
 
+def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
+    """tcp_features: the preprocessor adds the TCP position by forward kinematics of the raw joints
+    (the MuJoCo site's position, for single frames and history stacks), the policy conditions on it,
+    and a saved checkpoint reloads with the step (registered by name)."""
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_TCP
+    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_CENTER, TCP_SCALE
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    fc = _policy(tcp_features=True)
+    stats = {k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)} for k, f in fc.config.input_features.items()}
+    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
+    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(np.r_[np.full(7, 0.3), 0.0].astype(np.float32))
+    state = torch.from_numpy(obs["agent_pos"])[None]
+    want = (torch.from_numpy(env.tcp_pos).float() - torch.tensor(TCP_CENTER)) / TCP_SCALE
+    one = pre({"observation.state": state, "observation.environment_state": torch.zeros(1, 16)})
+    # 1 mm: MuJoCo's site position after mj_step lags the joints by one 2 ms physics substep.
+    assert torch.allclose(one[OBS_TCP][0], want, atol=0.01)
+    hist = pre({"observation.state": state[:, None].expand(2, 3, 8), "observation.environment_state": torch.zeros(2, 3, 16)})
+    assert hist[OBS_TCP].shape == (2, 3, 3) and torch.equal(hist[OBS_TCP][1, 2], one[OBS_TCP][0])
+    # The model sees it: another TCP, another chunk (same noise). adaLN gates start at zero (every
+    # block the identity), so open them first.
+    with torch.no_grad():
+        for blk in fc.model.blocks:
+            blk.ada.weight.normal_(std=0.1)
+            blk.ada.bias.normal_(std=0.1)
+    noise = torch.randn(1, 16, 8)
+    b = {k: v for k, v in one.items() if k.startswith("observation.")}
+    moved = {**b, OBS_TCP: b[OBS_TCP] + 1.0}
+    assert not torch.allclose(fc.predict_action_chunk(b, noise=noise.clone()), fc.predict_action_chunk(moved, noise=noise.clone()))
+    with pytest.raises(KeyError, match="tcp_features"):
+        fc.predict_action_chunk({k: v for k, v in b.items() if k != OBS_TCP})
+    pre.save_pretrained(tmp_path)
+    again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
+    assert torch.allclose(again({"observation.state": state, "observation.environment_state": torch.zeros(1, 16)})[OBS_TCP], one[OBS_TCP])
+
+
 @pytest.mark.slow
 def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
@@ -174,7 +217,7 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
 # -- the shipped checkpoint (regression guards: re-measure when retrained) ---------------------------
 
 SHIPPED_SEEDS = range(500000, 500008)
-SHIPPED_AUTONOMOUS_SUCCESS = 6  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
+SHIPPED_AUTONOMOUS_SUCCESS = 8  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
 
 
 def _shipped():

@@ -51,6 +51,7 @@ class DemoConfig:
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
     keep_failed: bool = False
+    careful_place: bool = False  # blocks: the expert aims the held block at the hole, settles, lowers slowly
     # Keep each episode's frames only from the expert's first step in this phase on (e.g. "descend"),
     # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.
     start_phase: str | None = None
@@ -96,7 +97,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     out = Path(cfg.out)
     repo_id = cfg.repo_id or f"local/flowcontrol_{cfg.task}"
     env = FlowControlPandaEnv(cfg.task, image_size=cfg.image_size, gap_cm=cfg.gap_cm, obs_images=cfg.images != "none")
-    expert_cfg = ExpertConfig(left_prob=cfg.left_prob, wrong_marker_prob=cfg.wrong_marker_prob)
+    expert_cfg = ExpertConfig(left_prob=cfg.left_prob, wrong_marker_prob=cfg.wrong_marker_prob,
+                              careful_place=cfg.careful_place)
 
     done_records: list[dict] = []
     if out.exists() and any(out.iterdir()):

@@ -34,6 +34,10 @@ class ExpertConfig:
     via_offset: float = 0.04  # max lateral detour in transit (m)
     grasp_jitter: float = 0.003
     cup_grasp_slip_prob: float = 0.0  # cup_stack: chance to grasp a cup badly (off-centre)
+    # Blocks: aim the held block (not the TCP) at the hole, settle above it, lower slowly and
+    # release just above the rim. The hole leaves 1 cm of play; a learned policy copies the expert's
+    # place only as precisely as the demos show it, and a TCP-aimed place carries the grasp offset.
+    careful_place: bool = False
 
 
 @dataclass
@@ -154,7 +158,7 @@ class ScriptedExpert:
                 # Blocks touch along y: the fingers must close along x, between the rows.
                 yaw = yaw + np.pi / 2 if yaw < 0 else yaw - np.pi / 2
             grasp_z = BLOCK_HALF + 0.004
-            place_z = HOLE_HEIGHT + BLOCK_HALF + 0.012
+            place_z = HOLE_HEIGHT + BLOCK_HALF + (0.006 if cfg.careful_place else 0.012)
         elif kind == "marker":
             # Fingers close across the marker's narrow side: hand y along the marker's y.
             yaw = _grasp_yaw(_yaw_of(quat), np.pi)
@@ -175,18 +179,23 @@ class ScriptedExpert:
         lift = np.array([g_pos[0], g_pos[1], max(0.15, top)])
         place_yaw = 0.0 if kind != "block" else yaw
         track = slow = None
+        over_tol, over_hold, lower_tol = 0.01, 0, 0.006
         if kind == "cup":
             held, base = obj_name, self._cup_base
-            track = lambda: self._aim_held_over(held, base)  # noqa: E731
+            track = lambda: self._aim_held_at(held, self.env.object_pose(base)[0][:2])  # noqa: E731
             slow = 0.08
+        elif kind == "block" and cfg.careful_place:
+            held, goal = obj_name, np.asarray(target_xy, dtype=float)
+            track = lambda: self._aim_held_at(held, goal)  # noqa: E731
+            slow, over_tol, over_hold, lower_tol = 0.10, 0.006, 0, 0.004
         wps = [
             Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
             Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
             Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
             Waypoint(lift, yaw, 1.0, tol=0.015, label="lift"),
             Waypoint(self._via(lift, above_t, lift[2]), (yaw + place_yaw) / 2, 1.0, tol=0.03, label="transit"),
-            Waypoint(above_t, place_yaw, 1.0, tol=0.01, label="over_target", track=track),
-            Waypoint(t, place_yaw, 1.0, tol=0.006, label="lower", track=track, max_speed=slow),
+            Waypoint(above_t, place_yaw, 1.0, hold=over_hold, tol=over_tol, label="over_target", track=track),
+            Waypoint(t, place_yaw, 1.0, tol=lower_tol, label="lower", track=track, max_speed=slow),
             Waypoint(t, place_yaw, 0.0, hold=6, label="release"),
             Waypoint(np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"),
         ]
@@ -208,11 +217,10 @@ class ScriptedExpert:
         self.k, self.hold = start, 0
         self.retries += 1
 
-    def _aim_held_over(self, held: str, base: str) -> np.ndarray:
-        """TCP xy that puts the *held cup* (not the TCP) over the stack's current position."""
-        cup = self.env.object_pose(held)[0][:2]
-        tcp = self.env.tcp_pos[:2]
-        return self.env.object_pose(base)[0][:2] - (cup - tcp)
+    def _aim_held_at(self, held: str, xy: np.ndarray) -> np.ndarray:
+        """TCP xy that puts the *held object* (not the TCP) over ``xy``."""
+        obj = self.env.object_pose(held)[0][:2]
+        return xy - (obj - self.env.tcp_pos[:2])
 
     # -- acting -----------------------------------------------------------------------------
     @property

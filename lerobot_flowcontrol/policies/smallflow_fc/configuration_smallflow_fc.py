@@ -2,7 +2,8 @@
 
 Same action expert conventions as pi0.5-DROID (chunk 16, 8 executed, 10 Euler steps, LeRobot's
 t = 1 -> 0 flow, quantile-normalised 8-D joint-velocity actions), conditioned on the robot state
-and the object poses (``observation.environment_state``) at a few past frames
+(and, with ``tcp_features``, the TCP position from forward kinematics) and the object poses
+(``observation.environment_state``) at a few past frames
 (``obs_history``), which is what keeps a chosen mode committed between chunks: the arm's recent
 motion tells the policy which block it was heading for. Cameras are left out to fit a 2-core
 training budget. Steered by the same ``FlowSteeringMixin`` as ``pi05_fc``.
@@ -19,6 +20,9 @@ from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 from ..common import FlowControlFields
 
 
+OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`` (3-D)
+
+
 @PreTrainedConfig.register_subclass("smallflow_fc")
 @dataclass
 class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
@@ -31,6 +35,10 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # Share of training samples whose action history is hidden (all padding): the policy must act
     # from the state alone, and uses the history as a hint of the chosen mode rather than copying it.
     action_history_dropout: float = 0.0
+    # Also condition on the TCP position, computed from the joints by forward kinematics in the
+    # preprocessor (``observation.tcp_pos``): grasps and places then see their Cartesian error
+    # directly instead of through a learned FK (see processor_smallflow_fc).
+    tcp_features: bool = False
     chunk_size: int = 16
     n_action_steps: int = 8
     max_action_dim: int = 8  # no padding: the noise has the action's width

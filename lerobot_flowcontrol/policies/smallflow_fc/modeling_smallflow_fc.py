@@ -12,7 +12,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
 from ..steerable import FlowSteeringMixin
-from .configuration_smallflow_fc import SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
 
 OBS_KEYS = ("observation.state", "observation.environment_state")
 # The last executed (normalised) actions, and which of them do not exist yet (episode start).
@@ -110,6 +110,9 @@ class SmallFlowPolicy(PreTrainedPolicy):
         self.config = config
         self.obs_keys = [k for k in OBS_KEYS if k in config.input_features]
         obs_dim = sum(config.input_features[k].shape[0] for k in self.obs_keys)
+        if config.tcp_features:
+            self.obs_keys.append(OBS_TCP)
+            obs_dim += 3
         self.model = SmallFlowModel(config, obs_dim, config.action_feature.shape[0])
         self.reset()
 
@@ -124,6 +127,9 @@ class SmallFlowPolicy(PreTrainedPolicy):
     def _cond(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         parts = []
         for k in self.obs_keys:
+            if k not in batch:
+                raise KeyError(f"smallflow_fc needs {k!r} in its batch; run the policy's own preprocessor "
+                               "(make_pre_post_processors) before it" + (" (tcp_features adds it)" if k == OBS_TCP else ""))
             v = batch[k]
             if v.dim() == 2:  # no history given: the current frame stands for all of them
                 v = v[:, None].expand(-1, len(self.config.obs_history), -1)

@@ -1,15 +1,66 @@
-"""Processors of ``smallflow_fc``: LeRobot's default policy steps (normalise in, unnormalise out)."""
+"""Processors of ``smallflow_fc``: LeRobot's default policy steps (normalise in, unnormalise out),
+plus, with ``tcp_features``, the TCP position computed from the joints before normalisation."""
 
 from __future__ import annotations
 
-from lerobot.processor import make_default_policy_processor_steps, make_policy_processor_pipelines
+from dataclasses import dataclass, field
 
-from .configuration_smallflow_fc import SmallFlowFCConfig
+import numpy as np
+import torch
+from lerobot.configs.types import FeatureType, PipelineFeatureType, PolicyFeature
+from lerobot.processor import (
+    ObservationProcessorStep,
+    ProcessorStepRegistry,
+    make_default_policy_processor_steps,
+    make_policy_processor_pipelines,
+)
+
+from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
+
+# Metres -> about unit scale over the Panda's table workspace, so 1 cm is 0.1 of an input unit.
+TCP_CENTER = (0.5, 0.0, 0.15)
+TCP_SCALE = 0.1
+
+
+@ProcessorStepRegistry.register(name="flowcontrol_tcp_position")
+@dataclass
+class TCPPositionProcessorStep(ObservationProcessorStep):
+    """Adds ``observation.tcp_pos``: the Panda's TCP position (forward kinematics, Pinocchio) of the
+    raw joint state, any leading shape (history frames too), centred and scaled (``TCP_CENTER``,
+    ``TCP_SCALE``). Runs before the normaliser, which leaves this key alone (not in its stats).
+
+    Why: the policy acts in joint velocities but must grasp and place to within a centimetre of
+    objects given in Cartesian coordinates; learned implicitly, forward kinematics is the
+    imprecise part of a 1 M-parameter policy (grasps 3 cm off after a steer)."""
+
+    state_key: str = "observation.state"
+    _kin: object = field(default=None, init=False, repr=False)
+
+    def observation(self, observation):
+        q = torch.as_tensor(observation[self.state_key])
+        if self._kin is None:
+            from lerobot_flowcontrol.kinematics import PandaKinematics
+
+            self._kin = PandaKinematics()
+        flat = q.detach().reshape(-1, q.shape[-1])[:, :7].double().cpu().numpy()
+        pos = torch.from_numpy(np.stack([self._kin.fk(row)[0] for row in flat])).float()
+        pos = (pos - torch.tensor(TCP_CENTER)) / TCP_SCALE
+        out = dict(observation)
+        out[OBS_TCP] = pos.reshape(*q.shape[:-1], 3).to(q.device)
+        return out
+
+    def transform_features(self, features):
+        features[PipelineFeatureType.OBSERVATION][OBS_TCP] = PolicyFeature(type=FeatureType.STATE, shape=(3,))
+        return features
+
+    def get_config(self) -> dict:
+        return {"state_key": self.state_key}
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
+    tcp = [TCPPositionProcessorStep()] if config.tcp_features else []
     return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, steps.add_batch_dim, steps.normalize, steps.to_device],
+        input_steps=[steps.rename_observations, steps.add_batch_dim, *tcp, steps.normalize, steps.to_device],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )
