@@ -130,8 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wrong-marker-prob", type=float, default=0.47, help="marker_bowl: share picking a wrong marker (default: 0.47)")
     p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
     p.add_argument("--careful-place", action="store_true",
-                   help="two_block / five_block: aim the held block (not the TCP) at the hole, settle above it, "
-                        "lower slowly and release just above the rim (a more precise place to learn)")
+                   help="two_block / five_block: aim the held block (not the TCP) at the hole, lower slowly "
+                        "and release just above the rim (a more precise place to learn)")
     p.add_argument("--start-phase", choices=PHASES, default=None,
                    help="keep each episode's frames only from the expert's first step in this phase on (less 6 "
                         "frames of observation history): more executions of a mode without more of its choice")

@@ -51,7 +51,7 @@ class DemoConfig:
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
     keep_failed: bool = False
-    careful_place: bool = False  # blocks: the expert aims the held block at the hole, settles, lowers slowly
+    careful_place: bool = False  # blocks: the expert aims the held block at the hole and lowers slowly
     # Keep each episode's frames only from the expert's first step in this phase on (e.g. "descend"),
     # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.
     start_phase: str | None = None

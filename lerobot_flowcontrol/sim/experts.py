@@ -34,9 +34,10 @@ class ExpertConfig:
     via_offset: float = 0.04  # max lateral detour in transit (m)
     grasp_jitter: float = 0.003
     cup_grasp_slip_prob: float = 0.0  # cup_stack: chance to grasp a cup badly (off-centre)
-    # Blocks: aim the held block (not the TCP) at the hole, settle above it, lower slowly and
-    # release just above the rim. The hole leaves 1 cm of play; a learned policy copies the expert's
-    # place only as precisely as the demos show it, and a TCP-aimed place carries the grasp offset.
+    # Blocks: aim the held block (not the TCP) at the hole, lower slowly and release just above the
+    # rim. The hole leaves 1 cm of play; a learned policy copies the expert's place only as precisely
+    # as the demos show it, and a TCP-aimed place carries the grasp offset. No pause above the hole:
+    # with one, the policy learnt to hover there until the episode ran out.
     careful_place: bool = False
 
 
@@ -179,7 +180,7 @@ class ScriptedExpert:
         lift = np.array([g_pos[0], g_pos[1], max(0.15, top)])
         place_yaw = 0.0 if kind != "block" else yaw
         track = slow = None
-        over_tol, over_hold, lower_tol = 0.01, 0, 0.006
+        over_tol, lower_tol = 0.01, 0.006
         if kind == "cup":
             held, base = obj_name, self._cup_base
             track = lambda: self._aim_held_at(held, self.env.object_pose(base)[0][:2])  # noqa: E731
@@ -187,14 +188,14 @@ class ScriptedExpert:
         elif kind == "block" and cfg.careful_place:
             held, goal = obj_name, np.asarray(target_xy, dtype=float)
             track = lambda: self._aim_held_at(held, goal)  # noqa: E731
-            slow, over_tol, over_hold, lower_tol = 0.10, 0.006, 0, 0.004
+            slow, over_tol, lower_tol = 0.10, 0.006, 0.004
         wps = [
             Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
             Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
             Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
             Waypoint(lift, yaw, 1.0, tol=0.015, label="lift"),
             Waypoint(self._via(lift, above_t, lift[2]), (yaw + place_yaw) / 2, 1.0, tol=0.03, label="transit"),
-            Waypoint(above_t, place_yaw, 1.0, hold=over_hold, tol=over_tol, label="over_target", track=track),
+            Waypoint(above_t, place_yaw, 1.0, tol=over_tol, label="over_target", track=track),
             Waypoint(t, place_yaw, 1.0, tol=lower_tol, label="lower", track=track, max_speed=slow),
             Waypoint(t, place_yaw, 0.0, hold=6, label="release"),
             Waypoint(np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"),
