@@ -56,7 +56,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
                      image_size=args.image_size, seed=args.seed, noise=args.noise, push_prob=args.push_prob, gap_cm=args.gap_cm,
                      left_prob=args.left_prob, wrong_marker_prob=args.wrong_marker_prob,
                      keep_failed=args.keep_failed, careful_place=args.careful_place, start_phase=args.start_phase,
-                     resume=args.resume)
+                     max_frames=args.max_frames, resume=args.resume)
     stats = make_demos(cfg)
     print(f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
           f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
@@ -135,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-phase", choices=PHASES, default=None,
                    help="keep each episode's frames only from the expert's first step in this phase on (less 6 "
                         "frames of observation history): more executions of a mode without more of its choice")
+    p.add_argument("--max-frames", type=int, default=None,
+                   help="keep only each episode's first N frames (the expert still runs to its end; failed "
+                        "episodes are still dropped): more choices at the data's own left/right ratio "
+                        "without more of the rest of the task")
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
 

@@ -263,8 +263,9 @@ def test_make_demos_writes_resumes_and_refuses(tmp_path):
     assert bool(last["next.success"])
 
 
-def test_make_demos_start_phase_drops_the_choice_frames(tmp_path):
-    """--start-phase keeps each episode from the expert's descent on (less the history margin)."""
+def test_make_demos_start_phase_and_max_frames_crop_episodes(tmp_path):
+    """--start-phase keeps each episode from the expert's descent on (less the history margin);
+    --max-frames keeps its first frames only."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
@@ -286,6 +287,17 @@ def test_make_demos_start_phase_drops_the_choice_frames(tmp_path):
         assert torch.equal(b[tb - 1]["action"], a[fa + recs[ep]["steps"] - 1]["action"])
     with pytest.raises(ValueError, match="--start-phase"):
         make_demos(DemoConfig(**{**full.__dict__, "out": str(tmp_path / "bad"), "start_phase": "fly"}), progress=False)
+    # --max-frames keeps the other end: the first N frames, the same as the full episode's.
+    make_demos(DemoConfig(**{**full.__dict__, "out": str(tmp_path / "head"), "max_frames": 20}), progress=False)
+    c = LeRobotDataset("local/c", root=tmp_path / "head")
+    assert c.meta.total_frames == 2 * 20
+    for ep in range(2):
+        fa, fc = a.meta.episodes[ep]["dataset_from_index"], c.meta.episodes[ep]["dataset_from_index"]
+        assert c.meta.episodes[ep]["dataset_to_index"] - fc == 20
+        assert torch.equal(c[fc + 19]["action"], a[fa + 19]["action"])
+        assert torch.equal(c[fc]["expert.choice"], a[fa]["expert.choice"])
+    with pytest.raises(ValueError, match="--max-frames"):
+        make_demos(DemoConfig(**{**full.__dict__, "out": str(tmp_path / "bad2"), "max_frames": 0}), progress=False)
 
 
 def test_careful_place_puts_the_block_on_the_hole_centre():

@@ -56,6 +56,9 @@ class DemoConfig:
     # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.
     start_phase: str | None = None
     start_margin: int = 6
+    # Keep only each episode's first ``max_frames`` frames: more choices (and push recoveries) at the
+    # data's own left/right ratio, without more of the rest of the task.
+    max_frames: int | None = None
     resume: bool = False
     max_attempts_factor: float = 3.0
 
@@ -94,6 +97,10 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         raise ValueError("--episodes must be positive")
     if cfg.start_phase is not None and cfg.start_phase not in PHASES:
         raise ValueError(f"--start-phase must be one of {PHASES}, got {cfg.start_phase!r}")
+    if cfg.max_frames is not None and cfg.max_frames <= 0:
+        raise ValueError(f"--max-frames must be positive, got {cfg.max_frames}")
+    if cfg.start_phase is not None and cfg.max_frames is not None:
+        raise ValueError("--start-phase and --max-frames keep opposite ends of an episode; pass one of them")
     out = Path(cfg.out)
     repo_id = cfg.repo_id or f"local/flowcontrol_{cfg.task}"
     env = FlowControlPandaEnv(cfg.task, image_size=cfg.image_size, gap_cm=cfg.gap_cm, obs_images=cfg.images != "none")
@@ -129,6 +136,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
                 hits = [i for i, ph in enumerate(result["phases"]) if ph == cfg.start_phase]
                 first = max(0, hits[0] - cfg.start_margin) if hits else len(frames)
                 frames = frames[first:]
+            if cfg.max_frames is not None:
+                frames = frames[: cfg.max_frames]
             keep = bool(frames) and (result["success"] or cfg.keep_failed)
             if keep:
                 for f in frames:
@@ -140,7 +149,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
                 stats["failed"] += 1
             rec = {"attempt": attempt, "seed": seed, "success": result["success"], "kept": keep,
                    "episode_index": ds.meta.total_episodes - 1 if keep else None,
-                   "steps": result["steps"], "first_step": first, "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
+                   "steps": result["steps"], "first_step": first, "kept_steps": len(frames), "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
             side_file.parent.mkdir(parents=True, exist_ok=True)
             with side_file.open("a") as fh:
                 fh.write(json.dumps(rec) + "\n")
