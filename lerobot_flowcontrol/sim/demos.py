@@ -149,7 +149,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
                 stats["failed"] += 1
             rec = {"attempt": attempt, "seed": seed, "success": result["success"], "kept": keep,
                    "episode_index": ds.meta.total_episodes - 1 if keep else None,
-                   "steps": result["steps"], "first_step": first, "kept_steps": len(frames), "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
+                   "steps": result["steps"], "first_step": first, "choice": result["choice"], "push": result.get("push"), **{k: v for k, v in result["info"].items() if isinstance(v, (str, bool, int))}}
             side_file.parent.mkdir(parents=True, exist_ok=True)
             with side_file.open("a") as fh:
                 fh.write(json.dumps(rec) + "\n")
