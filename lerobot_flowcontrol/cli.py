@@ -40,6 +40,18 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_average_checkpoints(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.checkpoints import average_checkpoints, run_checkpoints
+
+    if bool(args.run) == bool(args.checkpoints):
+        raise ValueError("give either checkpoint folders or --run OUTPUT_DIR, not both or neither")
+    paths = run_checkpoints(args.run, args.from_step) if args.run else args.checkpoints
+    out = average_checkpoints(paths, args.out, overwrite=args.overwrite)
+    print(f"averaged {len(paths)} checkpoints ({', '.join(str(p) for p in paths)}) into {out}; "
+          f"use it with --policy.path={out}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.demo import run_demo, run_tiny_pi05_demo
 
@@ -171,6 +183,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=5, help="episodes timed for episodes/min (default: 5)")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("average-checkpoints", help="average the weights of a training run's checkpoints (SWA) into one",
+                       description="Write a checkpoint whose weights are the mean of the given checkpoints' weights "
+                                   "(config and processors from the last). Give either pretrained_model folders or "
+                                   "--run with a lerobot-train --output_dir (all its checkpoints at >= --from-step).")
+    p.add_argument("checkpoints", nargs="*", help="pretrained_model folders of one training run")
+    p.add_argument("--run", default=None, help="a lerobot-train --output_dir: average its saved checkpoints")
+    p.add_argument("--from-step", type=int, default=0, help="with --run: only checkpoints at this step or later (default: 0)")
+    p.add_argument("--out", required=True, help="output checkpoint folder (use it with --policy.path)")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    p.set_defaults(func=cmd_average_checkpoints)
 
     sub.add_parser("train", add_help=False,
                    help="lerobot-train with an in-memory frame reader for state-only datasets (same arguments; "

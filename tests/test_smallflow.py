@@ -138,15 +138,46 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     r = subprocess.run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/flowcontrol_two_block", f"--dataset.root={demos}",
                         "--policy.type=smallflow_fc", "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.width=32",
-                        "--policy.depth=1", "--steps=3", "--batch_size=8", "--num_workers=0", "--wandb.enable=false",
-                        f"--output_dir={tmp_path / 'train'}"], capture_output=True, text=True, env=env, cwd=tmp_path)
+                        "--policy.depth=1", "--steps=4", "--save_freq=2", "--batch_size=8", "--num_workers=0",
+                        "--wandb.enable=false", f"--output_dir={tmp_path / 'train'}"], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
-    ckpt = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    # The recipe's last step: the run's checkpoints averaged into the one that is evaluated.
+    ckpt = tmp_path / "avg"
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "average-checkpoints", "--run", str(tmp_path / "train"), "--out", str(ckpt)],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and "averaged 2 checkpoints" in r.stdout, r.stdout + r.stderr[-2000:]
     r = subprocess.run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=flowcontrol_panda", "--env.task=two_block",
                         "--env.obs_images=false", "--env.episode_length=20", "--eval.n_episodes=2", "--eval.batch_size=2",
                         "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}"], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
+
+
+def test_average_checkpoints_is_the_mean_of_the_weights_and_loads(tmp_path):
+    from lerobot_flowcontrol.checkpoints import average_checkpoints, run_checkpoints
+
+    dirs = []
+    for i in range(3):
+        d = tmp_path / "run" / "checkpoints" / f"{(i + 1) * 100:06d}" / "pretrained_model"
+        _policy(seed=i).save_pretrained(d)
+        dirs.append(d)
+    assert run_checkpoints(tmp_path / "run", from_step=200) == dirs[1:]
+    out = average_checkpoints(dirs, tmp_path / "avg")
+    avg = SmallFlowFCPolicy.from_pretrained(out)
+    parts = [SmallFlowFCPolicy.from_pretrained(d).state_dict() for d in dirs]
+    for k, v in avg.state_dict().items():
+        torch.testing.assert_close(v, sum(p[k] for p in parts) / 3)
+    assert not torch.equal(avg.state_dict()["model.out.weight"], parts[-1]["model.out.weight"])
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        average_checkpoints(dirs, out)
+    with pytest.raises(ValueError, match="at least 2"):
+        average_checkpoints(dirs[:1], tmp_path / "one")
+    other = tmp_path / "other"
+    _policy(seed=0, heads=2).save_pretrained(other)
+    with pytest.raises(ValueError, match="one training run"):
+        average_checkpoints([dirs[0], other], tmp_path / "mixed")
+    with pytest.raises(FileNotFoundError, match="saved steps: 100, 200, 300"):
+        run_checkpoints(tmp_path / "run", from_step=400)
 
 
 def test_action_history_conditions_the_chunk_and_is_recorded():
