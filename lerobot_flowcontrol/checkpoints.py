@@ -39,10 +39,11 @@ def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
 def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: bool = False) -> Path:
     """Write a checkpoint whose weights are the mean of ``paths``' weights (stochastic weight averaging).
 
-    Why: on two_block the share of the minority mode at the start state wanders from checkpoint to
-    checkpoint of one run (14-51% between steps 2000 and 8000, 97% at the end); the mean of the
-    weights along the run lands near the data's share. Config, processors (the normaliser stats)
-    and train config are copied from the last path, so all paths must come from one run.
+    Why: on two_block the minority mode's share at the start state wanders from checkpoint to
+    checkpoint of one run (1-18% left at steps 1000-9000) and the last one settles on the majority
+    (2% left); the mean of the weights over steps 6000-10000 keeps the left mode (16-18% of closed-
+    loop episodes, README). Config, processors (the normaliser stats) and train config are copied
+    from the last path, so all paths must come from one run.
     """
     import shutil
 
