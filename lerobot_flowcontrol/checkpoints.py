@@ -23,11 +23,14 @@ def checkpoint_path(name: str) -> Path:
 
 def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
     """The ``pretrained_model`` folders a ``lerobot-train`` run saved at step >= ``from_step``, in step order."""
-    ckpts = Path(run_dir) / "checkpoints"
+    from huggingface_hub.constants import SAFETENSORS_SINGLE_FILE
+    from lerobot.utils.constants import CHECKPOINTS_DIR, PRETRAINED_MODEL_DIR
+
+    ckpts = Path(run_dir) / CHECKPOINTS_DIR
     if not ckpts.is_dir():
-        raise FileNotFoundError(f"{run_dir} has no checkpoints/ folder: pass a lerobot-train --output_dir")
-    found = sorted((int(p.name), p / "pretrained_model") for p in ckpts.iterdir()
-                   if p.name.isdigit() and (p / "pretrained_model" / "model.safetensors").is_file())
+        raise FileNotFoundError(f"{run_dir} has no {CHECKPOINTS_DIR}/ folder: pass a lerobot-train --output_dir")
+    found = sorted((int(p.name), p / PRETRAINED_MODEL_DIR) for p in ckpts.iterdir()
+                   if p.name.isdigit() and (p / PRETRAINED_MODEL_DIR / SAFETENSORS_SINGLE_FILE).is_file())
     kept = [p for step, p in found if step >= from_step]
     if not kept:
         steps = ", ".join(str(s) for s, _ in found) or "none"
@@ -41,43 +44,42 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
 
     Why: on two_block the minority mode's share at the start state wanders from checkpoint to
     checkpoint of one run (1-18% left at steps 1000-9000) and the last one settles on the majority
-    (2% left); the mean of the weights over steps 6000-10000 keeps the left mode (16-18% of closed-
+    (2% left); the mean of the weights over steps 6000-10000 keeps the left mode (15-18% of closed-
     loop episodes, README). Config, processors (the normaliser stats) and train config are copied
     from the last path, so all paths must come from one run.
     """
     import shutil
 
     import torch
+    from huggingface_hub.constants import CONFIG_NAME, SAFETENSORS_SINGLE_FILE
     from safetensors.torch import load_file, save_file
 
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
         raise ValueError(f"averaging needs at least 2 checkpoints, got {len(paths)}")
     for p in paths:
-        if not (p / "model.safetensors").is_file():
-            raise FileNotFoundError(f"{p} has no model.safetensors: pass pretrained_model folders")
-    configs = {(p / "config.json").read_text() for p in paths}
-    if len(configs) != 1:
-        raise ValueError("the checkpoints have different config.json files: average checkpoints of one training run")
+        if not (p / SAFETENSORS_SINGLE_FILE).is_file():
+            raise FileNotFoundError(f"{p} has no {SAFETENSORS_SINGLE_FILE}: pass pretrained_model folders")
+    # One config means one architecture: the same tensor names and shapes in every checkpoint.
+    if len({(p / CONFIG_NAME).read_text() for p in paths}) != 1:
+        raise ValueError(f"the checkpoints have different {CONFIG_NAME} files: average checkpoints of one training run")
     out = Path(out)
     if out.exists():
         if not overwrite:
             raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
         shutil.rmtree(out)
-    states = [load_file(p / "model.safetensors") for p in paths]
+    states = [load_file(p / SAFETENSORS_SINGLE_FILE) for p in paths]
+    if any(s.keys() != states[0].keys() for s in states):
+        raise ValueError("the checkpoints hold different tensors: average checkpoints of one training run")
     mean = {}
     for k, v in states[0].items():
-        vals = [s.get(k) for s in states]
-        if any(x is None or x.shape != v.shape for x in vals):
-            raise ValueError(f"tensor {k!r} is missing or has another shape in some checkpoint")
+        vals = [s[k] for s in states]
         if v.is_floating_point():
-            mean[k] = (torch.stack([x.double() for x in vals]).mean(0)).to(v.dtype).contiguous()
+            mean[k] = torch.stack([x.double() for x in vals]).mean(0).to(v.dtype).contiguous()
         elif all(torch.equal(x, v) for x in vals):
             mean[k] = v
         else:
             raise ValueError(f"non-float tensor {k!r} differs between checkpoints: cannot average it")
-    if set().union(*states) != set(states[0]):
-        raise ValueError("the checkpoints hold different tensors: average checkpoints of one training run")
     shutil.copytree(paths[-1], out)
-    save_file(mean, out / "model.safetensors")
+    save_file(mean, out / SAFETENSORS_SINGLE_FILE)
     return out
