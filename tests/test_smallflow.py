@@ -86,6 +86,38 @@ def test_select_action_keeps_an_observation_history():
         _policy(obs_history=[-3, -1])
 
 
+def test_obs_clip_bounds_outlying_inputs_in_training_and_acting():
+    """obs_clip: an input far outside the data (a held block's tilt at 35 std) acts like one at
+    the clip, in sampling and in the training loss; inputs inside the clip are untouched."""
+    clipped, plain = _policy(obs_clip=5.0), _policy()
+    with torch.no_grad():  # adaLN gates start at zero (every block the identity, blind to obs): open them
+        for blk in clipped.model.blocks:
+            blk.ada.weight.normal_(std=0.1)
+            blk.ada.bias.normal_(std=0.1)
+    plain.load_state_dict(clipped.state_dict())
+    noise = torch.randn(4, 16, 8)
+    far, edge, inside = _batch(), _batch(), _batch()
+    far["observation.environment_state"][:, 4] = 35.0
+    edge["observation.environment_state"][:, 4] = 5.0
+    inside["observation.environment_state"] = inside["observation.environment_state"].clamp(-4.0, 4.0)
+    inside["observation.state"] = inside["observation.state"].clamp(-4.0, 4.0)
+
+    def chunk(p, b):
+        return p.predict_action_chunk(b, noise=noise.clone())
+
+    assert torch.equal(chunk(clipped, far), chunk(clipped, edge))
+    assert not torch.allclose(chunk(plain, far), chunk(plain, edge))
+    assert torch.equal(chunk(clipped, inside), chunk(plain, inside))
+    act = {"action": torch.randn(4, 16, 8), "action_is_pad": torch.zeros(4, 16, dtype=torch.bool)}
+    torch.manual_seed(1)
+    loss_far, _ = clipped.forward({**far, **act})
+    torch.manual_seed(1)
+    loss_edge, _ = clipped.forward({**edge, **act})
+    assert torch.equal(loss_far, loss_edge)
+    with pytest.raises(ValueError, match="obs_clip"):
+        _policy(obs_clip=0.0)
+
+
 def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
     """tcp_features: the preprocessor adds the TCP position by forward kinematics of the raw joints
     (the MuJoCo site's position, for single frames and history stacks), the policy conditions on it,

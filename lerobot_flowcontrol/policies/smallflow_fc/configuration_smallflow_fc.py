@@ -39,6 +39,13 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # preprocessor (``observation.tcp_pos``): grasps and places then see their Cartesian error
     # directly instead of through a learned FK (see processor_smallflow_fc).
     tcp_features: bool = False
+    # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
+    # deviations), in training and at inference. Why: a component that is near-constant in the demos
+    # has a tiny std, so a small unseen deviation becomes a huge input. On two_block a held block
+    # that tilts 6 degrees in the fingers puts its quaternion's x at 35 std, and the unclipped
+    # policy opened the gripper mid-transport (7 of its 8 failed left hand-overs on seeds
+    # 400000-400029). None: no clipping (the default, so older checkpoints act as they were trained).
+    obs_clip: float | None = None
     chunk_size: int = 16
     n_action_steps: int = 8
     max_action_dim: int = 8  # no padding: the noise has the action's width
@@ -72,6 +79,8 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
         self.steering.validate()
         if not self.obs_history or max(self.obs_history) != 0:
             raise ValueError(f"obs_history must end at the current frame 0, got {self.obs_history}")
+        if self.obs_clip is not None and self.obs_clip <= 0:
+            raise ValueError(f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}")
         if self.action_history < 0:
             raise ValueError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:

@@ -135,6 +135,8 @@ class SmallFlowPolicy(PreTrainedPolicy):
                 v = v[:, None].expand(-1, len(self.config.obs_history), -1)
             parts.append(v)
         obs = torch.cat(parts, dim=-1).float()
+        if self.config.obs_clip is not None:
+            obs = obs.clamp(-self.config.obs_clip, self.config.obs_clip)
         b, h, a = obs.shape[0], self.config.action_history, self.config.max_action_dim
         past = batch.get(PAST)
         if past is None:  # nothing executed yet: every past slot is padding
