@@ -44,8 +44,8 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
 
     Why: on two_block the minority mode's share at the start state wanders from checkpoint to
     checkpoint of one run (1-18% left at steps 1000-9000) and the last one settles on the majority
-    (2% left); the mean of the weights over steps 6000-10000 keeps the left mode (15-18% of closed-
-    loop episodes, README). Config, processors (the normaliser stats) and train config are copied
+    (2% left); the mean of the weights over steps 6000-10000 keeps the left mode (17-20% of closed-
+    loop episodes on the shipped run, README). Config, processors (the normaliser stats) and train config are copied
     from the last path, so all paths must come from one run.
     """
     import shutil
