@@ -40,11 +40,12 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # directly instead of through a learned FK (see processor_smallflow_fc).
     tcp_features: bool = False
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
-    # deviations; the TCP features, scaled to about unit, stay well inside), in training and at inference. Why: a component that is near-constant in the demos
-    # has a tiny std, so a small unseen deviation becomes a huge input. On two_block a held block
-    # that tilts 6 degrees in the fingers puts its quaternion's x at 35 std, and the unclipped
-    # policy opened the gripper mid-transport (7 of its 8 failed left hand-overs on seeds
-    # 400000-400029). None: no clipping (the default, so older checkpoints act as they were trained).
+    # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
+    # inference. Why: a component that is near-constant in the demos has a tiny std, so a small
+    # unseen deviation becomes a huge input. On two_block a held block that tilts 6 degrees in the
+    # fingers puts its quaternion's x at 21-88 std, and the unclipped policy opened the gripper
+    # mid-transport (7 of its 8 failed left hand-overs on seeds 400000-400029). None: no clipping
+    # (the default, so older checkpoints act as they were trained).
     obs_clip: float | None = None
     chunk_size: int = 16
     n_action_steps: int = 8
