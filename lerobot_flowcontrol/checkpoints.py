@@ -45,8 +45,9 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
     Why: on two_block the minority mode's share at the start state wanders from checkpoint to
     checkpoint of one run (1-18% left at steps 1000-9000) and the last one settles on the majority
     (2% left); the mean of the weights over steps 6000-10000 keeps the left mode (17-20% of closed-
-    loop episodes on the shipped run, README). Config, processors (the normaliser stats) and train config are copied
-    from the last path, so all paths must come from one run.
+    loop episodes on the shipped run, README). Config, processors (the normaliser stats), train
+    config and non-float tensors (counters such as BatchNorm's ``num_batches_tracked``) come from
+    the last path, so all paths must come from one run.
     """
     import shutil
 
@@ -69,17 +70,8 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
             raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
         shutil.rmtree(out)
     states = [load_file(p / SAFETENSORS_SINGLE_FILE) for p in paths]
-    if any(s.keys() != states[0].keys() for s in states):
-        raise ValueError("the checkpoints hold different tensors: average checkpoints of one training run")
-    mean = {}
-    for k, v in states[0].items():
-        vals = [s[k] for s in states]
-        if v.is_floating_point():
-            mean[k] = torch.stack([x.double() for x in vals]).mean(0).to(v.dtype).contiguous()
-        elif all(torch.equal(x, v) for x in vals):
-            mean[k] = v
-        else:
-            raise ValueError(f"non-float tensor {k!r} differs between checkpoints: cannot average it")
+    mean = {k: torch.stack([s[k].double() for s in states]).mean(0).to(v.dtype).contiguous()
+            if v.is_floating_point() else v for k, v in states[-1].items()}
     shutil.copytree(paths[-1], out)
     save_file(mean, out / SAFETENSORS_SINGLE_FILE)
     return out
