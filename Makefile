@@ -13,7 +13,7 @@ find_python = for c in python3.12 python3.13 python3; do \
 	  if PYENV_VERSION=$$v python3 -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then echo "env PYENV_VERSION=$$v python3"; exit 0; fi; done; \
 	exit 1
 
-.PHONY: demo test test-fast venv clean
+.PHONY: demo test test-fast lint venv clean
 
 $(STAMP): pyproject.toml
 	@if [ ! -x $(PY) ]; then \
@@ -28,11 +28,17 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/lerobot-flowcontrol demo
 
-test: $(STAMP)
-	$(PY) -m pytest -q
+# ruff as LeRobot configures it, then every test (unit and end-to-end), with the slowest listed.
+test: lint
+	$(PY) -m pytest -q --durations=15
 
+# The unit loop: no subprocess, under 2 minutes.
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q tests/unit
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from lerobot_flowcontrol.core.errors import FlowControlError
+
 
 def _parse_dims(text: str) -> list[int]:
     text = text.strip().strip("[]")
@@ -13,78 +15,142 @@ def _parse_dims(text: str) -> list[int]:
     try:
         return [int(x) for x in text.split(",")]
     except ValueError as e:
-        raise argparse.ArgumentTypeError(f"dims must be comma-separated integers like 0,2,4; got {text!r}") from e
+        raise argparse.ArgumentTypeError(
+            f"dims must be comma-separated integers like 0,2,4; got {text!r}"
+        ) from e
 
 
 def _add_steering_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("steering (stored in the converted config; change later with --policy.steering.*)")
-    g.add_argument("--mode", choices=["set", "add"], default="set", help="write the user action into the noise, or add it (default: set)")
+    g = p.add_argument_group(
+        "steering (stored in the converted config; change later with --policy.steering.*)"
+    )
+    g.add_argument(
+        "--mode",
+        choices=["set", "add"],
+        default="set",
+        help="write the user action into the noise, or add it (default: set)",
+    )
     g.add_argument("--tau", type=int, default=8, help="number of leading chunk steps steered (default: 8)")
-    g.add_argument("--dims", type=_parse_dims, default=[], help="comma-separated action dims to steer (default: the 7 arm joints)")
-    g.add_argument("--scale", type=float, default=1.0, help="multiplier on the normalised user action (default: 1)")
-    g.add_argument("--perturb-steps", type=int, default=0, help="K: also push the first K Euler steps toward the user action (default: 0)")
+    g.add_argument(
+        "--dims",
+        type=_parse_dims,
+        default=[],
+        help="comma-separated action dims to steer (default: the embodiment's arm joints)",
+    )
+    g.add_argument(
+        "--scale", type=float, default=1.0, help="multiplier on the normalised user action (default: 1)"
+    )
+    g.add_argument(
+        "--perturb-steps",
+        type=int,
+        default=0,
+        help="K: also push the first K Euler steps toward the user action (default: 0)",
+    )
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.convert import convert_checkpoint, check_loads
-    from lerobot_flowcontrol.steering import SteeringConfig
+    from lerobot_flowcontrol.checkpoints.convert import check_loads, convert_checkpoint
+    from lerobot_flowcontrol.core.config import SteeringConfig
 
-    steering = SteeringConfig(mode=args.mode, tau=args.tau, dims=args.dims, scale=args.scale, perturb_steps=args.perturb_steps)
-    dst = convert_checkpoint(args.src, args.dst, steering=steering, tokenizer_name=args.tokenizer_name,
-                             overwrite=args.overwrite, check=False)
+    steering = SteeringConfig(
+        mode=args.mode, tau=args.tau, dims=args.dims, scale=args.scale, perturb_steps=args.perturb_steps
+    )
+    dst = convert_checkpoint(
+        args.src,
+        args.dst,
+        steering=steering,
+        tokenizer_name=args.tokenizer_name,
+        overwrite=args.overwrite,
+        check=False,
+    )
     print(f"wrote {dst}")
     if not args.no_check:
         counts = check_loads(dst)
-        print(f"load check passed: all {counts['tensors']} tensors ({counts['parameters'] / 1e6:.1f} M parameters) equal to the checkpoint")
+        print(
+            f"load check passed: all {counts['tensors']} tensors ({counts['parameters'] / 1e6:.1f} M parameters) equal to the checkpoint"
+        )
     print(f"use it with --policy.path={dst}")
     return 0
 
 
 def cmd_average_checkpoints(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.checkpoints import average_checkpoints, run_checkpoints
+    from lerobot_flowcontrol.checkpoints.averaging import average_checkpoints, run_checkpoints
 
     if bool(args.run) == bool(args.checkpoints):
         raise ValueError("give either checkpoint folders or --run OUTPUT_DIR, not both or neither")
     paths = run_checkpoints(args.run, args.from_step) if args.run else args.checkpoints
     out = average_checkpoints(paths, args.out, overwrite=args.overwrite)
-    print(f"averaged {len(paths)} checkpoints ({', '.join(str(p) for p in paths)}) into {out}; "
-          f"use it with --policy.path={out}")
+    print(
+        f"averaged {len(paths)} checkpoints ({', '.join(str(p) for p in paths)}) into {out}; "
+        f"use it with --policy.path={out}"
+    )
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.demo import run_demo, run_tiny_pi05_demo
+    from lerobot_flowcontrol.experiments.demo import run_demo, run_tiny_pi05_demo
 
     if args.tiny_pi05:
         return run_tiny_pi05_demo(out_dir=args.out, seed=args.seed if args.seed is not None else 0)
-    return run_demo(out_dir=args.out, seed=args.seed if args.seed is not None else 200000, episodes=args.episodes,
-                    policy_path=args.policy, device=args.device)
+    return run_demo(
+        out_dir=args.out,
+        seed=args.seed if args.seed is not None else 200000,
+        episodes=args.episodes,
+        policy_path=args.policy,
+        device=args.device,
+    )
 
 
 def cmd_make_demos(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.sim.demos import DemoConfig, make_demos
+    from lerobot_flowcontrol.data.demos import DemoConfig, make_demos
 
-    cfg = DemoConfig(task=args.task, episodes=args.episodes, out=args.out, repo_id=args.repo_id, images=args.images,
-                     image_size=args.image_size, seed=args.seed, noise=args.noise, push_prob=args.push_prob, gap_cm=args.gap_cm,
-                     left_prob=args.left_prob, wrong_marker_prob=args.wrong_marker_prob,
-                     keep_failed=args.keep_failed, careful_place=args.careful_place, start_phase=args.start_phase,
-                     max_frames=args.max_frames, resume=args.resume)
+    cfg = DemoConfig(
+        task=args.task,
+        episodes=args.episodes,
+        out=args.out,
+        repo_id=args.repo_id,
+        images=args.images,
+        image_size=args.image_size,
+        seed=args.seed,
+        noise=args.noise,
+        push_prob=args.push_prob,
+        gap_cm=args.gap_cm,
+        left_prob=args.left_prob,
+        wrong_marker_prob=args.wrong_marker_prob,
+        keep_failed=args.keep_failed,
+        careful_place=args.careful_place,
+        start_phase=args.start_phase,
+        max_frames=args.max_frames,
+        resume=args.resume,
+    )
     stats = make_demos(cfg)
-    print(f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
-          f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
-          f"--dataset.root={args.out}" + (" --dataset.video_backend=pyav" if args.images == "video" else ""))
+    print(
+        f"wrote {stats['kept']} episodes to {args.out} ({stats['failed']} failed attempts skipped); "
+        f"train with: lerobot-train --dataset.repo_id={cfg.repo_id or f'local/flowcontrol_{cfg.task}'} "
+        f"--dataset.root={args.out}" + (" --dataset.video_backend=pyav" if args.images == "video" else "")
+    )
     return 0
 
 
 def cmd_select_successful(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.finetune import select_successful
+    from lerobot_flowcontrol.data.selection import select_successful
 
-    r = select_successful(args.src, args.dst, base_policy=args.base_policy, stats=args.stats, repo_id=args.repo_id,
-                          overwrite=args.overwrite)
-    print(f"kept {r['successful']} of {r['episodes']} episodes ({r['failed']} failed; labels from {r['label_source']}); "
-          f"normalisation stats: {r['stats_from']}")
-    print(f"wrote {r['output']}; fine-tune with: lerobot-train --config_path=configs/pi05_fc_finetune.json "
-          f"--dataset.root={r['output']} --policy.path=<base checkpoint>")
+    r = select_successful(
+        args.src,
+        args.dst,
+        base_policy=args.base_policy,
+        stats=args.stats,
+        repo_id=args.repo_id,
+        overwrite=args.overwrite,
+    )
+    print(
+        f"kept {r['successful']} of {r['episodes']} episodes ({r['failed']} failed; labels from {r['label_source']}); "
+        f"normalisation stats: {r['stats_from']}"
+    )
+    print(
+        f"wrote {r['output']}; fine-tune with: lerobot-train --config_path=configs/pi05_fc_finetune.json "
+        f"--dataset.root={r['output']} --policy.path=<base checkpoint>"
+    )
     return 0
 
 
@@ -96,9 +162,11 @@ def cmd_checkpoint(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from lerobot_flowcontrol.bench import main as bench_main
+    from lerobot_flowcontrol.experiments.bench import main as bench_main
 
-    bench_main(repeats=args.repeats, device=args.device, presses=args.presses, eval_episodes=args.eval_episodes)
+    bench_main(
+        repeats=args.repeats, device=args.device, presses=args.presses, eval_episodes=args.eval_episodes
+    )
     return 0
 
 
@@ -109,106 +177,198 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("convert", help="turn a pi0 / pi0.5 checkpoint into a steerable *_fc one",
-                       description="Copy a pi0 / pi0.5 checkpoint (local dir or hub id) to DST as pi0_fc / pi05_fc. "
-                                   "Weights and processor files are copied unchanged; a load check then verifies every weight.")
-    p.add_argument("src", help="checkpoint directory, or a hub repo id such as lerobot/pi05_droid (needs the network)")
+    p = sub.add_parser(
+        "convert",
+        help="turn a pi0 / pi0.5 checkpoint into a steerable *_fc one",
+        description="Copy a pi0 / pi0.5 checkpoint (local dir or hub id) to DST as pi0_fc / pi05_fc. "
+        "Weights and processor files are copied unchanged; a load check then verifies every weight.",
+    )
+    p.add_argument(
+        "src", help="checkpoint directory, or a hub repo id such as lerobot/pi05_droid (needs the network)"
+    )
     p.add_argument("dst", help="output directory")
     p.add_argument("--overwrite", action="store_true", help="replace DST if it exists")
-    p.add_argument("--no-check", action="store_true", help="skip loading the converted policy to compare weights")
-    p.add_argument("--tokenizer-name", default=None, help="tokenizer for processors built from scratch (e.g. a local directory)")
+    p.add_argument(
+        "--no-check", action="store_true", help="skip loading the converted policy to compare weights"
+    )
+    p.add_argument(
+        "--tokenizer-name",
+        default=None,
+        help="tokenizer for processors built from scratch (e.g. a local directory)",
+    )
     _add_steering_args(p)
     p.set_defaults(func=cmd_convert)
 
-    from lerobot_flowcontrol.sim.demos import IMAGE_MODES, PHASES
+    from lerobot_flowcontrol.data.demos import IMAGE_MODES, PHASES
     from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, TASKS
 
-    p = sub.add_parser("make-demos", help="record scripted-expert demonstrations as a LeRobotDataset",
-                       description="Run the task's scripted expert in simulation and write a LeRobotDataset v3 "
-                                   "(only successful episodes unless --keep-failed).")
+    p = sub.add_parser(
+        "make-demos",
+        help="record scripted-expert demonstrations as a LeRobotDataset",
+        description="Run the task's scripted expert in simulation and write a LeRobotDataset v3 "
+        "(only successful episodes unless --keep-failed).",
+    )
     p.add_argument("--task", required=True, choices=TASKS)
     p.add_argument("--episodes", type=int, required=True, help="number of episodes to keep")
-    p.add_argument("--out", required=True, help="dataset root directory (refused if it exists, unless --resume)")
+    p.add_argument(
+        "--out", required=True, help="dataset root directory (refused if it exists, unless --resume)"
+    )
     p.add_argument("--repo-id", default=None, help="dataset repo id (default: local/flowcontrol_<task>)")
     p.add_argument("--images", choices=IMAGE_MODES, default="video", help="camera storage (default: video)")
-    p.add_argument("--image-size", type=int, default=224, help="camera height = width in pixels (default: 224)")
+    p.add_argument(
+        "--image-size", type=int, default=224, help="camera height = width in pixels (default: 224)"
+    )
     p.add_argument("--seed", type=int, default=0, help="episode i uses env seed SEED + i (default: 0)")
-    p.add_argument("--noise", type=float, default=0.08, help="execution noise in rad/s during transit; recorded actions stay clean (default: 0.08)")
-    p.add_argument("--push-prob", type=float, default=0.0,
-                   help="share of episodes with a keyboard-like sideways push early on that the expert recovers "
-                        "from; recorded actions stay clean (default: 0)")
-    p.add_argument("--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)")
-    p.add_argument("--left-prob", type=float, default=0.15, help="two_block: share of demos taking the left block (default: 0.15)")
-    p.add_argument("--wrong-marker-prob", type=float, default=0.47, help="marker_bowl: share picking a wrong marker (default: 0.47)")
-    p.add_argument("--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)")
-    p.add_argument("--careful-place", action="store_true",
-                   help="two_block / five_block: aim the held block (not the TCP) at the hole, lower slowly "
-                        "and release just above the rim (a more precise place to learn)")
-    p.add_argument("--start-phase", choices=PHASES, default=None,
-                   help="keep each episode's frames only from the expert's first step in this phase on (less 6 "
-                        "frames of observation history): more executions of a mode without more of its choice")
-    p.add_argument("--max-frames", type=int, default=None,
-                   help="keep only each episode's first N frames (the expert still runs to its end; failed "
-                        "episodes are still dropped): more choices at the data's own left/right ratio "
-                        "without more of the rest of the task")
+    p.add_argument(
+        "--noise",
+        type=float,
+        default=0.08,
+        help="execution noise in rad/s during transit; recorded actions stay clean (default: 0.08)",
+    )
+    p.add_argument(
+        "--push-prob",
+        type=float,
+        default=0.0,
+        help="share of episodes with a keyboard-like sideways push early on that the expert recovers "
+        "from; recorded actions stay clean (default: 0)",
+    )
+    p.add_argument(
+        "--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)"
+    )
+    p.add_argument(
+        "--left-prob",
+        type=float,
+        default=0.15,
+        help="two_block: share of demos taking the left block (default: 0.15)",
+    )
+    p.add_argument(
+        "--wrong-marker-prob",
+        type=float,
+        default=0.47,
+        help="marker_bowl: share picking a wrong marker (default: 0.47)",
+    )
+    p.add_argument(
+        "--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)"
+    )
+    p.add_argument(
+        "--careful-place",
+        action="store_true",
+        help="two_block / five_block: aim the held block (not the TCP) at the hole, lower slowly "
+        "and release just above the rim (a more precise place to learn)",
+    )
+    p.add_argument(
+        "--start-phase",
+        choices=PHASES,
+        default=None,
+        help="keep each episode's frames only from the expert's first step in this phase on (less 6 "
+        "frames of observation history): more executions of a mode without more of its choice",
+    )
+    p.add_argument(
+        "--max-frames",
+        type=int,
+        default=None,
+        help="keep only each episode's first N frames (the expert still runs to its end; failed "
+        "episodes are still dropped): more choices at the data's own left/right ratio "
+        "without more of the rest of the task",
+    )
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
 
-    from lerobot_flowcontrol.finetune import STATS_CHOICES
+    from lerobot_flowcontrol.data.selection import STATS_CHOICES
 
-    p = sub.add_parser("select-successful", help="copy only the successful episodes of a dataset (for fine-tuning)",
-                       description="Write the episodes of SRC labelled successful (meta/flowcontrol_episodes.jsonl from "
-                                   "the keyboard teleop or make-demos, else next.success) to a new dataset DST.")
+    p = sub.add_parser(
+        "select-successful",
+        help="copy only the successful episodes of a dataset (for fine-tuning)",
+        description="Write the episodes of SRC labelled successful (meta/flowcontrol_episodes.jsonl from "
+        "the keyboard teleop or make-demos, else next.success) to a new dataset DST.",
+    )
     p.add_argument("src", help="recorded dataset root")
     p.add_argument("dst", help="output dataset root")
-    p.add_argument("--base-policy", default=None,
-                   help="the checkpoint to fine-tune: its normalisation stats are written into DST so the fine-tuned "
-                        "policy keeps the same normalised (steering) space")
-    p.add_argument("--stats", choices=STATS_CHOICES, default="base",
-                   help="base: the base policy's stats (default; needs --base-policy); dataset: the selected episodes'")
+    p.add_argument(
+        "--base-policy",
+        default=None,
+        help="the checkpoint to fine-tune: its normalisation stats are written into DST so the fine-tuned "
+        "policy keeps the same normalised (steering) space",
+    )
+    p.add_argument(
+        "--stats",
+        choices=STATS_CHOICES,
+        default="base",
+        help="base: the base policy's stats (default; needs --base-policy); dataset: the selected episodes'",
+    )
     p.add_argument("--repo-id", default=None, help="repo id of DST (default: local/<DST name>)")
     p.add_argument("--overwrite", action="store_true", help="replace DST if it exists")
     p.set_defaults(func=cmd_select_successful)
 
     from lerobot_flowcontrol.checkpoints import available_checkpoints
 
-    p = sub.add_parser("checkpoint", help="print the path of a checkpoint shipped in the package (for --policy.path)")
+    p = sub.add_parser(
+        "checkpoint", help="print the path of a checkpoint shipped in the package (for --policy.path)"
+    )
     p.add_argument("name", help=f"one of: {', '.join(available_checkpoints()) or '(none shipped yet)'}")
     p.set_defaults(func=cmd_checkpoint)
 
-    p = sub.add_parser("bench", help="measure what steering costs: chunk time steered vs unsteered, key press to "
-                                     "steered action, IK, env step rate, evaluation episodes per minute")
+    p = sub.add_parser(
+        "bench",
+        help="measure what steering costs: chunk time steered vs unsteered, key press to "
+        "steered action, IK, env step rate, evaluation episodes per minute",
+    )
     p.add_argument("--repeats", type=int, default=50, help="timed calls per condition (default: 50)")
-    p.add_argument("--presses", type=int, default=20, help="key presses timed in the 15 Hz loop (default: 20)")
-    p.add_argument("--eval-episodes", type=int, default=5, help="episodes timed for episodes/min (default: 5)")
+    p.add_argument(
+        "--presses", type=int, default=20, help="key presses timed in the control loop (default: 20)"
+    )
+    p.add_argument(
+        "--eval-episodes", type=int, default=5, help="episodes timed for episodes/min (default: 5)"
+    )
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("average-checkpoints", help="average the weights of a training run's checkpoints (SWA) into one",
-                       description="Write a checkpoint whose weights are the mean of the given checkpoints' weights "
-                                   "(config and processors from the last). Give either pretrained_model folders or "
-                                   "--run with a lerobot-train --output_dir (all its checkpoints at >= --from-step).")
+    p = sub.add_parser(
+        "average-checkpoints",
+        help="average the weights of a training run's checkpoints (SWA) into one",
+        description="Write a checkpoint whose weights are the mean of the given checkpoints' weights "
+        "(config and processors from the last). Give either pretrained_model folders or "
+        "--run with a lerobot-train --output_dir (all its checkpoints at >= --from-step).",
+    )
     p.add_argument("checkpoints", nargs="*", help="pretrained_model folders of one training run")
     p.add_argument("--run", default=None, help="a lerobot-train --output_dir: average its saved checkpoints")
-    p.add_argument("--from-step", type=int, default=0, help="with --run: only checkpoints at this step or later (default: 0)")
+    p.add_argument(
+        "--from-step",
+        type=int,
+        default=0,
+        help="with --run: only checkpoints at this step or later (default: 0)",
+    )
     p.add_argument("--out", required=True, help="output checkpoint folder (use it with --policy.path)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     p.set_defaults(func=cmd_average_checkpoints)
 
-    sub.add_parser("train", add_help=False,
-                   help="lerobot-train with an in-memory frame reader for state-only datasets (same arguments; "
-                        "several times faster on small policies)")
+    sub.add_parser(
+        "train",
+        add_help=False,
+        help="lerobot-train with an in-memory frame reader for state-only datasets (same arguments; "
+        "several times faster on small policies)",
+    )
 
-    p = sub.add_parser("demo", help="the main job: keyboard steering vs autonomous on the shipped two_block policy",
-                       description="Autonomous vs the keyboard user path at tau 4/8/16 on the same seeds, with a table, "
-                                   "a plot and an image strip (offline, CPU, a few minutes).")
+    p = sub.add_parser(
+        "demo",
+        help="the main job: keyboard steering vs autonomous on the shipped two_block policy",
+        description="Autonomous vs the keyboard user path at tau 4/8/16 on the same seeds, with a table, "
+        "a plot and an image strip (offline, CPU, a few minutes).",
+    )
     p.add_argument("--out", default="outputs/demo", help="output directory (default: outputs/demo)")
-    p.add_argument("--seed", type=int, default=None, help="first env seed (default: 200000; 0 for --tiny-pi05)")
+    p.add_argument(
+        "--seed", type=int, default=None, help="first env seed (default: 200000; 0 for --tiny-pi05)"
+    )
     p.add_argument("--episodes", type=int, default=30, help="paired episodes per condition (default: 30)")
-    p.add_argument("--policy", default=None, help="a smallflow_fc checkpoint (default: the shipped two_block)")
+    p.add_argument(
+        "--policy", default=None, help="a smallflow_fc checkpoint (default: the shipped two_block)"
+    )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    p.add_argument("--tiny-pi05", action="store_true",
-                   help="instead: steer a tiny real pi0.5 (untrained) and print what steering changed in its chunks")
+    p.add_argument(
+        "--tiny-pi05",
+        action="store_true",
+        help="instead: steer a tiny real pi0.5 (untrained) and print what steering changed in its chunks",
+    )
     p.set_defaults(func=cmd_demo)
     return parser
 
@@ -217,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:
         # Everything after "train" is lerobot-train's own (draccus) arguments.
-        from lerobot_flowcontrol.fastdata import train_main
+        from lerobot_flowcontrol.data.train import train_main
 
         train_main(argv[1:])
         return 0
@@ -226,9 +386,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    if args.command != "checkpoint":  # printing a path needs none of LeRobot's registries
+        from lerobot_flowcontrol.plugin import register
+
+        register()
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, RuntimeError) as e:
+    except (
+        FlowControlError,
+        ValueError,
+        FileNotFoundError,
+        FileExistsError,
+        NotADirectoryError,
+        RuntimeError,
+    ) as e:
         print(f"lerobot-flowcontrol {args.command}: error: {e}", file=sys.stderr)
         return 1
 

@@ -1,3 +1,5 @@
-"""Entry module LeRobot imports by the distribution's name; it only registers the plugin."""
+"""Entry module LeRobot imports by the distribution's name: it registers the plugin, nothing else."""
 
-import lerobot_flowcontrol  # noqa: F401
+from lerobot_flowcontrol.plugin import register
+
+register()

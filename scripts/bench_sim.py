@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmark the simulation: step rates (physics, env, env + 2 cameras) and expert success.
 
-    LP_NUM_THREADS=1 python scripts/bench_sim.py --episodes 40
+LP_NUM_THREADS=1 python scripts/bench_sim.py --episodes 40
 """
 
 import argparse
@@ -9,7 +9,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from lerobot_flowcontrol.sim.bench import main  # noqa: E402
+from lerobot_flowcontrol.experiments.sim_speed import main  # noqa: E402
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -17,17 +17,25 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", default=None, help="steerable policy checkpoint (default: the shipped two_block)")
+    p.add_argument(
+        "--policy", default=None, help="steerable policy checkpoint (default: the shipped two_block)"
+    )
     p.add_argument("--episodes", type=int, default=60)
-    p.add_argument("--seed", type=int, default=100000, help="first env seed (default: 100000, unseen in demos)")
+    p.add_argument(
+        "--seed", type=int, default=100000, help="first env seed (default: 100000, unseen in demos)"
+    )
     p.add_argument("--keyboard-taus", type=int, nargs="*", default=[4, 8, 16])
     p.add_argument("--joint-taus", type=int, nargs="*", default=[2, 4, 6, 8])
     p.add_argument("--joint-modes", nargs="*", default=["set", "add"], choices=["set", "add"])
     p.add_argument("--no-handover", action="store_true", help="skip the expert hand-over conditions")
-    p.add_argument("--decision-seeds", type=int, default=5, help="start states for the first-chunk analysis (0: skip)")
+    p.add_argument(
+        "--decision-seeds", type=int, default=5, help="start states for the first-chunk analysis (0: skip)"
+    )
     p.add_argument("--out", default="outputs/eval_two_block")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest for a 1 M-parameter policy)")
+    p.add_argument(
+        "--threads", type=int, default=1, help="torch threads (default 1: fastest for a 1 M-parameter policy)"
+    )
     a = p.parse_args()
     from pathlib import Path
 
@@ -53,10 +61,15 @@ def main() -> None:
     if "decision" in extra:
         d = extra["decision"]
         gaps = ", ".join(f"j{i + 1} {g:.2f}" for i, g in enumerate(d["gap_per_dim"][:7]))
-        print(f"\nfirst chunk at the start state: {100 * d['first_chunk_left_share']:.0f}% head left; "
-              f"left-right gap per dim (normalised, first 8 steps): {gaps}")
+        print(
+            f"\nfirst chunk at the start state: {100 * d['first_chunk_left_share']:.0f}% head left; "
+            f"left-right gap per dim (normalised, first 8 steps): {gaps}"
+        )
     js = tb.save(rows, out, extra)
-    figs = [tb.plot(rows, out / "two_block_sweep.png"), tb.alignment_plot(episodes, out / "two_block_alignment.png")]
+    figs = [
+        tb.plot(rows, out / "two_block_sweep.png"),
+        tb.alignment_plot(episodes, out / "two_block_alignment.png"),
+    ]
     print(f"\nwrote {js}, " + ", ".join(str(f) for f in figs if f))
 
 

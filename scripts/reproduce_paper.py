@@ -33,19 +33,28 @@ def _save(out: Path, name: str, rows: list[dict], md: str, meta: dict) -> None:
 def fig3(a, policy, pre, post, env, tb):
     conds = [tb.Condition("autonomous")]
     for mode in ("set", "add"):
-        conds += [tb.Condition(f"joint1 {mode} +1 tau={t}", "joint", tau=t, mode=mode) for t in a.taus if t > 0]
-        conds += [tb.Condition(f"keyboard {mode} tau={t}", "keyboard", tau=t, mode=mode) for t in a.taus if t > 0]
+        conds += [
+            tb.Condition(f"joint1 {mode} +1 tau={t}", "joint", tau=t, mode=mode) for t in a.taus if t > 0
+        ]
+        conds += [
+            tb.Condition(f"keyboard {mode} tau={t}", "keyboard", tau=t, mode=mode) for t in a.taus if t > 0
+        ]
     rows, eps = tb.sweep(policy, pre, post, env, conds, a.seeds)
     tb.plot(rows, a.out / "fig3.png")
-    tb.alignment_plot({k: v for k, v in eps.items() if "keyboard set" in k or "joint1 set" in k}, a.out / "fig4d_alignment.png")
+    tb.alignment_plot(
+        {k: v for k, v in eps.items() if "keyboard set" in k or "joint1 set" in k},
+        a.out / "fig4d_alignment.png",
+    )
     return rows, tb.table(rows)
 
 
 def fig6(a, policy, pre, post, env, tb):
     conds = [tb.Condition("autonomous")]
     for start in a.onsets:
-        conds += [tb.Condition(f"left from {start:g} s, K={k}", "keyboard", tau=16, start_s=start, perturb_steps=k)
-                  for k in a.ks]
+        conds += [
+            tb.Condition(f"left from {start:g} s, K={k}", "keyboard", tau=16, start_s=start, perturb_steps=k)
+            for k in a.ks
+        ]
     rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds)
     tb.plot(rows, a.out / "fig6.png")
     change_of_mind_plot(rows, a.out / "fig6_k.png")
@@ -61,14 +70,33 @@ def change_of_mind_plot(rows: list[dict], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7.5, 3.5))
     for start in sorted({r["start_s"] for r in rows if r["kind"] == "keyboard"}):
-        sub = sorted((r for r in rows if r["kind"] == "keyboard" and r["start_s"] == start), key=lambda r: r["perturb_steps"])
+        sub = sorted(
+            (r for r in rows if r["kind"] == "keyboard" and r["start_s"] == start),
+            key=lambda r: r["perturb_steps"],
+        )
         ks = [r["perturb_steps"] for r in sub]
-        ax.plot(ks, [100 * r["reached_left"] / r["episodes"] for r in sub], marker="o", label=f"left from {start:g} s: reached")
-        ax.plot(ks, [100 * r["placed_left"] / r["episodes"] for r in sub], marker="x", ls="--", color=ax.lines[-1].get_color(),
-                label=f"left from {start:g} s: placed")
+        ax.plot(
+            ks,
+            [100 * r["reached_left"] / r["episodes"] for r in sub],
+            marker="o",
+            label=f"left from {start:g} s: reached",
+        )
+        ax.plot(
+            ks,
+            [100 * r["placed_left"] / r["episodes"] for r in sub],
+            marker="x",
+            ls="--",
+            color=ax.lines[-1].get_color(),
+            label=f"left from {start:g} s: placed",
+        )
     auto = [r for r in rows if r["kind"] == "autonomous"]
     if auto:
-        ax.axhline(100 * auto[0]["reached_left"] / auto[0]["episodes"], color="grey", lw=1, label="autonomous: reached left")
+        ax.axhline(
+            100 * auto[0]["reached_left"] / auto[0]["episodes"],
+            color="grey",
+            lw=1,
+            label="autonomous: reached left",
+        )
     ax.set_xlabel("K (perturbed Euler steps of 10)")
     ax.set_ylabel("% of episodes")
     ax.set_ylim(0, 105)
@@ -80,27 +108,38 @@ def change_of_mind_plot(rows: list[dict], path: Path) -> None:
 
 
 def baselines(a, policy, pre, post, env, tb):
-    from lerobot_flowcontrol.bench import steering_cost_shipped
+    from lerobot_flowcontrol.experiments.bench import steering_cost_shipped
 
-    conds = [tb.Condition("autonomous"), tb.Condition("flow control set tau=16", "keyboard", tau=16),
-             tb.Condition("flow control add tau=16", "keyboard", tau=16, mode="add"),
-             tb.Condition("override tau=16", "keyboard", tau=16, mode="override"),
-             tb.Condition("inversion tau=16", "keyboard", tau=16, mode="inversion")]
-    conds += [tb.Condition(f"partial noising gamma={g:g} tau=16", "keyboard", tau=16, mode="partial", gamma=g) for g in a.gammas]
+    conds = [
+        tb.Condition("autonomous"),
+        tb.Condition("flow control set tau=16", "keyboard", tau=16),
+        tb.Condition("flow control add tau=16", "keyboard", tau=16, mode="add"),
+        tb.Condition("override tau=16", "keyboard", tau=16, mode="override"),
+        tb.Condition("inversion tau=16", "keyboard", tau=16, mode="inversion"),
+    ]
+    conds += [
+        tb.Condition(f"partial noising gamma={g:g} tau=16", "keyboard", tau=16, mode="partial", gamma=g)
+        for g in a.gammas
+    ]
     rows, _ = tb.sweep(policy, pre, post, env, conds, a.seeds, sample_distance=a.samples)
     # Added latency: steered / unsteered chunk time of each mode, interleaved, same model and input.
     cost = steering_cost_shipped(a.repeats, a.device, modes=[(c.mode, 0, c.gamma) for c in conds[1:]])
-    for r, c in zip(rows[1:], cost):
+    for r, c in zip(rows[1:], cost, strict=False):
         r["chunk_ms"], r["chunk_time_ratio"] = c["steered_ms"], c["ratio"]
     rows[0]["chunk_ms"], rows[0]["chunk_time_ratio"] = cost[0]["unsteered_ms"], 1.0
     tb.plot(rows, a.out / "baselines.png")
     n = rows[0]["episodes"]
-    lines = ["| method | n | fidelity: reached L | picked L | placed L = success L | success | distance to own samples | "
-             "IC align | chunk ms | latency ratio |", "|---" * 10 + "|"]
+    lines = [
+        "| method | n | fidelity: reached L | picked L | placed L = success L | success | distance to own samples | "
+        "IC align | chunk ms | latency ratio |",
+        "|---" * 10 + "|",
+    ]
     for r in rows:
         al = "" if r.get("mean_alignment") is None else f"{r['mean_alignment']:.2f}"
-        lines.append(f"| {r['condition']} | {n} | {r['reached_left']} | {r['picked_left']} | {r['placed_left']} | {r['success']} | "
-                     f"{r.get('sample_distance', float('nan')):.3f} | {al} | {r['chunk_ms']:.2f} | {r['chunk_time_ratio']:.2f} |")
+        lines.append(
+            f"| {r['condition']} | {n} | {r['reached_left']} | {r['picked_left']} | {r['placed_left']} | {r['success']} | "
+            f"{r.get('sample_distance', float('nan')):.3f} | {al} | {r['chunk_ms']:.2f} | {r['chunk_time_ratio']:.2f} |"
+        )
     return rows, "\n".join(lines) + (
         "\n\nfidelity = reached L (the operator meant the left block); conformity = success, and the RMS distance "
         f"(normalised action units, executed steps) from each steered chunk to the nearest of {a.samples} of the policy's "
@@ -123,8 +162,10 @@ def fig5(a, *_):
             conds.append(fb.FiveBlockCondition("operator average, K=7", "average", perturb_steps=7))
         rows += [fb.run_condition(policy, pre, post, gap, c, a.seeds) for c in conds]
     fb.plot(rows, a.out / "fig5.png")
-    return rows, fb.table(rows) + ("\n\nThe drawn colour is not in the policy's observation: autonomously it picks "
-                                   "by its prior (chance = 20%); the operator knows it and steers.")
+    return rows, fb.table(rows) + (
+        "\n\nThe drawn colour is not in the policy's observation: autonomously it picks "
+        "by its prior (chance = 20%); the operator knows it and steers."
+    )
 
 
 def table1(a, *_):
@@ -132,11 +173,14 @@ def table1(a, *_):
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
-    from lerobot_flowcontrol.operators import SimulatedOperator
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.operators import SimulatedOperator
 
     rows = []
-    lines = ["| marker_bowl | n | success | mean time s (successes) | steered steps |", "|---|---|---|---|---|"]
+    lines = [
+        "| marker_bowl | n | success | mean time s (successes) | steered steps |",
+        "|---|---|---|---|---|",
+    ]
     policy, pre, post = load_policy(str(checkpoint_path("marker_bowl")), device=a.device)
     policy.config.steering.tau = 16
     env = FlowControlPandaEnv("marker_bowl", obs_images=False)
@@ -144,11 +188,17 @@ def table1(a, *_):
 
     for name in ["autonomous"] + [f"operator {s}" for s in ("expert", "average", "novice")]:
         op = None if name == "autonomous" else SimulatedOperator(name.split()[1], seed=7)
-        res = [run_episode(policy, pre, post, env, s, operator=op) for s in tqdm(a.seeds, desc=name, leave=False)]
+        res = [
+            run_episode(policy, pre, post, env, s, operator=op) for s in tqdm(a.seeds, desc=name, leave=False)
+        ]
         ok = [r for r in res if r.success]
-        row = {"condition": name, "episodes": len(res), "success": len(ok),
-               "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
-               "mean_steered_steps": float(np.mean([r.steered_steps for r in res]))}
+        row = {
+            "condition": name,
+            "episodes": len(res),
+            "success": len(ok),
+            "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
+            "mean_steered_steps": float(np.mean([r.steered_steps for r in res])),
+        }
         rows.append(row)
         t = "-" if row["mean_seconds_success"] is None else f"{row['mean_seconds_success']:.1f}"
         lines.append(f"| {name} | {len(res)} | {len(ok)} | {t} | {row['mean_steered_steps']:.0f} |")
@@ -165,14 +215,25 @@ def main() -> None:
     p.add_argument("--ks", type=int, nargs="*", default=[0, 2, 4, 7, 10])
     p.add_argument("--gammas", type=float, nargs="*", default=[0.3, 0.5, 0.7])
     p.add_argument("--gaps", type=int, nargs="*", default=[0, 2, 4], help="five_block gaps in cm (fig5)")
-    p.add_argument("--samples", type=int, default=8, help="own samples per chunk for the conformity distance (baselines)")
+    p.add_argument(
+        "--samples", type=int, default=8, help="own samples per chunk for the conformity distance (baselines)"
+    )
     p.add_argument("--repeats", type=int, default=50, help="timed chunk calls per mode (baselines latency)")
     p.add_argument("--out", default="docs/results")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--smoke", action="store_true", help="2 episodes, one value per sweep (CI)")
     a = p.parse_args()
     if a.smoke:
-        a.episodes, a.taus, a.onsets, a.ks, a.gammas, a.gaps, a.samples, a.repeats = 2, [8], [1.0], [0, 4], [0.5], [0], 2, 3
+        a.episodes, a.taus, a.onsets, a.ks, a.gammas, a.gaps, a.samples, a.repeats = (
+            2,
+            [8],
+            [1.0],
+            [0, 4],
+            [0.5],
+            [0],
+            2,
+            3,
+        )
     import torch
 
     torch.set_num_threads(1)
@@ -191,10 +252,15 @@ def main() -> None:
         if name not in ("table1", "fig5") and policy is None:
             policy, pre, post = load_policy(str(checkpoint_path("two_block")), device=a.device)
             env = FlowControlPandaEnv("two_block", obs_images=False)
-        rows, md = {"fig3": fig3, "fig5": fig5, "fig6": fig6, "baselines": baselines,
-                    "table1": table1}[name](a, policy, pre, post, env, tb)
-        meta = {"experiment": name, "episodes": a.episodes, "seeds": [a.seed, a.seed + a.episodes - 1],
-                "seconds": time.time() - t0}
+        rows, md = {"fig3": fig3, "fig5": fig5, "fig6": fig6, "baselines": baselines, "table1": table1}[name](
+            a, policy, pre, post, env, tb
+        )
+        meta = {
+            "experiment": name,
+            "episodes": a.episodes,
+            "seeds": [a.seed, a.seed + a.episodes - 1],
+            "seconds": time.time() - t0,
+        }
         _save(a.out, name, rows, f"### {name} ({a.episodes} paired episodes, seeds {a.seed}+)\n\n" + md, meta)
 
 

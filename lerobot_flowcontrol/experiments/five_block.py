@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.operators import SimulatedOperator
 from lerobot_flowcontrol.sim.tasks import FIVE_COLORS
 
 from .rollouts import run_episode
@@ -38,18 +40,27 @@ def classify(block: str, drawn: str) -> str:
     return "none" if off is None else "correct" if off == 0 else "off_by_one" if off == 1 else "further"
 
 
-def run_condition(policy, pre, post, gap_cm: int, cond: FiveBlockCondition, seeds, progress: bool = True,
-                  operator_seed: int = 7) -> dict:
-    from lerobot_flowcontrol.operators import SimulatedOperator
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
-
+def run_condition(
+    policy,
+    pre,
+    post,
+    gap_cm: int,
+    cond: FiveBlockCondition,
+    seeds,
+    progress: bool = True,
+    operator_seed: int = 7,
+) -> dict:
     env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=gap_cm)
     steering = policy.config.steering
     steering.mode, steering.tau, steering.perturb_steps = "set", cond.tau, cond.perturb_steps
     op = SimulatedOperator(cond.operator, seed=operator_seed) if cond.operator else None
-    counts = {f"{w}_{c}": 0 for w in ("placed", "reached") for c in ("correct", "off_by_one", "further", "none")}
+    counts = {
+        f"{w}_{c}": 0 for w in ("placed", "reached") for c in ("correct", "off_by_one", "further", "none")
+    }
     success, seconds = 0, []
-    for s in tqdm(list(seeds), desc=f"{cond.name} gap {gap_cm} cm", unit="ep", leave=False, disable=not progress):
+    for s in tqdm(
+        list(seeds), desc=f"{cond.name} gap {gap_cm} cm", unit="ep", leave=False, disable=not progress
+    ):
         r = run_episode(policy, pre, post, env, s, operator=op)
         drawn = env.facts["correct_color"]
         # At 0 cm two blocks may drop in together: the drawn one among them counts as correct (paper).
@@ -60,18 +71,31 @@ def run_condition(policy, pre, post, gap_cm: int, cond: FiveBlockCondition, seed
         success += r.success
         seconds.append(r.seconds)
     env.close()
-    return {"condition": cond.name, "gap_cm": gap_cm, "operator": cond.operator, "tau": cond.tau,
-            "K": cond.perturb_steps, "episodes": len(seconds), "success": success, **counts,
-            "mean_seconds": float(np.mean(seconds)) if seconds else 0.0}
+    return {
+        "condition": cond.name,
+        "gap_cm": gap_cm,
+        "operator": cond.operator,
+        "tau": cond.tau,
+        "K": cond.perturb_steps,
+        "episodes": len(seconds),
+        "success": success,
+        **counts,
+        "mean_seconds": float(np.mean(seconds)) if seconds else 0.0,
+    }
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| condition | gap cm | n | success | placed correct | placed off-by-one | placed further | none placed "
-             "| reached correct | reached off-by-one | mean s |", "|---" * 11 + "|"]
+    lines = [
+        "| condition | gap cm | n | success | placed correct | placed off-by-one | placed further | none placed "
+        "| reached correct | reached off-by-one | mean s |",
+        "|---" * 11 + "|",
+    ]
     for r in rows:
-        lines.append(f"| {r['condition']} | {r['gap_cm']} | {r['episodes']} | {r['success']} | {r['placed_correct']} | "
-                     f"{r['placed_off_by_one']} | {r['placed_further']} | {r['placed_none']} | {r['reached_correct']} | "
-                     f"{r['reached_off_by_one']} | {r['mean_seconds']:.1f} |")
+        lines.append(
+            f"| {r['condition']} | {r['gap_cm']} | {r['episodes']} | {r['success']} | {r['placed_correct']} | "
+            f"{r['placed_off_by_one']} | {r['placed_further']} | {r['placed_none']} | {r['reached_correct']} | "
+            f"{r['reached_off_by_one']} | {r['mean_seconds']:.1f} |"
+        )
     return "\n".join(lines)
 
 
@@ -84,9 +108,13 @@ def plot(rows: list[dict], path) -> None:
     names = list(dict.fromkeys(r["condition"] for r in rows))
     gaps = sorted({r["gap_cm"] for r in rows})
     fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), sharey=True, squeeze=False)
-    parts = [("placed_correct", "correct", "#2a9d8f"), ("placed_off_by_one", "off by one", "#e9c46a"),
-             ("placed_further", "further", "#e76f51"), ("placed_none", "none placed", "#bbbbbb")]
-    for ax, name in zip(axes[0], names):
+    parts = [
+        ("placed_correct", "correct", "#2a9d8f"),
+        ("placed_off_by_one", "off by one", "#e9c46a"),
+        ("placed_further", "further", "#e76f51"),
+        ("placed_none", "none placed", "#bbbbbb"),
+    ]
+    for ax, name in zip(axes[0], names, strict=False):
         sub = {r["gap_cm"]: r for r in rows if r["condition"] == name}
         xs = [g for g in gaps if g in sub]
         bottom = np.zeros(len(xs))

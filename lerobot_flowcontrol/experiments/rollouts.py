@@ -7,15 +7,18 @@ Reported per episode: ``reached`` (which object the gripper first went down to),
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import torch
 
-from lerobot_flowcontrol.keyboard.command import KeyboardSteering, KeyboardSteeringConfig
-from lerobot_flowcontrol.keyboard.keys import KeyState
-from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
+from lerobot_flowcontrol.teleop.keymaps import KeyState
+from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
+
+HZ = FlowControlPandaEnv.control_hz
 
 Operator = Callable[[FlowControlPandaEnv, int], KeyState]
 
@@ -29,7 +32,7 @@ def press_left_until_near_left_block(margin: float = 0.05, start_s: float = 0.0)
     def op(env: FlowControlPandaEnv, step: int) -> KeyState:
         if step == 0:
             state["released"] = False
-        if state["released"] or step < round(start_s * CONTROL_HZ):
+        if state["released"] or step < round(start_s * HZ):
             return KeyState()
         if env.tcp_pos[1] >= env.object_pose("block_left")[0][1] - margin:
             state["released"] = True
@@ -46,8 +49,9 @@ def load_policy(path: str, device: str = "cpu"):
     cfg = PreTrainedConfig.from_pretrained(path)
     cfg.device = device
     policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg).eval()
-    pre, post = make_pre_post_processors(cfg, pretrained_path=path,
-                                         preprocessor_overrides={"device_processor": {"device": device}})
+    pre, post = make_pre_post_processors(
+        cfg, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
+    )
     return policy, pre, post
 
 
@@ -69,62 +73,73 @@ class EpisodeResult:
     steered_steps: int
     alignment: list = field(default_factory=list)  # (step, mean IC alignment) of each steered chunk
     frames: list = field(default_factory=list)  # (step, scene image) when asked for
-    sample_distance: list = field(default_factory=list)  # (steered?, distance to the policy's own samples) per chunk
+    sample_distance: list = field(
+        default_factory=list
+    )  # (steered?, distance to the policy's own samples) per chunk
 
 
 class SampleDistanceProbe:
     """Conformity of each fresh chunk: its distance to the policy's own unsteered samples.
 
-    Wraps ``policy.predict_action_chunk`` for an episode. After every chunk it draws ``samples``
-    unsteered chunks for the same (history-stacked) observation and records the RMS distance, in
-    normalised action units over the executed steps, from the chunk to the nearest of them. The
-    torch RNG and the steering state are restored afterwards, so the episode itself is exactly
-    the one it would have been without the probe.
+    Observes the policy's chunks for an episode (``policy.observe_chunks``). After every chunk it
+    draws ``samples`` unsteered chunks for the same (history-stacked) observation
+    (``policy.sample_unsteered``, which leaves the RNG stream and the steering state alone, so the
+    episode is exactly the one it would have been without the probe) and records the RMS distance,
+    in normalised action units over the executed steps, from the chunk to the nearest of them.
     """
-
-    _KEYS = ("diagnostics", "last_input", "held", "held_normalized", "held_dims", "held_signature")
 
     def __init__(self, policy, samples: int = 8) -> None:
         self.policy, self.samples, self.records = policy, samples, []
+        self._observing = None
 
-    def __enter__(self) -> "SampleDistanceProbe":
-        policy, original = self.policy, self.policy.predict_action_chunk
+    def __call__(self, batch: dict, out: torch.Tensor, steered: bool) -> None:
+        rep = {
+            k: (
+                v.repeat_interleave(self.samples, 0)
+                if torch.is_tensor(v)
+                else v * self.samples
+                if isinstance(v, list)
+                else v
+            )
+            for k, v in batch.items()
+        }
+        ref = self.policy.sample_unsteered(rep)
+        n = self.policy.config.n_action_steps
+        d = (ref[:, :n] - out[:, :n].repeat_interleave(self.samples, 0)).pow(2).mean(dim=(1, 2)).sqrt()
+        self.records.append((steered, float(d.min())))
 
-        def probed(batch, **kw):
-            out = original(batch, **kw)
-            st = policy._steering_state()
-            steered = st["diagnostics"] is not None
-            saved = {k: st.get(k) for k in self._KEYS}
-            rng = torch.get_rng_state()
-            st["held"] = None
-            rep = {k: (v.repeat_interleave(self.samples, 0) if torch.is_tensor(v) else
-                       v * self.samples if isinstance(v, list) else v) for k, v in batch.items()}
-            ref = original(rep)
-            torch.set_rng_state(rng)
-            st.update(saved)
-            n = policy.config.n_action_steps
-            d = (ref[:, :n] - out[:, :n].repeat_interleave(self.samples, 0)).pow(2).mean(dim=(1, 2)).sqrt()
-            self.records.append((steered, float(d.min())))
-            return out
-
-        policy.predict_action_chunk = probed
+    def __enter__(self) -> SampleDistanceProbe:
+        self._observing = self.policy.observe_chunks(self)
+        self._observing.__enter__()
         return self
 
     def __exit__(self, *exc) -> None:
-        del self.policy.predict_action_chunk
+        self._observing.__exit__(*exc)
 
 
 def observation_batch(obs, env) -> dict:
     """A sim observation as the policy batch the pre-processor takes (state-only policies)."""
-    return {"observation.state": torch.from_numpy(obs["agent_pos"])[None],
-            "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
-            "task": [env.task_description]}
+    return {
+        "observation.state": torch.from_numpy(obs["agent_pos"])[None],
+        "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
+        "task": [env.task_description],
+    }
 
 
-def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator: Operator | None = None,
-                steering: KeyboardSteering | None = None, joint_input: JointInput | None = None,
-                expert_side: str | None = None, handover_steps: int = 0, frame_every: int = 0,
-                sample_distance: int = 0) -> EpisodeResult:
+def run_episode(
+    policy,
+    pre,
+    post,
+    env: FlowControlPandaEnv,
+    seed: int,
+    operator: Operator | None = None,
+    steering: KeyboardSteering | None = None,
+    joint_input: JointInput | None = None,
+    expert_side: str | None = None,
+    handover_steps: int = 0,
+    frame_every: int = 0,
+    sample_distance: int = 0,
+) -> EpisodeResult:
     """One closed-loop episode. ``operator`` presses keys (through IK, as a user would);
     ``joint_input`` holds a normalised input at every chunk; with ``expert_side`` the scripted
     expert drives the first ``handover_steps`` steps toward that block, then the policy takes over
@@ -132,15 +147,26 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
     measures every chunk's distance to S of the policy's own samples (:class:`SampleDistanceProbe`)."""
     if sample_distance:
         with SampleDistanceProbe(policy, sample_distance) as probe:
-            res = run_episode(policy, pre, post, env, seed, operator, steering, joint_input, expert_side, handover_steps,
-                              frame_every)
+            res = run_episode(
+                policy,
+                pre,
+                post,
+                env,
+                seed,
+                operator,
+                steering,
+                joint_input,
+                expert_side,
+                handover_steps,
+                frame_every,
+            )
         res.sample_distance = probe.records
         return res
     obs, info = env.reset(seed=seed)
     policy.reset()
     policy.clear_steering()
     torch.manual_seed(seed)
-    steering = steering or KeyboardSteering(KeyboardSteeringConfig())
+    steering = steering or KeyboardSteering(env.embodiment, KeyboardSteeringConfig())
     picked: set[str] = set()
     steered = steps = 0
     align: list = []
@@ -152,46 +178,62 @@ def run_episode(policy, pre, post, env: FlowControlPandaEnv, seed: int, operator
         joint_u[list(joint_input.dims)] = joint_input.value
     terminated = truncated = False
     if expert_side is not None and handover_steps > 0:
-        from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
-
-        expert = ScriptedExpert(env, ExpertConfig(left_prob=1.0 if expert_side == "left" else 0.0), seed=seed + 7919)
+        expert = ScriptedExpert(
+            env, ExpertConfig(left_prob=1.0 if expert_side == "left" else 0.0), seed=seed + 7919
+        )
         expert.reset()
         for _ in range(handover_steps):
             a = expert.act()
-            if hasattr(policy, "_with_history"):  # the policy sees these steps as its own past
-                # (its history is private state of smallflow_fc; other types start fresh)
-                policy._with_history(pre(observation_batch(obs, env)))
-                if policy.config.action_history:
-                    policy._executed.append(policy.normalize_steering_action(torch.from_numpy(a)[None].float()))
+            if hasattr(policy, "observe"):  # the policy sees these steps as its own past (smallflow_fc);
+                # policy types without an observation history start fresh
+                executed = (
+                    policy.normalize_steering_action(torch.from_numpy(a)[None].float())
+                    if policy.config.action_history
+                    else None
+                )
+                policy.observe(pre(observation_batch(obs, env)), executed)
             obs, _, terminated, truncated, info = env.step(a)
             steps += 1
-    while not (terminated or truncated):
-        if operator is not None:
-            keys = operator(env, steps)
-            inp = steering.user_action(env.q, env.gripper, keys, tau)
-            if inp is None:
-                policy.clear_steering()
-            else:
-                policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+    fresh: list[bool] = []  # filled by the policy when it samples a chunk (steered or not) this step
+    with policy.observe_chunks(lambda batch, actions, was_steered: fresh.append(was_steered)):
+        while not (terminated or truncated):
+            fresh.clear()
+            if operator is not None:
+                keys = operator(env, steps)
+                inp = steering.user_action(env.q, env.gripper, keys, tau)
+                if inp is None:
+                    policy.clear_steering()
+                else:
+                    policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+                    steered += 1
+            elif joint_input is not None:
+                policy.set_steering(
+                    joint_u, normalized=True, dims=list(joint_input.dims), signature=joint_input
+                )
                 steered += 1
-        elif joint_input is not None:
-            policy.set_steering(joint_u, normalized=True, dims=list(joint_input.dims), signature=joint_input)
-            steered += 1
-        with torch.no_grad():
-            action = post(policy.select_action(pre(observation_batch(obs, env))))
-        d = getattr(policy, "last_steering_diagnostics", None)
-        if d is not None and len(policy._action_queue) == policy.config.n_action_steps - 1:  # a fresh chunk
-            align.append((steps, float(d.alignment.mean())))
-        if frame_every and steps % frame_every == 0:
-            frames.append((steps, env.render_camera("scene")))
-        obs, _, terminated, truncated, info = env.step(action.squeeze(0).numpy())
-        steps += 1
-        for name, (p, _) in env.objects().items():
-            if p[2] > 0.04:
-                picked.add(name)
+            with torch.no_grad():
+                action = post(policy.select_action(pre(observation_batch(obs, env))))
+            if any(fresh):  # a fresh steered chunk
+                align.append((steps, float(policy.last_steering_diagnostics.alignment.mean())))
+            if frame_every and steps % frame_every == 0:
+                frames.append((steps, env.render_camera("scene")))
+            obs, _, terminated, truncated, info = env.step(action.squeeze(0).numpy())
+            steps += 1
+            for name, (p, _) in env.objects().items():
+                if p[2] > 0.04:
+                    picked.add(name)
     policy.clear_steering()
-    return EpisodeResult(seed, bool(info["is_success"]), info.get("reached", ""), sorted(picked), info.get("placed", ""),
-                         steps / CONTROL_HZ, steered, align, frames)
+    return EpisodeResult(
+        seed,
+        bool(info["is_success"]),
+        info.get("reached", ""),
+        sorted(picked),
+        info.get("placed", ""),
+        steps / HZ,
+        steered,
+        align,
+        frames,
+    )
 
 
 def summarize(results: list[EpisodeResult], objects=("block_left", "block_right")) -> dict:

@@ -17,7 +17,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
 from .rollouts import EpisodeResult, JointInput, press_left_until_near_left_block, run_episode, summarize
+
+HZ = FlowControlPandaEnv.control_hz
 
 
 @dataclass(frozen=True)
@@ -33,18 +37,30 @@ class Condition:
     gamma: float = 0.5  # partial noising level
 
 
-def conditions(keyboard_taus=(4, 8, 16), joint_taus=(2, 4, 6, 8), joint_modes=("set", "add"),
-               handover: bool = True) -> list[Condition]:
+def conditions(
+    keyboard_taus=(4, 8, 16), joint_taus=(2, 4, 6, 8), joint_modes=("set", "add"), handover: bool = True
+) -> list[Condition]:
     out = [Condition("autonomous")]
     out += [Condition(f"keyboard left tau={t}", "keyboard", tau=t) for t in keyboard_taus]
-    out += [Condition(f"joint1 {m} +1 tau={t}", "joint", tau=t, mode=m) for m in joint_modes for t in joint_taus]
+    out += [
+        Condition(f"joint1 {m} +1 tau={t}", "joint", tau=t, mode=m) for m in joint_modes for t in joint_taus
+    ]
     if handover:
         out += [Condition(f"expert 1 s to {s}, then policy", "handover", side=s) for s in ("left", "right")]
     return out
 
 
-def run_condition(policy, pre, post, env, cond: Condition, seeds, progress: bool = True,
-                  frame_every: int = 0, sample_distance: int = 0) -> list[EpisodeResult]:
+def run_condition(
+    policy,
+    pre,
+    post,
+    env,
+    cond: Condition,
+    seeds,
+    progress: bool = True,
+    frame_every: int = 0,
+    sample_distance: int = 0,
+) -> list[EpisodeResult]:
     steering = policy.config.steering
     steering.mode = cond.mode
     steering.perturb_steps = cond.perturb_steps
@@ -59,17 +75,22 @@ def run_condition(policy, pre, post, env, cond: Condition, seeds, progress: bool
     elif cond.kind == "handover":
         kw.update(expert_side=cond.side, handover_steps=15)
     it = tqdm(list(seeds), desc=cond.name, unit="ep", leave=False, disable=not progress)
-    return [run_episode(policy, pre, post, env, s, frame_every=frame_every, sample_distance=sample_distance, **kw)
-            for s in it]
+    return [
+        run_episode(policy, pre, post, env, s, frame_every=frame_every, sample_distance=sample_distance, **kw)
+        for s in it
+    ]
 
 
-def sweep(policy, pre, post, env, conds: list[Condition], seeds, progress: bool = True,
-          sample_distance: int = 0) -> tuple[list[dict], dict]:
+def sweep(
+    policy, pre, post, env, conds: list[Condition], seeds, progress: bool = True, sample_distance: int = 0
+) -> tuple[list[dict], dict]:
     rows, episodes = [], {}
     bar = tqdm(conds, desc="two_block sweep", unit="condition", disable=not progress)
     for c in bar:
         bar.set_postfix_str(c.name)
-        res = run_condition(policy, pre, post, env, c, seeds, progress=progress, sample_distance=sample_distance)
+        res = run_condition(
+            policy, pre, post, env, c, seeds, progress=progress, sample_distance=sample_distance
+        )
         episodes[c.name] = res
         row = {"condition": c.name, **asdict(c), **summarize(res)}
         al = [a for r in res for _, a in r.alignment]
@@ -86,42 +107,55 @@ def decision_dims(policy, pre, env, seeds, samples: int = 200, steps: int = 8) -
     first ``steps`` actions move the TCP > 1 cm toward +y (Jacobian at the start pose), and
     returns the share of left chunks and, per dim, the mean |left - right| gap in normalised units.
     """
-    from lerobot_flowcontrol.kinematics import PandaKinematics
-
-    kin = PandaKinematics()
+    emb = env.embodiment
+    kin = emb.kinematics()
     gaps, left_share = [], []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         policy.reset()
         torch.manual_seed(seed)
-        b = {"observation.state": torch.from_numpy(obs["agent_pos"])[None].repeat(samples, 1),
-             "observation.environment_state": torch.from_numpy(obs["environment_state"])[None].repeat(samples, 1),
-             "task": [env.task_description] * samples}
+        b = {
+            "observation.state": torch.from_numpy(obs["agent_pos"])[None].repeat(samples, 1),
+            "observation.environment_state": torch.from_numpy(obs["environment_state"])[None].repeat(
+                samples, 1
+            ),
+            "task": [env.task_description] * samples,
+        }
         chunk = policy.predict_action_chunk(pre(b))  # normalised
         raw = policy.action_normalizer.unnormalize(chunk)
-        dq = raw[:, :steps, :7].sum(1).numpy() / 15.0
+        dq = raw[:, :steps, : emb.n_joints].sum(1).numpy() / emb.control_hz
         dy = (kin.jacobian(env.q)[:3] @ dq.T)[1]
         left, right = dy > 0.01, dy < -0.01
         left_share.append(float(left.mean()))
         if left.any() and right.any():
-            gaps.append((chunk[left][:, :steps].mean((0, 1)) - chunk[right][:, :steps].mean((0, 1))).abs().numpy())
+            gaps.append(
+                (chunk[left][:, :steps].mean((0, 1)) - chunk[right][:, :steps].mean((0, 1))).abs().numpy()
+            )
     policy.reset()
     gap = np.mean(gaps, axis=0) if gaps else np.full(policy.action_dim, np.nan)
-    return {"first_chunk_left_share": float(np.mean(left_share)), "gap_per_dim": [float(g) for g in gap],
-            "seeds": len(list(seeds)), "samples": samples}
+    return {
+        "first_chunk_left_share": float(np.mean(left_share)),
+        "gap_per_dim": [float(g) for g in gap],
+        "seeds": len(list(seeds)),
+        "samples": samples,
+    }
 
 
-HEADER = ("| condition | n | success | reached L | picked L | placed L | reached R | picked R | placed R | time s | IC align |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|")
+HEADER = (
+    "| condition | n | success | reached L | picked L | placed L | reached R | picked R | placed R | time s | IC align |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|"
+)
 
 
 def table(rows: list[dict]) -> str:
     lines = [HEADER]
     for r in rows:
         al = "" if r.get("mean_alignment") is None else f"{r['mean_alignment']:.2f}"
-        lines.append(f"| {r['condition']} | {r['episodes']} | {r['success']} | {r['reached_left']} | {r['picked_left']} | "
-                     f"{r['placed_left']} | {r['reached_right']} | {r['picked_right']} | {r['placed_right']} | "
-                     f"{r['mean_seconds']:.1f} | {al} |")
+        lines.append(
+            f"| {r['condition']} | {r['episodes']} | {r['success']} | {r['reached_left']} | {r['picked_left']} | "
+            f"{r['placed_left']} | {r['reached_right']} | {r['picked_right']} | {r['placed_right']} | "
+            f"{r['mean_seconds']:.1f} | {al} |"
+        )
     return "\n".join(lines)
 
 
@@ -132,8 +166,13 @@ def plot(rows: list[dict], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     names = [r["condition"] for r in rows]
-    keys = [("reached_left", "reached left"), ("placed_left", "placed left"), ("reached_right", "reached right"),
-            ("placed_right", "placed right"), ("success", "success")]
+    keys = [
+        ("reached_left", "reached left"),
+        ("placed_left", "placed left"),
+        ("reached_right", "reached right"),
+        ("placed_right", "placed right"),
+        ("success", "success"),
+    ]
     x = np.arange(len(rows))
     w = 0.16
     fig, ax = plt.subplots(figsize=(max(7, 1.1 * len(rows)), 4))
@@ -166,7 +205,9 @@ def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_ste
         s, a = np.array(pts).T
         bins = (s // bin_steps).astype(int)
         xs = sorted(set(bins))
-        ax.plot([b * bin_steps / 15.0 for b in xs], [a[bins == b].mean() for b in xs], marker="o", ms=3, label=name)
+        ax.plot(
+            [b * bin_steps / HZ for b in xs], [a[bins == b].mean() for b in xs], marker="o", ms=3, label=name
+        )
         any_line = True
     if not any_line:
         plt.close(fig)
@@ -196,9 +237,11 @@ def image_strip(steered: EpisodeResult, unsteered: EpisodeResult, path: Path, co
             if len(idx):
                 step, img = ep.frames[idx[c]]
                 ax.imshow(img)
-                ax.set_title(f"{label}, {step / 15.0:.1f} s" if c == 0 else f"{step / 15.0:.1f} s", fontsize=8)
-    fig.suptitle(f"seed {steered.seed}: unsteered reached {unsteered.reached or '-'}, steered reached {steered.reached or '-'}",
-                 fontsize=9)
+                ax.set_title(f"{label}, {step / HZ:.1f} s" if c == 0 else f"{step / HZ:.1f} s", fontsize=8)
+    fig.suptitle(
+        f"seed {steered.seed}: unsteered reached {unsteered.reached or '-'}, steered reached {steered.reached or '-'}",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass, field
 
-from lerobot_flowcontrol.steering import SteeringConfig
+from lerobot_flowcontrol.core.config import SteeringConfig
+from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 
@@ -25,8 +26,12 @@ class FlowControlFields:
         key_source: steer from keys without the teleop (e.g. under ``lerobot-rollout``):
             ``desktop`` | ``terminal`` | ``scripted:KEY@START-END,...`` | ``auto``; None = off. The
             joint state for IK comes from the observation bus, so the robot must be
-            ``flowcontrol_panda_sim`` or wrapped in ``flowcontrol_tap``.
+            ``flowcontrol_panda_sim`` or wrapped in ``flowcontrol_tap``; a source with no joint
+            state to read fails loudly.
         keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop.
+        embodiment: the robot the policy acts for (``lerobot_flowcontrol.embodiment``): its action
+            layout, default steered dims, kinematics and control rate. Checkpoints saved without
+            this field act for the Panda, the layout of their 8-D DROID actions.
     """
 
     steering: SteeringConfig = field(default_factory=SteeringConfig)
@@ -37,6 +42,11 @@ class FlowControlFields:
     keymap: str = "arrows"
     keyboard_speed: float = 0.10
     keyboard_action_space: str = "joint_velocity"
+    embodiment: str = DEFAULT_EMBODIMENT
+
+    def validate_flow_control(self) -> None:
+        self.steering.validate()
+        get_embodiment(self.embodiment)
 
 
 @contextlib.contextmanager

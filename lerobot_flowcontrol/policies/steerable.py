@@ -6,64 +6,139 @@ steering input: ``predict_action_chunk`` then calls the parent with exactly the 
 so actions are bit-identical. With an input it
 
 1. normalises the raw user action with the policy's own action statistics,
-2. samples the noise the parent would have sampled (same RNG call), writes the user action into it
-   (:func:`lerobot_flowcontrol.steering.initial_condition`) and passes it as ``noise=``,
-3. wraps the flow module's ``denoise_step`` for the duration of the call, which is how the
-   K-step perturbation and the diagnostics reach the unchanged Euler loop.
+2. samples the noise the parent would have sampled (same RNG call), and
+3. hands noise and input to the strategy that ``steering.mode`` names (flow control itself, or a
+   rival method of :mod:`lerobot_flowcontrol.baselines`), which samples through the policy's
+   :class:`~lerobot_flowcontrol.core.strategy.FlowSampler`: the parent's own
+   ``predict_action_chunk(batch, noise=...)``, with a velocity hook around each Euler step.
+
+What the hook relies on in LeRobot's flow loop (``tests`` check each, so a LeRobot change that
+breaks one fails loudly): the flow module's ``sample_actions`` passes ``noise=`` through as the
+state at t = 1 and calls ``euler_integrate`` with a function that looks ``self.denoise_step`` up on
+the module *at every step* and passes ``x_t=`` and ``timestep=`` by keyword; ``euler_integrate``
+takes ``num_steps`` steps of ``x <- x + dt * v`` with ``dt = -1 / num_steps``; and the parent's
+``select_action`` pops from ``self._action_queue``. :meth:`FlowSteeringMixin.velocity_hook`
+installs the hook as an instance attribute of the flow module for the duration of a call.
 
 A steering input reaches the policy in one of three ways, the first that is set wins:
 ``predict_action_chunk(batch, steer_action=u)``; ``policy.set_steering(u)`` (held until
 ``clear_steering()``); or ``policy.steering_source``, a callable polled once per chunk that returns
-the current raw action or None (a key source adapter plugs in here).
+the current raw action or None (``--policy.key_source`` builds one through
+:mod:`lerobot_flowcontrol.policies.key_sources`).
+
+Experiments read what they need through public seams: :attr:`FlowSteeringMixin.steering_state`,
+:attr:`~FlowSteeringMixin.last_steering_diagnostics`, :meth:`~FlowSteeringMixin.observe_chunks` (a
+callback per fresh chunk) and :meth:`~FlowSteeringMixin.sample_unsteered`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
-from dataclasses import replace
-from typing import Any, Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
 
 import torch
 from torch import Tensor
 
-from lerobot_flowcontrol.baselines import BASELINE_MODES, invert, override, partial_noising, partial_start, target_chunk
-from lerobot_flowcontrol.steering import (
-    SteeredVelocity,
-    SteeringConfig,
-    SteeringDiagnostics,
+from lerobot_flowcontrol.baselines import BASELINE_STRATEGIES
+from lerobot_flowcontrol.core.config import SteeringConfig
+from lerobot_flowcontrol.core.errors import SteeringUnavailableError, WeightsNotLoadedError
+from lerobot_flowcontrol.core.initial_condition import (
     check_user_action,
     expand_user_action,
-    initial_condition,
     resolve_dims,
     steer_mask,
 )
+from lerobot_flowcontrol.core.normalization import ActionNormalizer
+from lerobot_flowcontrol.core.strategy import FlowControl, SteeringStrategy, VelocityHook
+from lerobot_flowcontrol.core.velocity import SteeringDiagnostics
+from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, Embodiment, get_embodiment
 
-from .normalization import ActionNormalizer
+from .key_sources import build_steering_source
+
+#: ``steering.mode`` -> the strategy that samples a steered chunk.
+STRATEGIES: dict[str, SteeringStrategy] = {"set": FlowControl(), "add": FlowControl(), **BASELINE_STRATEGIES}
+
+#: ``observer(batch, actions, steered)``: called after every chunk the policy samples itself.
+ChunkObserver = Callable[[dict, Tensor, bool], None]
+
+__all__ = [
+    "ChunkObserver",
+    "FlowSteeringMixin",
+    "HeldInput",
+    "STRATEGIES",
+    "SteeringState",
+    "SteeringUnavailableError",
+    "WeightsNotLoadedError",
+]
 
 
-class SteeringUnavailableError(RuntimeError):
-    pass
+@dataclass
+class HeldInput:
+    """A steering input held until cleared: raw robot units unless ``normalized``."""
+
+    action: Tensor
+    normalized: bool = False
+    dims: list[int] | None = None  # overrides steering.dims for this input
+    signature: Any = None  # what re-planning compares (e.g. the held keys)
 
 
-class WeightsNotLoadedError(RuntimeError):
-    pass
+@dataclass
+class SteeringState:
+    """Everything steering keeps on a policy (created on first use, so the parent's __init__ runs untouched)."""
+
+    held: HeldInput | None = None
+    source: Callable[[], Any] | None = None
+    normalizer: ActionNormalizer | None = None
+    # The last chunk's diagnostics, or a callable that computes them when first read.
+    diagnostics: SteeringDiagnostics | Callable[[], SteeringDiagnostics] | None = None
+    # What the queued chunk was made with (signature or values); re-planning compares to it.
+    last_input: Any = None
+    mask: tuple[tuple, Tensor] | None = None  # (key, mask): rebuilt only when its inputs change
+    observers: list[ChunkObserver] = field(default_factory=list)
+    load_report: dict = field(default_factory=dict)
+
+
+class _ParentSampler:
+    """The parent's ``predict_action_chunk`` as a :class:`~lerobot_flowcontrol.core.strategy.FlowSampler`."""
+
+    def __init__(
+        self,
+        policy: FlowSteeringMixin,
+        parent: Callable[..., Tensor],
+        batch: dict,
+        kwargs: dict,
+        num_steps: int,
+    ) -> None:
+        self.policy, self.parent, self.batch, self.kwargs, self.num_steps = (
+            policy,
+            parent,
+            batch,
+            kwargs,
+            num_steps,
+        )
+
+    def sample(self, noise: Tensor, hook: VelocityHook | None = None) -> Tensor:
+        if hook is None:
+            return self.parent(self.batch, noise=noise, **self.kwargs)
+        with self.policy.velocity_hook(hook):
+            return self.parent(self.batch, noise=noise, **self.kwargs)
 
 
 class FlowSteeringMixin:
-    """Adds steering to a flow-matching policy. Subclasses name the flow module (``flow_module``)."""
+    """Adds steering to a flow-matching policy. Subclasses name the flow module (``flow_module_attr``)."""
 
     #: set by subclasses: the attribute holding the module with ``denoise_step`` / ``sample_noise``.
     flow_module_attr: str = "model"
 
     # -- state ----------------------------------------------------------------------------------
-    def _steering_state(self) -> dict[str, Any]:
-        # Lazily created so the parent's __init__ runs untouched.
-        st = self.__dict__.get("_fc_state")
+    @property
+    def steering_state(self) -> SteeringState:
+        st = self.__dict__.get("_steering")
         if st is None:
-            st = {"held": None, "held_normalized": False, "source": None, "normalizer": None,
-                  "diagnostics": None, "last_input": None, "mask": None}
-            self.__dict__["_fc_state"] = st
+            st = self.__dict__["_steering"] = SteeringState()
         return st
 
     @property
@@ -71,34 +146,48 @@ class FlowSteeringMixin:
         return self.config.steering
 
     @property
+    def embodiment(self) -> Embodiment:
+        return get_embodiment(getattr(self.config, "embodiment", DEFAULT_EMBODIMENT))
+
+    @property
+    def flow_module(self):
+        return getattr(self, self.flow_module_attr)
+
+    @property
     def action_dim(self) -> int:
         return int(self.config.output_features["action"].shape[0])
 
     @property
     def action_normalizer(self) -> ActionNormalizer | None:
-        return self._steering_state()["normalizer"]
+        return self.steering_state.normalizer
 
     def set_action_normalizer(self, normalizer: ActionNormalizer | None) -> None:
-        self._steering_state()["normalizer"] = normalizer
+        self.steering_state.normalizer = normalizer
 
     @property
-    def steering_source(self) -> Callable[[], Tensor | None] | None:
-        return self._steering_state()["source"]
+    def steering_source(self) -> Callable[[], Any] | None:
+        return self.steering_state.source
 
     @steering_source.setter
-    def steering_source(self, source: Callable[[], Tensor | None] | None) -> None:
-        self._steering_state()["source"] = source
+    def steering_source(self, source: Callable[[], Any] | None) -> None:
+        self.steering_state.source = source
 
     @property
     def last_steering_diagnostics(self) -> SteeringDiagnostics | None:
         """Diagnostics of the last chunk, or None if it was not steered."""
-        st = self._steering_state()
-        if callable(st["diagnostics"]):
-            st["diagnostics"] = st["diagnostics"]()
-        return st["diagnostics"]
+        st = self.steering_state
+        if callable(st.diagnostics):
+            st.diagnostics = st.diagnostics()
+        return st.diagnostics
 
-    def set_steering(self, action: Tensor | None, *, normalized: bool = False, dims: list[int] | None = None,
-                     signature: Any = None) -> None:
+    def set_steering(
+        self,
+        action: Tensor | None,
+        *,
+        normalized: bool = False,
+        dims: list[int] | None = None,
+        signature: Any = None,
+    ) -> None:
         """Hold a steering input (raw robot units unless ``normalized``) until cleared.
 
         ``action`` is ``(A,)``, ``(T, A)`` or batched; ``dims`` overrides ``steering.dims`` for it.
@@ -106,42 +195,94 @@ class FlowSteeringMixin:
         whose IK action drifts with the joint state is "unchanged" while the same keys are held.
         Without it the action values themselves are compared.
         """
-        st = self._steering_state()
-        st["held"] = None if action is None else torch.as_tensor(action, dtype=torch.float32)
-        st["held_normalized"] = normalized
-        st["held_dims"] = None if dims is None else list(dims)
-        st["held_signature"] = signature
+        self.steering_state.held = (
+            None
+            if action is None
+            else HeldInput(
+                torch.as_tensor(action, dtype=torch.float32),
+                normalized,
+                None if dims is None else list(dims),
+                signature,
+            )
+        )
 
     def clear_steering(self) -> None:
         self.set_steering(None)
 
+    # -- seams for experiments ------------------------------------------------------------------
+    @contextlib.contextmanager
+    def observe_chunks(self, observer: ChunkObserver) -> Iterator[None]:
+        """Within the block, ``observer(batch, actions, steered)`` sees every chunk the policy samples."""
+        observers = self.steering_state.observers
+        observers.append(observer)
+        try:
+            yield
+        finally:
+            observers.remove(observer)
+
+    @torch.no_grad()
+    def sample_unsteered(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """The parent's own chunk for ``batch``, leaving the RNG stream and the steering state as they were."""
+        rng = torch.get_rng_state()
+        try:
+            return super().predict_action_chunk(batch, **kwargs)
+        finally:
+            torch.set_rng_state(rng)
+
+    @contextlib.contextmanager
+    def velocity_hook(self, hook: VelocityHook) -> Iterator[None]:
+        """Within the block, every Euler step's velocity is ``hook(denoise_step, args, kwargs)``.
+
+        Re-entrant: a nested hook wraps the one outside it, and leaving a block (also by an
+        exception) restores exactly what was there before.
+        """
+        module = self.flow_module
+        outer = module.__dict__.get("denoise_step")  # a hook of an enclosing block, if any
+        inner = module.denoise_step
+
+        def hooked(*args, **kwargs):
+            return hook(inner, args, kwargs)
+
+        module.denoise_step = hooked
+        try:
+            yield
+        finally:
+            if outer is None:
+                del module.denoise_step
+            else:
+                module.denoise_step = outer
+
     # -- resolving the input ----------------------------------------------------------------------
-    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool):
-        """The steering input for this chunk: (action, normalised?, dims or None, signature or None)."""
-        st = self._steering_state()
+    def _uses_source(self) -> bool:
+        return self.steering_state.source is not None or bool(getattr(self.config, "key_source", None))
+
+    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool) -> HeldInput | None:
+        """The steering input for this chunk, or None."""
+        st = self.steering_state
         if explicit is not None:
-            return torch.as_tensor(explicit, dtype=torch.float32), explicit_normalized, None, None
-        if st["held"] is not None:
-            return st["held"], st["held_normalized"], st.get("held_dims"), st.get("held_signature")
-        if st["source"] is not None or getattr(self.config, "key_source", None):
+            return HeldInput(torch.as_tensor(explicit, dtype=torch.float32), explicit_normalized)
+        if st.held is not None:
+            return st.held
+        if self._uses_source():
             return self._poll_source()
-        return None, False, None, None
+        return None
 
-    def _poll_source(self):
-        """Read the steering source once: (action, normalised?, dims, signature)."""
-        st = self._steering_state()
-        if st["source"] is None and getattr(self.config, "key_source", None):
-            from lerobot_flowcontrol.keyboard.policy_source import KeyboardPolicySource
-
-            st["source"] = KeyboardPolicySource.from_policy_config(self.config)
-        u = st["source"]()
+    def _poll_source(self) -> HeldInput | None:
+        """Read the steering source once."""
+        st = self.steering_state
+        if st.source is None:
+            st.source = build_steering_source(self.config)
+        u = st.source()
         if u is None:
-            return None, False, None, None
+            return None
         # A source may return a plain action or an object with .action / .dims / .signature (keyboard).
         dims = getattr(u, "dims", None)
-        sig = getattr(u, "signature", None)
-        u = getattr(u, "action", u)
-        return torch.as_tensor(u, dtype=torch.float32), False, (list(dims) if dims is not None else None), sig
+        return HeldInput(
+            torch.as_tensor(getattr(u, "action", u), dtype=torch.float32),
+            False,
+            list(dims) if dims is not None else None,
+            getattr(u, "signature", None),
+        )
 
     def normalize_steering_action(self, u: Tensor) -> Tensor:
         norm = self.action_normalizer
@@ -155,25 +296,11 @@ class FlowSteeringMixin:
         return norm.normalize(u)
 
     # -- the steered call -------------------------------------------------------------------------
-    @contextlib.contextmanager
-    def _velocity_hook(self, steer: SteeredVelocity):
-        module = getattr(self, self.flow_module_attr)
-        original = module.denoise_step
-        apply = steer.apply
-
-        def hooked(*args, **kwargs):
-            return apply(original(*args, **kwargs))
-
-        module.denoise_step = hooked
-        try:
-            yield
-        finally:
-            del module.denoise_step
-
     def _noise_shape(self, batch_size: int) -> tuple[int, int, int]:
         return (batch_size, self.config.chunk_size, self.config.max_action_dim)
 
-    def _batch_size_and_device(self, batch: dict[str, Any]) -> tuple[int, torch.device]:
+    @staticmethod
+    def _batch_size_and_device(batch: dict[str, Any]) -> tuple[int, torch.device]:
         for v in batch.values():
             if isinstance(v, Tensor) and v.dim() > 0:
                 return int(v.shape[0]), v.device
@@ -185,16 +312,19 @@ class FlowSteeringMixin:
         steer_normalized = bool(kwargs.pop("steer_normalized", False))
         steer_dims = kwargs.pop("steer_dims", None)
         cfg = self.steering_config
-        st = self._steering_state()
-        u, normalized, src_dims, sig = self._current_input(steer_action, steer_normalized)
+        st = self.steering_state
+        inp = self._current_input(steer_action, steer_normalized)
+        u, dims = (None, None) if inp is None else (inp.action, inp.dims)
         if steer_dims is not None:
-            src_dims = list(steer_dims)
-        st["last_input"] = self._signature(u, sig)
+            dims = list(steer_dims)
+        st.last_input = self._signature(inp)
         if u is not None:
             u = check_user_action(u, self.action_dim, cfg)
         if u is None or cfg.tau == 0:
-            st["diagnostics"] = None
-            return super().predict_action_chunk(batch, **kwargs)
+            st.diagnostics = None
+            actions = super().predict_action_chunk(batch, **kwargs)
+            self._notify(batch, actions, False)
+            return actions
 
         bsize, device = self._batch_size_and_device(batch)
         if u.dim() == 1:
@@ -202,90 +332,50 @@ class FlowSteeringMixin:
         if u.dim() == 2 and u.shape[0] != bsize:
             u = u[None]  # (T, A): one time-varying action for the whole batch
         u = u.to(device)
-        u_norm = u if normalized else self.normalize_steering_action(u)
-        module = getattr(self, self.flow_module_attr)
+        u_norm = u if inp.normalized else self.normalize_steering_action(u)
         shape = self._noise_shape(bsize)
         noise = kwargs.pop("noise", None)
         if noise is None:
-            noise = module.sample_noise(shape, device)
-        mask = self._mask(shape, cfg, src_dims, device)
+            noise = self.flow_module.sample_noise(shape, device)
+        mask = self._mask(shape, cfg, dims, device)
         u_full = expand_user_action(u_norm, shape)
-        x_init = initial_condition(noise, u_full, mask, cfg)
         num_steps = kwargs.get("num_steps") or self.config.num_inference_steps
-        if cfg.mode in BASELINE_MODES:
-            return self._baseline_chunk(batch, noise, u_full, mask, cfg, num_steps, kwargs)
-        steer = SteeredVelocity(u_full, mask, cfg, num_steps)
-        with self._velocity_hook(steer):
-            actions = super().predict_action_chunk(batch, noise=x_init, **kwargs)
-        a = actions.shape[-1]
+        sampler = _ParentSampler(self, super().predict_action_chunk, batch, kwargs, num_steps)
+        chunk = STRATEGIES[cfg.mode].sample(sampler, noise, u_full, mask, cfg)
         # Computed when first read: most control loops never look at them.
-        st["diagnostics"] = functools.partial(steer.diagnostics, x_init[..., :a], actions, mask[..., :a])
-        return actions
+        st.diagnostics = chunk.diagnostics
+        self._notify(batch, chunk.actions, True)
+        return chunk.actions
 
-    def _baseline_chunk(self, batch, noise: Tensor, u_full: Tensor, mask: Tensor, cfg: SteeringConfig, num_steps: int,
-                        kwargs: dict) -> Tensor:
-        """Partial noising, flow inversion or override (``baselines.py``), for comparison."""
-        module = getattr(self, self.flow_module_attr)
-        original = module.denoise_step
-        captured: dict = {}
-
-        def capture(*args, **kw):  # the model's other inputs, for the inverse ODE
-            captured["args"], captured["kw"] = args, kw
-            return original(*args, **kw)
-
-        module.denoise_step = capture
-        try:
-            reference = super().predict_action_chunk(batch, noise=noise.clone(), **kwargs)
-        finally:
-            del module.denoise_step
-        a = reference.shape[-1]
-        ref_full = noise.clone()
-        ref_full[..., :a] = reference
-        target = target_chunk(ref_full, u_full, mask, cfg.scale)
-        if cfg.mode == "override":
-            actions = override(ref_full, u_full, mask, cfg.scale)[..., :a]
-        elif cfg.mode == "partial":
-            skip = partial_start(cfg.gamma, num_steps)
-            step = {"k": 0}
-
-            def skipping(*args, **kw):  # steps above t = gamma are not taken (nor paid for)
-                step["k"] += 1
-                return torch.zeros_like(kw["x_t"]) if step["k"] <= skip else original(*args, **kw)
-
-            module.denoise_step = skipping
-            try:
-                actions = super().predict_action_chunk(batch, noise=partial_noising(noise, target, cfg.gamma), **kwargs)
-            finally:
-                del module.denoise_step
-        else:  # inversion
-            args, kw = captured["args"], captured["kw"]
-            z = invert(lambda x, t: original(*args, **{**kw, "x_t": x, "timestep": t}), target, num_steps)
-            actions = super().predict_action_chunk(batch, noise=z, **kwargs)
-        diag = SteeredVelocity(u_full, mask, replace(cfg, perturb_steps=0), num_steps)
-        self._steering_state()["diagnostics"] = functools.partial(diag.diagnostics, target[..., :a], actions, mask[..., :a])
-        return actions
+    def _notify(self, batch: dict, actions: Tensor, steered: bool) -> None:
+        for observer in list(self.steering_state.observers):
+            observer(batch, actions, steered)
 
     def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device) -> Tensor:
         """The steered-entry mask, rebuilt only when its inputs change (not every chunk)."""
         # Keyed on the requested dims: resolving and validating them runs only when they change.
         key = (tuple(shape[1:]), cfg.tau, tuple(cfg.dims if dims is None else dims), str(device))
-        st = self._steering_state()
-        if st["mask"] is None or st["mask"][0] != key:
-            dims = resolve_dims(cfg if dims is None else replace(cfg, dims=dims), self.action_dim)
-            st["mask"] = (key, steer_mask(shape, cfg.tau, dims, device=device))
-        return st["mask"][1]
+        st = self.steering_state
+        if st.mask is None or st.mask[0] != key:
+            resolved = resolve_dims(
+                cfg if dims is None else replace(cfg, dims=dims), self.action_dim, self.embodiment.arm_dims
+            )
+            st.mask = (key, steer_mask(shape, cfg.tau, resolved, device=device))
+        return st.mask[1]
 
     @staticmethod
-    def _signature(u: Tensor | None, sig=None):
+    def _signature(inp: HeldInput | None):
         """What re-planning compares: the input's signature when it has one, else its values."""
-        if u is None:
+        if inp is None:
             return None
-        return sig if sig is not None else u.detach().clone()
+        return inp.signature if inp.signature is not None else inp.action.detach().clone()
 
     @staticmethod
     def _same(a, b) -> bool:
         if isinstance(a, Tensor) or isinstance(b, Tensor):
-            return isinstance(a, Tensor) and isinstance(b, Tensor) and a.shape == b.shape and torch.equal(a, b)
+            return (
+                isinstance(a, Tensor) and isinstance(b, Tensor) and a.shape == b.shape and torch.equal(a, b)
+            )
         return a == b
 
     @torch.no_grad()
@@ -295,18 +385,16 @@ class FlowSteeringMixin:
         When the input (held, or read from the source) differs from the one the queued chunk was
         made with, the queue is dropped so the next action comes from a fresh steered chunk.
         """
-        st = self._steering_state()
+        st = self.steering_state
         if getattr(self.config, "replan_on_steering_change", True) and len(self._action_queue) > 0:
-            source_sig = None
-            if st["held"] is None and (st["source"] is not None or getattr(self.config, "key_source", None)):
-                current, _, cur_dims, source_sig = self._poll_source()
+            held_from_source = st.held is None and self._uses_source()
+            if held_from_source:
                 # The source is polled once per tick; hold this reading for predict_action_chunk.
-                self.set_steering(current, dims=cur_dims, signature=source_sig)
-                held_from_source = True
+                current = self._poll_source()
+                st.held = current
             else:
-                current, _, cur_dims, source_sig = self._current_input(None, False)
-                held_from_source = False
-            if not self._same(self._signature(current, source_sig), st["last_input"]):
+                current = self._current_input(None, False)
+            if not self._same(self._signature(current), st.last_input):
                 self._action_queue.clear()
             try:
                 return super().select_action(batch, **kwargs)
@@ -318,8 +406,8 @@ class FlowSteeringMixin:
     # -- loading ----------------------------------------------------------------------------------
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         # Records what the parent's from_pretrained loaded: it swallows failures and returns a
-        # randomly initialised model, which from_pretrained_checked turns into an error.
-        rec = self.__dict__.setdefault("_fc_load_report", {})
+        # randomly initialised model, which from_pretrained turns into an error.
+        rec = self.steering_state.load_report
         try:
             result = super().load_state_dict(state_dict, strict=strict, assign=assign)
         except Exception as e:  # noqa: BLE001 - re-raised; recorded for the caller's error message
@@ -334,7 +422,7 @@ class FlowSteeringMixin:
     def from_pretrained(cls, pretrained_name_or_path, *args, **kwargs):
         policy = super().from_pretrained(pretrained_name_or_path, *args, **kwargs)
         check = getattr(policy.config, "check_weights_loaded", True)
-        rep = policy.__dict__.get("_fc_load_report", {})
+        rep = policy.steering_state.load_report
         if check:
             problem = None
             if rep.get("error"):
@@ -342,8 +430,10 @@ class FlowSteeringMixin:
             elif not rep.get("loaded"):
                 problem = "no weights were loaded (model.safetensors missing or unreadable)"
             elif rep.get("missing") or rep.get("unexpected"):
-                problem = (f"{len(rep['missing'])} missing keys (e.g. {rep['missing'][:3]}), "
-                           f"{len(rep['unexpected'])} unexpected keys (e.g. {rep['unexpected'][:3]})")
+                problem = (
+                    f"{len(rep['missing'])} missing keys (e.g. {rep['missing'][:3]}), "
+                    f"{len(rep['unexpected'])} unexpected keys (e.g. {rep['unexpected'][:3]})"
+                )
             if problem:
                 raise WeightsNotLoadedError(
                     f"{cls.__name__}.from_pretrained({pretrained_name_or_path!s}): {problem}. The parent "
@@ -358,8 +448,6 @@ class FlowSteeringMixin:
 
 
 def _local_dir(name_or_path, kwargs) -> str | None:
-    from pathlib import Path
-
     p = Path(str(name_or_path))
     if p.is_dir():
         return str(p)

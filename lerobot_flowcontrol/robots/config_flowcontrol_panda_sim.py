@@ -12,7 +12,7 @@ class FlowControlPandaSimConfig(RobotConfig):
 
     A fresh trial (scene reset, seed ``seed + trial``) starts at ``connect`` and at the start of
     every ``lerobot-record`` episode (read from its "Recording episode N" log line; see
-    ``lerobot_flowcontrol.bus.RecordPhases``). Under other loops (``lerobot-rollout``), set
+    ``lerobot_flowcontrol.teleop.record_phases.RecordPhases``). Under other loops (``lerobot-rollout``), set
     ``hold_after_end_s`` to start a new trial that long after the previous one ended.
     """
 

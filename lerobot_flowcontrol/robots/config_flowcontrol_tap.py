@@ -9,14 +9,20 @@ from lerobot.robots.config import RobotConfig
 @RobotConfig.register_subclass("flowcontrol_tap")
 @dataclass(kw_only=True)
 class FlowControlTapConfig(RobotConfig):
-    """``--robot.type=flowcontrol_tap --robot.inner='{"type": "so101_follower", "port": "/dev/ttyACM0"}'``.
+    """``--robot.type=flowcontrol_tap --robot.inner='{"type": "<robot type>", "port": "/dev/ttyACM0"}'``.
 
     Forwards everything to the inner robot (given as the JSON of its config, since a robot config
     cannot nest another robot choice in draccus) and publishes each observation on the
     observation bus, so the ``flowcontrol_keyboard`` teleop can run its policy on it.
+
+    Attributes:
+        inner: the inner robot's config as JSON, with its ``type``.
+        embodiment: the embodiment the inner robot must fit (``lerobot_flowcontrol.embodiment``);
+            None: whichever its features fit. A robot that fits none is refused at connect.
     """
 
     inner: str = ""
+    embodiment: str | None = None
 
     def inner_config(self) -> RobotConfig:
         import draccus
@@ -24,7 +30,9 @@ class FlowControlTapConfig(RobotConfig):
         try:
             spec = json.loads(self.inner)
         except json.JSONDecodeError as e:
-            raise ValueError(f"--robot.inner must be the JSON of a robot config with a 'type'; got {self.inner!r}") from e
+            raise ValueError(
+                f"--robot.inner must be the JSON of a robot config with a 'type'; got {self.inner!r}"
+            ) from e
         if not isinstance(spec, dict) or "type" not in spec:
             raise ValueError('--robot.inner needs a "type", e.g. \'{"type": "flowcontrol_panda_sim"}\'')
         return draccus.decode(RobotConfig, spec)

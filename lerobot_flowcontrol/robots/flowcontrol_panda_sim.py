@@ -13,14 +13,15 @@ import time
 import numpy as np
 from lerobot.robots.robot import Robot
 
-from lerobot_flowcontrol.bus import NeedsNoCalibration, BUS, watch_record_phases
-from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.teleop.bus import BUS
+from lerobot_flowcontrol.teleop.control_rate import check_control_rate
+from lerobot_flowcontrol.teleop.no_calibration import NeedsNoCalibration
+from lerobot_flowcontrol.teleop.record_phases import watch_record_phases
 
 from .config_flowcontrol_panda_sim import FlowControlPandaSimConfig
 
-JOINTS = [f"joint{i}" for i in range(1, 8)]
-STATE_NAMES = [f"{j}.pos" for j in JOINTS] + ["gripper.pos"]
-ACTION_NAMES = [f"{j}.vel" for j in JOINTS] + ["gripper.pos"]
+EMBODIMENT = FlowControlPandaEnv.embodiment
 
 
 class FlowControlPandaSim(NeedsNoCalibration, Robot):
@@ -31,7 +32,7 @@ class FlowControlPandaSim(NeedsNoCalibration, Robot):
         super().__init__(config)
         self.config = config
         self.env: FlowControlPandaEnv | None = None
-        self.cameras = {c: None for c in config.camera_names}
+        self.cameras = dict.fromkeys(config.camera_names)
         self.trial = -1
         self._ended_at: float | None = None
         self._info: dict = {}
@@ -42,20 +43,28 @@ class FlowControlPandaSim(NeedsNoCalibration, Robot):
     @property
     def observation_features(self) -> dict:
         s = self.config.image_size
-        return {**{n: float for n in STATE_NAMES}, **{c: (s, s, 3) for c in self.config.camera_names}}
+        return {
+            **dict.fromkeys(EMBODIMENT.state_names, float),
+            **dict.fromkeys(self.config.camera_names, (s, s, 3)),
+        }
 
     @property
     def action_features(self) -> dict:
-        names = ACTION_NAMES if self.config.action_mode == "joint_velocity" else STATE_NAMES
-        return {n: float for n in names}
+        return dict.fromkeys(EMBODIMENT.action_names(self.config.action_mode), float)
 
     @property
     def is_connected(self) -> bool:
         return self.env is not None
 
     def connect(self, calibrate: bool = True) -> None:
-        self.env = FlowControlPandaEnv(self.config.task, image_size=self.config.image_size, cameras=tuple(self.config.camera_names),
-                                       action_mode=self.config.action_mode, gap_cm=self.config.gap_cm)
+        check_control_rate(EMBODIMENT, what="the simulated robot")
+        self.env = FlowControlPandaEnv(
+            self.config.task,
+            image_size=self.config.image_size,
+            cameras=tuple(self.config.camera_names),
+            action_mode=self.config.action_mode,
+            gap_cm=self.config.gap_cm,
+        )
         self._seen_starts = self._phases.episode_starts
         self._new_trial()
 
@@ -77,13 +86,24 @@ class FlowControlPandaSim(NeedsNoCalibration, Robot):
         elif hold is not None and self._ended_at is not None and now - self._ended_at >= hold:
             self._new_trial()
         o = self._obs
-        obs = {n: float(v) for n, v in zip(STATE_NAMES, o["agent_pos"])}
+        obs = {n: float(v) for n, v in zip(EMBODIMENT.state_names, o["agent_pos"], strict=True)}
         for c, img in o.get("pixels", {}).items():
             obs[c] = img
-        BUS.publish(obs, q=o["agent_pos"][:7].astype(float), gripper=float(o["agent_pos"][7]), trial=self.trial,
-                    seed=self.config.seed + self.trial, is_success=bool(self._info.get("is_success", False)),
-                    info=dict(self._info), task=self.env.task_description, environment_state=o["environment_state"],
-                    action_names=list(self.action_features), env=self.env)
+        n = EMBODIMENT.n_joints
+        BUS.publish(
+            obs,
+            embodiment=EMBODIMENT.name,
+            q=o["agent_pos"][:n].astype(float),
+            gripper=float(o["agent_pos"][n]),
+            trial=self.trial,
+            seed=self.config.seed + self.trial,
+            is_success=bool(self._info.get("is_success", False)),
+            info=dict(self._info),
+            task=self.env.task_description,
+            environment_state=o["environment_state"],
+            action_names=list(self.action_features),
+            env=self.env,
+        )
         return obs
 
     def send_action(self, action: dict) -> dict:

@@ -1,11 +1,17 @@
-"""A transparent wrapper robot that publishes observations for the flow-control teleop."""
+"""A transparent wrapper robot that publishes observations for the flow-control teleop.
+
+At connect it checks that the inner robot carries an embodiment's joints and actions (by
+feature name), so a robot that flow control cannot steer is refused before anything moves.
+"""
 
 from __future__ import annotations
 
 from lerobot.robots.robot import Robot
 from lerobot.robots.utils import make_robot_from_config
 
-from lerobot_flowcontrol.bus import BUS
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+from lerobot_flowcontrol.embodiment import embodiment_for_robot, get_embodiment
+from lerobot_flowcontrol.teleop.bus import BUS
 
 from .config_flowcontrol_tap import FlowControlTapConfig
 
@@ -19,6 +25,7 @@ class FlowControlTap(Robot):
         self.inner = make_robot_from_config(config.inner_config())
         self.robot_type = self.inner.name
         self.cameras = getattr(self.inner, "cameras", {})
+        self.embodiment = None
 
     @property
     def observation_features(self) -> dict:
@@ -33,7 +40,22 @@ class FlowControlTap(Robot):
         return self.inner.is_connected
 
     def connect(self, calibrate: bool = True) -> None:
+        self.embodiment = self._check_embodiment()
         self.inner.connect(calibrate)
+
+    def _check_embodiment(self):
+        """The embodiment the inner robot fits; refuses (before connecting it) a robot that fits none."""
+        obs, act = self.inner.observation_features, self.inner.action_features
+        if self.config.embodiment is None:
+            return embodiment_for_robot(obs, act)
+        emb = get_embodiment(self.config.embodiment)
+        missing = emb.missing_features(obs, act)
+        if missing:
+            raise EmbodimentMismatchError(
+                f"--robot.embodiment={emb.name}, but the {self.inner.name} robot lacks {missing}; "
+                f"it has observation {sorted(obs)} and actions {sorted(act)}"
+            )
+        return emb
 
     @property
     def is_calibrated(self) -> bool:
@@ -47,7 +69,11 @@ class FlowControlTap(Robot):
 
     def get_observation(self):
         obs = self.inner.get_observation()
-        BUS.publish(obs, action_names=list(self.inner.action_features))
+        BUS.publish(
+            obs,
+            action_names=list(self.inner.action_features),
+            embodiment=None if self.embodiment is None else self.embodiment.name,
+        )
         return obs
 
     def send_action(self, action):

@@ -1,6 +1,6 @@
 """``FlowControlPandaEnv``: a DROID-like Franka Panda in MuJoCo with the paper's four tasks.
 
-Control at 15 Hz. Action (8-D, DROID convention): 7 joint velocities in rad/s (clipped to
+Control at the Panda embodiment's rate (DROID's). Action (8-D, DROID convention): 7 joint velocities in rad/s (clipped to
 [-1, 1] as DROID does) + gripper position in [0, 1] (0 open, 1 closed). With
 ``action_mode="joint_position"`` the first 7 entries are absolute joint targets instead.
 Joint velocities are integrated into the servo *target* (``q_cmd += qdot * dt``), which is
@@ -14,19 +14,20 @@ task's object order) followed by the fixtures' xy.
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from .robot import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, HOME_Q
+from .mujoco_gl import mujoco
+from .panda import ARM_JOINTS, EMBODIMENT, FINGER_JOINTS, FINGER_OPEN, HOME_Q
 from .scene import build_model
 from .tasks import Task, make_task
 
-CONTROL_HZ = 15
+CONTROL_HZ = EMBODIMENT.control_hz
+N_ARM = EMBODIMENT.n_joints
+ACTION_DIM = EMBODIMENT.action_dim
 SUBSTEPS = 33
 CAMERAS = ("scene", "wrist")
 ACTION_MODES = ("joint_velocity", "joint_position")
@@ -36,10 +37,7 @@ REACH_HEIGHT = 0.06  # TCP below this (m) over an object counts as "reached" it
 
 
 def _image_hw(image_size) -> tuple[int, int]:
-    if isinstance(image_size, int):
-        hw = (image_size, image_size)
-    else:
-        hw = tuple(int(v) for v in image_size)
+    hw = (image_size, image_size) if isinstance(image_size, int) else tuple(int(v) for v in image_size)
     if len(hw) != 2 or min(hw) <= 0:
         raise ValueError(f"image_size must be a positive int or (height, width), got {image_size!r}")
     return hw
@@ -47,6 +45,8 @@ def _image_hw(image_size) -> tuple[int, int]:
 
 class FlowControlPandaEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    embodiment = EMBODIMENT
+    control_hz = CONTROL_HZ
 
     def __init__(
         self,
@@ -99,13 +99,13 @@ class FlowControlPandaEnv(gym.Env):
         obs = {}
         if self.cameras:
             obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
-        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (8,), np.float32)
+        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
         n_env = 7 * len(self._obj_names) + 2 * len(self._fixture_names)
         obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)
         self.observation_space = spaces.Dict(obs)
         if action_mode == "joint_velocity":
-            low = np.r_[-MAX_JOINT_VEL * np.ones(7), 0.0].astype(np.float32)
-            high = np.r_[MAX_JOINT_VEL * np.ones(7), 1.0].astype(np.float32)
+            low = np.r_[-MAX_JOINT_VEL * np.ones(N_ARM), 0.0].astype(np.float32)
+            high = np.r_[MAX_JOINT_VEL * np.ones(N_ARM), 1.0].astype(np.float32)
         else:
             low = np.r_[self.q_low, 0.0].astype(np.float32)
             high = np.r_[self.q_high, 1.0].astype(np.float32)
@@ -172,19 +172,21 @@ class FlowControlPandaEnv(gym.Env):
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (8,):
-            raise ValueError(f"action must have 8 entries (7 arm + gripper), got shape {action.shape}")
+        if action.shape != (ACTION_DIM,):
+            raise ValueError(
+                f"action must have {ACTION_DIM} entries ({N_ARM} arm + gripper), got shape {action.shape}"
+            )
         if not np.isfinite(action).all():
             raise ValueError(f"action has NaN/inf entries: {action}")
         dt = 1.0 / CONTROL_HZ
         if self.action_mode == "joint_velocity":
-            qdot = np.clip(action[:7], -MAX_JOINT_VEL, MAX_JOINT_VEL)
+            qdot = np.clip(action[:N_ARM], -MAX_JOINT_VEL, MAX_JOINT_VEL)
             if np.abs(self.q_cmd - self.q).max() > RESYNC_RAD:
                 self.q_cmd = self.q
             self.q_cmd = np.clip(self.q_cmd + qdot * dt, self.q_low, self.q_high)
         else:
-            self.q_cmd = np.clip(action[:7], self.q_low, self.q_high)
-        g = float(np.clip(action[7], 0.0, 1.0))
+            self.q_cmd = np.clip(action[:N_ARM], self.q_low, self.q_high)
+        g = float(np.clip(action[N_ARM], 0.0, 1.0))
         self.data.ctrl[self._arm_act] = self.q_cmd
         self.data.ctrl[self._grip_act] = FINGER_OPEN * (1.0 - g)
         for _ in range(SUBSTEPS):
@@ -235,7 +237,6 @@ class FlowControlPandaEnv(gym.Env):
     # -- rendering ---------------------------------------------------------------------------
     def render_camera(self, camera: str) -> np.ndarray:
         if self._renderer is None:
-            os.environ.setdefault("MUJOCO_GL", "egl")
             h, w = self.image_hw
             self._renderer = mujoco.Renderer(self.model, height=h, width=w)
         self._renderer.update_scene(self.data, camera=camera)

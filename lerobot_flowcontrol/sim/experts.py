@@ -15,11 +15,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lerobot_flowcontrol.kinematics import PandaKinematics, rot_z, rotation_error
+from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotation_error
 
-from .env import CONTROL_HZ, FlowControlPandaEnv
+from .env import FlowControlPandaEnv
+from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
 from .tasks import HOLE_HEIGHT, MARKER_COLORS
+
+N_ARM = EMBODIMENT.n_joints
+HZ = EMBODIMENT.control_hz
 
 
 @dataclass
@@ -65,11 +69,13 @@ def _grasp_yaw(object_yaw: float, period: float) -> float:
 
 
 class ScriptedExpert:
-    def __init__(self, env: FlowControlPandaEnv, config: ExpertConfig | None = None, seed: int | None = None) -> None:
+    def __init__(
+        self, env: FlowControlPandaEnv, config: ExpertConfig | None = None, seed: int | None = None
+    ) -> None:
         self.env = env
         self.cfg = config or ExpertConfig()
         self.rng = np.random.default_rng(seed)
-        self.kin = PandaKinematics()
+        self.kin = EMBODIMENT.kinematics()
         _, R_home = self.kin.fk(env.q_cmd if env.q_cmd is not None else env.q)
         # At DROID's home the fingers close along the world's (1, -1) diagonal; yaw 0 here means
         # "fingers close along world y", so a grasp yaw is the object's own yaw.
@@ -125,18 +131,27 @@ class ScriptedExpert:
         env = self.env
         if self.k != 0 or env.task_name not in ("two_block", "marker_bowl"):
             return False
-        names = ([f"block_{s}" for s in ("left", "right")] if env.task_name == "two_block"
-                 else [f"marker_{c}" for c in MARKER_COLORS])
+        names = (
+            [f"block_{s}" for s in ("left", "right")]
+            if env.task_name == "two_block"
+            else [f"marker_{c}" for c in MARKER_COLORS]
+        )
         tcp = env.tcp_pos[:2]
         nearest = min(names, key=lambda n: float(np.linalg.norm(env.object_pose(n)[0][:2] - tcp)))
         current = self.plan[0].obj
         if nearest == current:
             return False
         if env.task_name == "two_block":
-            self.choice = {"block": nearest.removeprefix("block_"), "retargeted_from": current.removeprefix("block_")}
+            self.choice = {
+                "block": nearest.removeprefix("block_"),
+                "retargeted_from": current.removeprefix("block_"),
+            }
             self.plan = self._pick_place(nearest, env.fixtures["hole"], kind="block")
         else:
-            self.choice = {"marker": nearest.removeprefix("marker_"), "retargeted_from": current.removeprefix("marker_")}
+            self.choice = {
+                "marker": nearest.removeprefix("marker_"),
+                "retargeted_from": current.removeprefix("marker_"),
+            }
             self.plan = self._pick_place(nearest, env.fixtures["bowl"], kind="marker")
         self.k = self.hold = 0
         return True
@@ -194,11 +209,15 @@ class ScriptedExpert:
             Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
             Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
             Waypoint(lift, yaw, 1.0, tol=0.015, label="lift"),
-            Waypoint(self._via(lift, above_t, lift[2]), (yaw + place_yaw) / 2, 1.0, tol=0.03, label="transit"),
+            Waypoint(
+                self._via(lift, above_t, lift[2]), (yaw + place_yaw) / 2, 1.0, tol=0.03, label="transit"
+            ),
             Waypoint(above_t, place_yaw, 1.0, tol=over_tol, label="over_target", track=track),
             Waypoint(t, place_yaw, 1.0, tol=lower_tol, label="lower", track=track, max_speed=slow),
             Waypoint(t, place_yaw, 0.0, hold=6, label="release"),
-            Waypoint(np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"),
+            Waypoint(
+                np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"
+            ),
         ]
         for w in wps:
             w.obj = obj_name
@@ -233,7 +252,7 @@ class ScriptedExpert:
         env = self.env
         if self.k >= len(self.plan):
             self.done = True
-            return np.r_[np.zeros(7), self.plan[-1].gripper if self.plan else 0.0]
+            return np.r_[np.zeros(N_ARM), self.plan[-1].gripper if self.plan else 0.0]
         self._retry_if_dropped()
         wp = self.plan[self.k]
         if wp.track is not None:
@@ -271,18 +290,20 @@ class ExecutionNoise:
     scale: float = 0.08  # rad/s
     theta: float = 1.5  # 1/s mean reversion
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
-    _x: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    _x: np.ndarray = field(default_factory=lambda: np.zeros(N_ARM))
 
     def reset(self) -> None:
-        self._x = np.zeros(7)
+        self._x = np.zeros(N_ARM)
 
     def __call__(self, action: np.ndarray, active: bool) -> np.ndarray:
-        dt = 1.0 / CONTROL_HZ
-        self._x += -self.theta * self._x * dt + self.scale * np.sqrt(2 * self.theta * dt) * self.rng.normal(size=7)
+        dt = 1.0 / HZ
+        self._x += -self.theta * self._x * dt + self.scale * np.sqrt(2 * self.theta * dt) * self.rng.normal(
+            size=N_ARM
+        )
         if not active:
             return action
         out = np.array(action, dtype=np.float32, copy=True)
-        out[:7] += self._x
+        out[:N_ARM] += self._x
         return out
 
 
@@ -303,14 +324,14 @@ class SidewaysPush:
 
     prob: float = 0.0  # share of episodes with one push
     speed: tuple[float, float] = (0.05, 0.12)  # m/s, like a held arrow key (0.1 m/s)
-    duration: tuple[int, int] = (4, 15)  # steps at 15 Hz
+    duration: tuple[int, int] = (4, 15)  # control steps
     start: tuple[int, int] = (0, 25)  # steps after reset: while the block choice is made
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
-    kin: PandaKinematics | None = None  # pass the expert's: building the Panda model costs per episode
+    kin: Kinematics | None = None  # pass the expert's: building the Panda model costs per episode
 
     def __post_init__(self) -> None:
         if self.kin is None:
-            self.kin = PandaKinematics()
+            self.kin = EMBODIMENT.kinematics()
         self.reset()
 
     def reset(self) -> None:
@@ -325,12 +346,21 @@ class SidewaysPush:
         if self.window is None or not (self.window[0] <= step < self.window[1]):
             return action
         out = np.array(action, dtype=np.float32, copy=True)
-        out[:7] += self.kin.joint_velocities(q, np.array([0.0, self.window[2], 0.0, 0.0, 0.0, 0.0]), position_only=True)
+        out[:N_ARM] += self.kin.joint_velocities(
+            q, np.array([0.0, self.window[2], 0.0, 0.0, 0.0, 0.0]), position_only=True
+        )
         return out
 
 
-def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig | None = None,
-                       noise: float = 0.0, on_step=None, settle_steps: int = 15, push_prob: float = 0.0) -> dict:
+def run_expert_episode(
+    env: FlowControlPandaEnv,
+    seed: int,
+    config: ExpertConfig | None = None,
+    noise: float = 0.0,
+    on_step=None,
+    settle_steps: int = 15,
+    push_prob: float = 0.0,
+) -> dict:
     """Run one expert episode from ``env.reset(seed=seed)``.
 
     ``on_step(obs, action, info)`` sees each step: the observation the action was chosen from,
@@ -339,10 +369,13 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
     """
     obs, info = env.reset(seed=seed)
     expert = ScriptedExpert(env, config, seed=seed + 7919)
-    choice = expert.reset()
+    expert.reset()
     jitter = ExecutionNoise(scale=noise, rng=np.random.default_rng(seed + 104729)) if noise > 0 else None
-    push = (SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863), kin=expert.kin)
-            if push_prob > 0 else None)
+    push = (
+        SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863), kin=expert.kin)
+        if push_prob > 0
+        else None
+    )
     steps = settle = 0
     phases: list[str] = []
     terminated = truncated = False
@@ -363,5 +396,11 @@ def run_expert_episode(env: FlowControlPandaEnv, seed: int, config: ExpertConfig
             settle += 1
             if settle > settle_steps:
                 break
-    return {"success": bool(info["is_success"]), "steps": steps, "choice": dict(expert.choice), "info": info,
-            "phases": phases, "push": None if push is None or push.window is None else list(push.window)}
+    return {
+        "success": bool(info["is_success"]),
+        "steps": steps,
+        "choice": dict(expert.choice),
+        "info": info,
+        "phases": phases,
+        "push": None if push is None or push.window is None else list(push.window),
+    }

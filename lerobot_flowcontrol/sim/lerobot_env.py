@@ -7,7 +7,10 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
-from .env import ACTION_MODES, CAMERAS, CONTROL_HZ, _image_hw
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+
+from .env import ACTION_MODES, CAMERAS, _image_hw
+from .panda import EMBODIMENT
 from .tasks import ALLOWED_GAPS_CM, TASKS, make_task
 
 
@@ -23,11 +26,12 @@ class FlowControlPandaEnvConfig(EnvConfig):
 
     ``image_size`` is the camera height = width (0 is rejected; set ``obs_images=false`` for a
     state-only run without rendering). ``gap_cm`` (five_block): 0, 2 or 4. ``episode_length``:
-    control steps at 15 Hz, default the task's time limit.
+    control steps, default the task's time limit. ``fps`` is the Panda embodiment's control rate
+    (another value is refused).
     """
 
     task: str | None = "two_block"
-    fps: int = CONTROL_HZ
+    fps: int = EMBODIMENT.control_hz
     image_size: int = 224
     cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
     obs_images: bool = True
@@ -38,6 +42,12 @@ class FlowControlPandaEnvConfig(EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
+        if self.fps != EMBODIMENT.control_hz:
+            raise EmbodimentMismatchError(
+                f"--env.fps={self.fps}, but the simulated {EMBODIMENT.name} runs at its embodiment's control rate "
+                f"{EMBODIMENT.control_hz} Hz (the rate its policies were trained at): drop --env.fps or pass "
+                f"--env.fps={EMBODIMENT.control_hz}"
+            )
         if self.task not in TASKS:
             raise ValueError(f"--env.task must be one of {', '.join(TASKS)}; got {self.task!r}")
         if self.gap_cm not in ALLOWED_GAPS_CM:
@@ -48,11 +58,19 @@ class FlowControlPandaEnvConfig(EnvConfig):
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
             raise ValueError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
-        self.features = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(8,)),
-                         "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(8,)),
-                         "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(env_state_dim(self.task, self.gap_cm),))}
-        self.features_map = {"action": "action", "agent_pos": "observation.state",
-                             "environment_state": "observation.environment_state"}
+        a = EMBODIMENT.action_dim
+        self.features = {
+            "action": PolicyFeature(type=FeatureType.ACTION, shape=(a,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(a,)),
+            "environment_state": PolicyFeature(
+                type=FeatureType.ENV, shape=(env_state_dim(self.task, self.gap_cm),)
+            ),
+        }
+        self.features_map = {
+            "action": "action",
+            "agent_pos": "observation.state",
+            "environment_state": "observation.environment_state",
+        }
         if self.obs_images:
             for cam in self.cameras:
                 key = f"observation.images.{cam}"

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
-from .robot import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, KP, panda_urdf_text
+from .mujoco_gl import mujoco
+from .panda import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, KP, urdf_text
 
 TABLE_SIZE = (0.45, 0.6, 0.02)  # half sizes
 TABLE_CENTER_X = 0.4
@@ -60,7 +60,7 @@ class SceneLayout:
 
 
 def _robot_spec() -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_string(panda_urdf_text())
+    spec = mujoco.MjSpec.from_string(urdf_text())
     spec.compiler.fusestatic = False  # keep panda_hand_tcp, the frame Pinocchio uses
     spec.option.timestep = 0.002
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -118,14 +118,33 @@ def _add_world(spec: mujoco.MjSpec, image_size: tuple[int, int]) -> None:
     spec.visual.headlight.ambient = (0.45, 0.45, 0.45)
     spec.visual.headlight.diffuse = (0.5, 0.5, 0.5)
     world = spec.worldbody
-    world.add_light(name="sun", pos=(0.6, 0.0, 1.6), dir=(0.1, 0.2, -1), castshadow=False, diffuse=(0.5, 0.5, 0.5),
-                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(2, 2, 0.1), pos=(0, 0, -0.75),
-                   rgba=(0.3, 0.32, 0.35, 1))
-    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=TABLE_SIZE,
-                   pos=(TABLE_CENTER_X, 0, -TABLE_SIZE[2]), rgba=COLORS["wood"], friction=(1.0, 0.01, 0.001))
+    world.add_light(
+        name="sun",
+        pos=(0.6, 0.0, 1.6),
+        dir=(0.1, 0.2, -1),
+        castshadow=False,
+        diffuse=(0.5, 0.5, 0.5),
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+    )
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=(2, 2, 0.1),
+        pos=(0, 0, -0.75),
+        rgba=(0.3, 0.32, 0.35, 1),
+    )
+    world.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=TABLE_SIZE,
+        pos=(TABLE_CENTER_X, 0, -TABLE_SIZE[2]),
+        rgba=COLORS["wood"],
+        friction=(1.0, 0.01, 0.001),
+    )
     # DROID's external camera sits to the side of the robot, looking at the workspace.
-    world.add_camera(name="scene", pos=SCENE_CAMERA_POS, xyaxes=look_at(SCENE_CAMERA_POS, SCENE_CAMERA_TARGET), fovy=45)
+    world.add_camera(
+        name="scene", pos=SCENE_CAMERA_POS, xyaxes=look_at(SCENE_CAMERA_POS, SCENE_CAMERA_TARGET), fovy=45
+    )
 
 
 SCENE_CAMERA_POS = (0.95, -0.42, 0.42)
@@ -145,8 +164,16 @@ def look_at(pos, target) -> tuple[float, ...]:
 def _add_free_box(spec, obj: FreeObject, pos, rgba, mass=0.02, friction=(1.2, 0.02, 0.002)):
     body = spec.worldbody.add_body(name=obj.name, pos=pos)
     body.add_freejoint(name=f"{obj.name}_free")
-    body.add_geom(name=f"{obj.name}_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=obj.half_size, rgba=rgba,
-                  mass=mass, condim=6, friction=friction, solref=(0.01, 1))
+    body.add_geom(
+        name=f"{obj.name}_geom",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=obj.half_size,
+        rgba=rgba,
+        mass=mass,
+        condim=6,
+        friction=friction,
+        solref=(0.01, 1),
+    )
     return body
 
 
@@ -157,10 +184,21 @@ def add_hole(spec, fix: Fixture, wall: float = 0.01) -> None:
     inner = fix.inner
     body = spec.worldbody.add_body(name=fix.name, pos=(x, y, 0))
     c = inner + wall / 2
-    for i, (dx, dy, sx, sy) in enumerate([(c, 0, wall / 2, inner + wall), (-c, 0, wall / 2, inner + wall),
-                                          (0, c, inner, wall / 2), (0, -c, inner, wall / 2)]):
-        body.add_geom(name=f"{fix.name}_wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(sx, sy, h), pos=(dx, dy, h),
-                      rgba=COLORS["grey"])
+    for i, (dx, dy, sx, sy) in enumerate(
+        [
+            (c, 0, wall / 2, inner + wall),
+            (-c, 0, wall / 2, inner + wall),
+            (0, c, inner, wall / 2),
+            (0, -c, inner, wall / 2),
+        ]
+    ):
+        body.add_geom(
+            name=f"{fix.name}_wall{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=(sx, sy, h),
+            pos=(dx, dy, h),
+            rgba=COLORS["grey"],
+        )
 
 
 def add_bowl(spec, fix: Fixture, n: int = 16, wall: float = 0.006) -> None:
@@ -168,14 +206,24 @@ def add_bowl(spec, fix: Fixture, n: int = 16, wall: float = 0.006) -> None:
     x, y = fix.pos
     body = spec.worldbody.add_body(name=fix.name, pos=(x, y, 0))
     r = fix.inner
-    body.add_geom(name=f"{fix.name}_base", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=(r + wall, 0.003, 0),
-                  pos=(0, 0, 0.003), rgba=COLORS["bowl"])
+    body.add_geom(
+        name=f"{fix.name}_base",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=(r + wall, 0.003, 0),
+        pos=(0, 0, 0.003),
+        rgba=COLORS["bowl"],
+    )
     seg = np.pi * (r + wall) / n * 1.1
     for i in range(n):
         a = 2 * np.pi * i / n
-        body.add_geom(name=f"{fix.name}_wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(wall / 2, seg, fix.height / 2),
-                      pos=((r + wall / 2) * np.cos(a), (r + wall / 2) * np.sin(a), fix.height / 2),
-                      euler=(0, 0, a), rgba=COLORS["bowl"])
+        body.add_geom(
+            name=f"{fix.name}_wall{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=(wall / 2, seg, fix.height / 2),
+            pos=((r + wall / 2) * np.cos(a), (r + wall / 2) * np.sin(a), fix.height / 2),
+            euler=(0, 0, a),
+            rgba=COLORS["bowl"],
+        )
 
 
 CUP_RADIUS_BOTTOM = 0.024
@@ -189,18 +237,34 @@ def add_cup(spec, obj: FreeObject, pos, rgba, mass=0.03):
     """A tapered open cup (base disc + tilted wall panels); identical cups nest."""
     body = spec.worldbody.add_body(name=obj.name, pos=pos)
     body.add_freejoint(name=f"{obj.name}_free")
-    body.add_geom(name=f"{obj.name}_base", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=(CUP_RADIUS_BOTTOM, 0.002, 0),
-                  pos=(0, 0, 0.002), rgba=rgba, mass=mass * 0.25, condim=4, friction=(1.0, 0.01, 0.001))
+    body.add_geom(
+        name=f"{obj.name}_base",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=(CUP_RADIUS_BOTTOM, 0.002, 0),
+        pos=(0, 0, 0.002),
+        rgba=rgba,
+        mass=mass * 0.25,
+        condim=4,
+        friction=(1.0, 0.01, 0.001),
+    )
     tilt = np.arctan2(CUP_RADIUS_TOP - CUP_RADIUS_BOTTOM, CUP_HEIGHT)
     r_mid = (CUP_RADIUS_TOP + CUP_RADIUS_BOTTOM) / 2
     half_len = np.hypot(CUP_HEIGHT, CUP_RADIUS_TOP - CUP_RADIUS_BOTTOM) / 2
     seg = np.pi * CUP_RADIUS_TOP / CUP_PANELS * 1.05
     for i in range(CUP_PANELS):
         a = 2 * np.pi * i / CUP_PANELS
-        body.add_geom(name=f"{obj.name}_wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(CUP_WALL / 2, seg, half_len),
-                      pos=(r_mid * np.cos(a), r_mid * np.sin(a), CUP_HEIGHT / 2),
-                      quat=_quat_zy(a, tilt), rgba=rgba, mass=mass * 0.75 / CUP_PANELS, condim=6,
-                      friction=(1.5, 0.02, 0.002), solref=(0.01, 1))
+        body.add_geom(
+            name=f"{obj.name}_wall{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=(CUP_WALL / 2, seg, half_len),
+            pos=(r_mid * np.cos(a), r_mid * np.sin(a), CUP_HEIGHT / 2),
+            quat=_quat_zy(a, tilt),
+            rgba=rgba,
+            mass=mass * 0.75 / CUP_PANELS,
+            condim=6,
+            friction=(1.5, 0.02, 0.002),
+            solref=(0.01, 1),
+        )
     return body
 
 
@@ -210,8 +274,12 @@ def _quat_zy(yaw: float, tilt: float) -> tuple[float, float, float, float]:
     qy = np.array([np.cos(tilt / 2), 0, np.sin(tilt / 2), 0])
     w1, x1, y1, z1 = qz
     w2, x2, y2, z2 = qy
-    return (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+    return (
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    )
 
 
 def build_model(layout: SceneLayout, image_size: tuple[int, int] = (224, 224)) -> mujoco.MjModel:

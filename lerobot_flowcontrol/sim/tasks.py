@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import BLOCK_HALF, CUP_HEIGHT, Fixture, FreeObject, SceneLayout, TABLE_CENTER_X, TABLE_SIZE
+from .scene import BLOCK_HALF, CUP_HEIGHT, TABLE_CENTER_X, TABLE_SIZE, Fixture, FreeObject, SceneLayout
 
 TASKS = ("two_block", "five_block", "marker_bowl", "cup_stack")
 FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
@@ -54,18 +54,26 @@ class Task:
     def layout(self) -> SceneLayout:
         raise NotImplementedError
 
-    def sample(self, rng: np.random.Generator) -> tuple[dict[str, ObjectPose], dict[str, tuple[float, float]], dict]:
+    def sample(
+        self, rng: np.random.Generator
+    ) -> tuple[dict[str, ObjectPose], dict[str, tuple[float, float]], dict]:
         """Object poses, fixture positions and episode facts (e.g. the correct colour)."""
         raise NotImplementedError
 
-    def evaluate(self, objects: dict[str, tuple[np.ndarray, np.ndarray]], fixtures: dict[str, np.ndarray], facts: dict) -> dict:
+    def evaluate(
+        self, objects: dict[str, tuple[np.ndarray, np.ndarray]], fixtures: dict[str, np.ndarray], facts: dict
+    ) -> dict:
         """``objects``: name -> (pos, quat wxyz). Returns at least ``is_success`` and ``failed``."""
         raise NotImplementedError
 
     # -- shared tests -------------------------------------------------------------------------
     @staticmethod
     def off_table(pos: np.ndarray) -> bool:
-        return bool(pos[2] < -0.05 or abs(pos[0] - TABLE_CENTER_X) > TABLE_SIZE[0] + 0.02 or abs(pos[1]) > TABLE_SIZE[1] + 0.02)
+        return bool(
+            pos[2] < -0.05
+            or abs(pos[0] - TABLE_CENTER_X) > TABLE_SIZE[0] + 0.02
+            or abs(pos[1]) > TABLE_SIZE[1] + 0.02
+        )
 
     @staticmethod
     def in_hole(pos: np.ndarray, hole_xy: np.ndarray) -> bool:
@@ -89,15 +97,20 @@ class TwoBlock(Task):
         hole = np.array([0.55 + _u(rng, -0.01, 0.01), _u(rng, -0.01, 0.01)])
         poses = {}
         for name, side in (("block_left", 1.0), ("block_right", -1.0)):
-            p = np.array([hole[0] + _u(rng, -0.01, 0.01), hole[1] + side * 0.10 + _u(rng, -0.01, 0.01), BLOCK_HALF])
+            p = np.array(
+                [hole[0] + _u(rng, -0.01, 0.01), hole[1] + side * 0.10 + _u(rng, -0.01, 0.01), BLOCK_HALF]
+            )
             poses[name] = ObjectPose(p, _u(rng, -np.pi / 18, np.pi / 18))
         return poses, {"hole": tuple(hole)}, {}
 
     def evaluate(self, objects, fixtures, facts):
         placed = [n for n in ("block_left", "block_right") if self.in_hole(objects[n][0], fixtures["hole"])]
         failed = any(self.off_table(objects[n][0]) for n in objects)
-        return {"is_success": bool(placed) and not failed, "failed": failed,
-                "placed": placed[0].removeprefix("block_") if placed else ""}
+        return {
+            "is_success": bool(placed) and not failed,
+            "failed": failed,
+            "placed": placed[0].removeprefix("block_") if placed else "",
+        }
 
 
 class FiveBlock(Task):
@@ -118,7 +131,10 @@ class FiveBlock(Task):
     def sample(self, rng):
         hole = np.array([0.40 + _u(rng, -0.01, 0.01), _u(rng, -0.01, 0.01)])
         cx, cy = 0.56 + _u(rng, -0.01, 0.01), _u(rng, -0.01, 0.01)
-        poses = {f"block_{c}": ObjectPose(np.array([cx, cy + dy, BLOCK_HALF])) for c, dy in zip(FIVE_COLORS, self.block_y_offsets())}
+        poses = {
+            f"block_{c}": ObjectPose(np.array([cx, cy + dy, BLOCK_HALF]))
+            for c, dy in zip(FIVE_COLORS, self.block_y_offsets(), strict=True)
+        }
         correct = FIVE_COLORS[int(rng.integers(5))]
         return poses, {"hole": tuple(hole)}, {"correct_color": correct}
 
@@ -127,7 +143,12 @@ class FiveBlock(Task):
         failed = any(self.off_table(objects[n][0]) for n in objects)
         # At 0 cm two blocks can go in together; counts if the prompted one is among them (paper).
         ok = facts["correct_color"] in placed and not failed
-        return {"is_success": ok, "failed": failed, "placed": ",".join(placed), "correct_color": facts["correct_color"]}
+        return {
+            "is_success": ok,
+            "failed": failed,
+            "placed": ",".join(placed),
+            "correct_color": facts["correct_color"],
+        }
 
 
 class MarkerBowl(Task):
@@ -148,7 +169,9 @@ class MarkerBowl(Task):
         poses = {}
         for slot, ci in enumerate(order):
             y = (slot - 1) * 0.10 + _u(rng, -0.005, 0.005)
-            poses[f"marker_{MARKER_COLORS[ci]}"] = ObjectPose(np.array([x0, y, MARKER_HALF[2]]), _u(rng, -0.1, 0.1))
+            poses[f"marker_{MARKER_COLORS[ci]}"] = ObjectPose(
+                np.array([x0, y, MARKER_HALF[2]]), _u(rng, -0.1, 0.1)
+            )
         return poses, {"bowl": tuple(bowl)}, {"order": [MARKER_COLORS[i] for i in order]}
 
     def in_bowl(self, pos, bowl_xy) -> bool:
@@ -197,7 +220,11 @@ class CupStack(Task):
     def _pair_nested(pos) -> bool:
         for i in range(3):
             for j in range(3):
-                if i != j and np.linalg.norm(pos[i, :2] - pos[j, :2]) < 0.015 and 0.003 < pos[j, 2] - pos[i, 2] < CUP_HEIGHT * 0.8:
+                if (
+                    i != j
+                    and np.linalg.norm(pos[i, :2] - pos[j, :2]) < 0.015
+                    and 0.003 < pos[j, 2] - pos[i, 2] < CUP_HEIGHT * 0.8
+                ):
                     return True
         return False
 

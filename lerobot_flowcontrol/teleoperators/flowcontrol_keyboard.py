@@ -2,7 +2,7 @@
 
 Each ``get_action()``: read the latest observation from the observation bus (published by
 ``flowcontrol_panda_sim`` or the ``flowcontrol_tap`` wrapper) and run the policy on it; the policy
-polls its steering source (:class:`~lerobot_flowcontrol.keyboard.policy_source.KeyboardPolicySource`,
+polls its steering source (:class:`~lerobot_flowcontrol.teleop.policy_source.KeyboardPolicySource`,
 the same one ``--policy.key_source`` uses) once, turns the held keys into a user action through
 IK, drops its queued open-loop actions when the keys changed, and the teleop returns its action, so the dataset records exactly
 what the robot executed. Latency from a key press to the first steered action: at most one
@@ -15,25 +15,53 @@ dataset as ``steer.*`` and ``next.success`` features plus ``meta/flowcontrol_epi
 
 from __future__ import annotations
 
+import json
 import logging
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from lerobot.teleoperators.teleoperator import Teleoperator
 
-from lerobot_flowcontrol.bus import NeedsNoCalibration, BUS, watch_record_phases
-from lerobot_flowcontrol.keyboard import KeyboardSteering, KeyboardSteeringConfig, KeySourceUnavailable, make_key_source
-from lerobot_flowcontrol.keyboard.policy_source import KeyboardPolicySource, state_names
-from lerobot_flowcontrol.recording import SteerLog, attach_steering_log, dataset_root_from_argv, strip_steering_features
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, FlowControlError
+from lerobot_flowcontrol.data.steer_log import (
+    SteerLog,
+    attach_steering_log,
+    dataset_root_from_argv,
+    strip_steering_features,
+)
+from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
+from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
+from lerobot_flowcontrol.teleop.bus import BUS
+from lerobot_flowcontrol.teleop.control_rate import check_control_rate
+from lerobot_flowcontrol.teleop.keys import KeySourceUnavailable, make_key_source
+from lerobot_flowcontrol.teleop.no_calibration import NeedsNoCalibration
+from lerobot_flowcontrol.teleop.policy_source import KeyboardPolicySource
+from lerobot_flowcontrol.teleop.record_phases import watch_record_phases
+from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
 
 from .config_flowcontrol_keyboard import FlowControlKeyboardConfig
 
-DROID_ACTION_NAMES = [f"joint{i}.vel" for i in range(1, 8)] + ["gripper.pos"]
 
-
-class NoObservationError(RuntimeError):
+class NoObservationError(FlowControlError, RuntimeError):
     pass
+
+
+def state_names(observation: dict) -> list[str]:
+    """The robot's scalar observation entries, in order (what LeRobot packs into observation.state)."""
+    return [k for k, v in observation.items() if not isinstance(v, np.ndarray) or v.ndim == 0]
+
+
+def policy_embodiment(policy_path: str):
+    """The embodiment a checkpoint acts for, read from its config.json (before anything loads)."""
+    cfg = Path(policy_path) / "config.json"
+    name = (
+        json.loads(cfg.read_text()).get("embodiment", DEFAULT_EMBODIMENT)
+        if cfg.is_file()
+        else DEFAULT_EMBODIMENT
+    )
+    return get_embodiment(name)
 
 
 class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
@@ -45,7 +73,8 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         self.config = config
         self.policy = None
         self.keyboard: KeyboardPolicySource | None = None
-        self.log = SteerLog()
+        self.embodiment = policy_embodiment(config.policy_path)
+        self.log = SteerLog(action_dim=self.embodiment.action_dim)
         self._connected = False
         self._phases = watch_record_phases()
         self._seen_starts = 0
@@ -57,7 +86,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
 
     @property
     def action_features(self) -> dict:
-        return {n: float for n in DROID_ACTION_NAMES}
+        return dict.fromkeys(self.embodiment.action_names(self.config.action_space), float)
 
     @property
     def feedback_features(self) -> dict:
@@ -71,8 +100,10 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         from lerobot.configs import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-        from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
-
+        # Before the policy loads: a wrong rate is an error now, not a badly acting policy later.
+        check_control_rate(
+            self.embodiment, dataset_root=self.dataset_root, what=f"the policy {self.config.policy_path}"
+        )
         cfg = PreTrainedConfig.from_pretrained(self.config.policy_path)
         cfg.device = self.config.device
         policy = get_policy_class(cfg.type).from_pretrained(self.config.policy_path, config=cfg)
@@ -84,12 +115,17 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         torch.manual_seed(self.config.seed)
         self.policy = policy.eval()
         self.pre, self.post = make_pre_post_processors(
-            cfg, pretrained_path=self.config.policy_path,
-            preprocessor_overrides={"device_processor": {"device": self.config.device}})
-        steering = KeyboardSteering(KeyboardSteeringConfig(speed=self.config.speed, action_space=self.config.action_space))
+            cfg,
+            pretrained_path=self.config.policy_path,
+            preprocessor_overrides={"device_processor": {"device": self.config.device}},
+        )
+        emb = self.embodiment
+        steering = KeyboardSteering(
+            emb, KeyboardSteeringConfig(speed=self.config.speed, action_space=self.config.action_space)
+        )
         try:
-            self.keyboard = KeyboardPolicySource(make_key_source(self.config.key_source, fps=15.0, keymap=self.config.keymap),
-                                                 steering, horizon=self.policy.config.steering.tau)
+            keys = make_key_source(self.config.key_source, fps=emb.control_hz, keymap=self.config.keymap)
+            self.keyboard = KeyboardPolicySource(keys, steering, horizon=self.policy.config.steering.tau)
         except KeySourceUnavailable as e:
             # A clear message, not a traceback: nothing has been recorded yet.
             raise SystemExit(f"flowcontrol_keyboard: {e}") from None
@@ -99,29 +135,39 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         self._seen_starts = self._phases.episode_starts
         self._connected = True
 
-    def _batch(self, obs: dict[str, Any], state: np.ndarray, task: str, extras: dict | None = None) -> dict[str, Any]:
+    def _batch(
+        self, obs: dict[str, Any], state: np.ndarray, task: str, extras: dict | None = None
+    ) -> dict[str, Any]:
         batch: dict[str, Any] = {"task": [task]}
         for key, ft in self.policy.config.input_features.items():
             if key.startswith("observation.images."):
                 cam = key.removeprefix("observation.images.")
                 if cam not in obs:
-                    raise KeyError(f"the policy needs camera '{cam}' but the robot observation has {sorted(obs)}")
+                    raise KeyError(
+                        f"the policy needs camera '{cam}' but the robot observation has {sorted(obs)}"
+                    )
                 img = torch.from_numpy(np.ascontiguousarray(obs[cam])).permute(2, 0, 1).float() / 255.0
                 batch[key] = img[None]
             elif key == "observation.state":
                 if state.shape[0] != ft.shape[0]:
-                    raise ValueError(f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "
-                                     f"scalars {state_names(obs)}")
+                    raise ValueError(
+                        f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "
+                        f"scalars {state_names(obs)}"
+                    )
                 batch[key] = torch.from_numpy(state)[None]
             elif key == "observation.environment_state":
                 env_state = (extras or {}).get("environment_state")
                 if env_state is None:
-                    raise KeyError("the policy needs observation.environment_state (object poses), which only the "
-                                   "simulated robot provides: use --robot.type=flowcontrol_panda_sim")
+                    raise KeyError(
+                        "the policy needs observation.environment_state (object poses), which only the "
+                        "simulated robot provides: use --robot.type=flowcontrol_panda_sim"
+                    )
                 env_state = np.asarray(env_state, dtype=np.float32)
                 if env_state.shape[0] != ft.shape[0]:
-                    raise ValueError(f"the policy expects a {ft.shape[0]}-D environment_state; the sim gives "
-                                     f"{env_state.shape[0]} (was the policy trained on another task?)")
+                    raise ValueError(
+                        f"the policy expects a {ft.shape[0]}-D environment_state; the sim gives "
+                        f"{env_state.shape[0]} (was the policy trained on another task?)"
+                    )
                 batch[key] = torch.from_numpy(env_state)[None]
         return batch
 
@@ -130,7 +176,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         if pub is None:
             raise NoObservationError(
                 "flowcontrol_keyboard has no observation to act on: use --robot.type=flowcontrol_panda_sim, "
-                "or wrap your robot: --robot.type=flowcontrol_tap --robot.inner='{\"type\": \"<your robot>\", ...}'"
+                'or wrap your robot: --robot.type=flowcontrol_tap --robot.inner=\'{"type": "<your robot>", ...}\''
             )
         obs = pub.observation
         if self._phases.episode_starts > self._seen_starts:
@@ -144,14 +190,22 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             batch = self.pre(self._batch(obs, state, task, pub.extras))
             action = self.post(self.policy.select_action(batch))
         a = action.squeeze(0).cpu().numpy().astype(float)
-        names = pub.extras.get("action_names") or DROID_ACTION_NAMES
+        names = pub.extras.get("action_names") or self.embodiment.action_names(self.config.action_space)
         if len(names) != a.shape[0]:
-            raise ValueError(f"the policy outputs {a.shape[0]} action dims but the robot takes {len(names)}: {names}")
+            raise EmbodimentMismatchError(
+                f"the policy outputs {a.shape[0]} action dims but the robot takes {len(names)}: {names}"
+            )
         keys, inp = self.keyboard.last_keys, self.keyboard.last_input
-        self.log.append(state=state, keys=keys, cartesian=None if inp is None else inp.cartesian,
-                        user_action=None if inp is None else inp.action[0], is_success=bool(pub.extras.get("is_success", False)),
-                        trial=int(pub.extras.get("trial", -1)), environment_state=pub.extras.get("environment_state"))
-        return {n: float(v) for n, v in zip(names, a)}
+        self.log.append(
+            state=state,
+            keys=keys,
+            cartesian=None if inp is None else inp.cartesian,
+            user_action=None if inp is None else inp.action[0],
+            is_success=bool(pub.extras.get("is_success", False)),
+            trial=int(pub.extras.get("trial", -1)),
+            environment_state=pub.extras.get("environment_state"),
+        )
+        return {n: float(v) for n, v in zip(names, a, strict=True)}
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
         pass
@@ -163,9 +217,15 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         if self.dataset_root:
             try:
                 report = attach_steering_log(self.dataset_root, self.log)
-                logging.info(f"flowcontrol: attached steering log and labels to {self.dataset_root}: {report}")
-                print(f"flowcontrol: steering features and success labels attached to {self.dataset_root} ({report})")
+                logging.info(
+                    f"flowcontrol: attached steering log and labels to {self.dataset_root}: {report}"
+                )
+                print(
+                    f"flowcontrol: steering features and success labels attached to {self.dataset_root} ({report})"
+                )
             except FileNotFoundError:
                 logging.warning(f"flowcontrol: no dataset at {self.dataset_root}; steering log not attached")
         else:
-            logging.warning("flowcontrol: dataset root unknown (pass --teleop.dataset_root); steering log not attached")
+            logging.warning(
+                "flowcontrol: dataset root unknown (pass --teleop.dataset_root); steering log not attached"
+            )

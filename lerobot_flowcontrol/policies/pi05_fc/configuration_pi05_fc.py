@@ -15,4 +15,4 @@ from ..common import FlowControlFields
 class PI05FCConfig(PI05Config, FlowControlFields):
     def __post_init__(self):
         super().__post_init__()
-        self.steering.validate()
+        self.validate_flow_control()

@@ -19,7 +19,6 @@ from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
 from ..common import FlowControlFields
 
-
 OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`` (3-D)
 
 
@@ -77,11 +76,13 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
 
     def __post_init__(self):
         super().__post_init__()
-        self.steering.validate()
+        self.validate_flow_control()
         if not self.obs_history or max(self.obs_history) != 0:
             raise ValueError(f"obs_history must end at the current frame 0, got {self.obs_history}")
         if self.obs_clip is not None and self.obs_clip <= 0:
-            raise ValueError(f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}")
+            raise ValueError(
+                f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}"
+            )
         if self.action_history < 0:
             raise ValueError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:
@@ -97,13 +98,19 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
             self.max_action_dim = a
 
     def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay,
-                           grad_clip_norm=self.optimizer_grad_clip_norm)
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
 
     def get_scheduler_preset(self):
-        return CosineDecayWithWarmupSchedulerConfig(peak_lr=self.optimizer_lr, decay_lr=self.scheduler_decay_lr,
-                                                    num_warmup_steps=self.scheduler_warmup_steps,
-                                                    num_decay_steps=self.scheduler_decay_steps)
+        return CosineDecayWithWarmupSchedulerConfig(
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.scheduler_decay_lr,
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+        )
 
     @property
     def observation_delta_indices(self) -> list:

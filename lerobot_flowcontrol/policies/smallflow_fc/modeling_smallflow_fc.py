@@ -33,7 +33,9 @@ class Block(nn.Module):
         self.norm1 = nn.LayerNorm(width, elementwise_affine=False)
         self.attn = nn.MultiheadAttention(width, heads, dropout=dropout, batch_first=True)
         self.norm2 = nn.LayerNorm(width, elementwise_affine=False)
-        self.mlp = nn.Sequential(nn.Linear(width, mlp_ratio * width), nn.GELU(), nn.Linear(mlp_ratio * width, width))
+        self.mlp = nn.Sequential(
+            nn.Linear(width, mlp_ratio * width), nn.GELU(), nn.Linear(mlp_ratio * width, width)
+        )
         self.ada = nn.Linear(width, 6 * width)
         nn.init.zeros_(self.ada.weight)
         nn.init.zeros_(self.ada.bias)
@@ -64,7 +66,9 @@ class SmallFlowModel(nn.Module):
         self.pos = nn.Parameter(torch.zeros(1, n_cond + config.chunk_size, w))
         nn.init.normal_(self.pos, std=0.02)
         self.time_mlp = nn.Sequential(nn.Linear(w, w), nn.SiLU(), nn.Linear(w, w))
-        self.blocks = nn.ModuleList(Block(w, config.heads, config.mlp_ratio, config.dropout) for _ in range(config.depth))
+        self.blocks = nn.ModuleList(
+            Block(w, config.heads, config.mlp_ratio, config.dropout) for _ in range(config.depth)
+        )
         self.norm = nn.LayerNorm(w)
         self.out = nn.Linear(w, config.max_action_dim)
 
@@ -85,14 +89,16 @@ class SmallFlowModel(nn.Module):
         h = torch.cat([h_cond, self.act_in(x_t)], dim=1) + self.pos
         for blk in self.blocks:
             h = blk(h, c)
-        return self.out(self.norm(h[:, h_cond.shape[1]:]))
+        return self.out(self.norm(h[:, h_cond.shape[1] :]))
 
     @torch.no_grad()
     def sample_actions(self, cond, noise: Tensor | None = None, num_steps: int | None = None) -> Tensor:
         num_steps = num_steps or self.config.num_inference_steps
         obs = cond[0]
         if noise is None:
-            noise = self.sample_noise((obs.shape[0], self.config.chunk_size, self.config.max_action_dim), obs.device)
+            noise = self.sample_noise(
+                (obs.shape[0], self.config.chunk_size, self.config.max_action_dim), obs.device
+            )
         # The condition tokens do not depend on x_t or t: encode them once per chunk.
         cond = self.encode_cond(cond)
         return euler_integrate(lambda x, t: self.denoise_step(cond=cond, x_t=x, timestep=t), noise, num_steps)
@@ -128,8 +134,11 @@ class SmallFlowPolicy(PreTrainedPolicy):
         parts = []
         for k in self.obs_keys:
             if k not in batch:
-                raise KeyError(f"smallflow_fc needs {k!r} in its batch; run the policy's own preprocessor "
-                               "(make_pre_post_processors) before it" + (" (tcp_features adds it)" if k == OBS_TCP else ""))
+                raise KeyError(
+                    f"smallflow_fc needs {k!r} in its batch; run the policy's own preprocessor "
+                    "(make_pre_post_processors) before it"
+                    + (" (tcp_features adds it)" if k == OBS_TCP else "")
+                )
             v = batch[k]
             if v.dim() == 2:  # no history given: the current frame stands for all of them
                 v = v[:, None].expand(-1, len(self.config.obs_history), -1)
@@ -171,10 +180,20 @@ class SmallFlowPolicy(PreTrainedPolicy):
             out[k] = torch.stack(frames, dim=1)
         return out
 
+    def observe(self, batch: dict[str, Tensor], executed_action: Tensor | None = None) -> None:
+        """Take one step the policy did not choose (e.g. an expert's, before a hand-over) as its own
+        past: ``batch`` (preprocessed) joins the observation history and, with ``action_history``,
+        ``executed_action`` (normalised) the executed actions."""
+        self._with_history(batch)
+        if self.config.action_history and executed_action is not None:
+            self._executed.append(executed_action)
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         self.eval()
-        actions = self.model.sample_actions(self._cond(batch), noise=kwargs.get("noise"), num_steps=kwargs.get("num_steps"))
+        actions = self.model.sample_actions(
+            self._cond(batch), noise=kwargs.get("noise"), num_steps=kwargs.get("num_steps")
+        )
         return actions[:, :, : self.config.action_feature.shape[0]]
 
     @torch.no_grad()
@@ -195,13 +214,21 @@ class SmallFlowPolicy(PreTrainedPolicy):
         is_pad = batch.get("action_is_pad")
         if h and actions.shape[1] == h + self.config.chunk_size:
             # LeRobot loads action frames -h..chunk-1: the first h are this frame's executed past.
-            batch = {**batch, PAST: actions[:, :h], PAST_PAD: is_pad[:, :h] if is_pad is not None
-                     else torch.zeros(actions.shape[0], h, dtype=torch.bool, device=actions.device)}
+            batch = {
+                **batch,
+                PAST: actions[:, :h],
+                PAST_PAD: is_pad[:, :h]
+                if is_pad is not None
+                else torch.zeros(actions.shape[0], h, dtype=torch.bool, device=actions.device),
+            }
             actions = actions[:, h:]
             if is_pad is not None:
                 is_pad = is_pad[:, h:]
             if self.training and self.config.action_history_dropout > 0:
-                hide = torch.rand(actions.shape[0], 1, device=actions.device) < self.config.action_history_dropout
+                hide = (
+                    torch.rand(actions.shape[0], 1, device=actions.device)
+                    < self.config.action_history_dropout
+                )
                 batch[PAST_PAD] = batch[PAST_PAD] | hide
         cond = self._cond(batch)
         a = actions.shape[-1]
@@ -209,8 +236,14 @@ class SmallFlowPolicy(PreTrainedPolicy):
             actions = F.pad(actions, (0, self.config.max_action_dim - a))
         b = actions.shape[0]
         noise = self.model.sample_noise(actions.shape, actions.device)
-        t = sample_time_beta(b, actions.device, alpha=self.config.time_sampling_beta_alpha, beta=self.config.time_sampling_beta_beta,
-                             scale=self.config.time_sampling_scale, offset=self.config.time_sampling_offset)
+        t = sample_time_beta(
+            b,
+            actions.device,
+            alpha=self.config.time_sampling_beta_alpha,
+            beta=self.config.time_sampling_beta_beta,
+            scale=self.config.time_sampling_scale,
+            offset=self.config.time_sampling_offset,
+        )
         x_t = t[:, None, None] * noise + (1 - t[:, None, None]) * actions
         u_t = noise - actions
         v_t = self.model.denoise_step(cond, x_t, t)

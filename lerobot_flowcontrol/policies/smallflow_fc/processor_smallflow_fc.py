@@ -15,6 +15,8 @@ from lerobot.processor import (
     make_policy_processor_pipelines,
 )
 
+from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
+
 from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
 
 # Metres -> about unit scale over the Panda's table workspace, so 1 cm is 0.1 of an input unit.
@@ -25,8 +27,8 @@ TCP_SCALE = 0.1
 @ProcessorStepRegistry.register(name="flowcontrol_tcp_position")
 @dataclass
 class TCPPositionProcessorStep(ObservationProcessorStep):
-    """Adds ``observation.tcp_pos``: the Panda's TCP position (forward kinematics, Pinocchio) of the
-    raw joint state, any leading shape (history frames too), centred and scaled (``TCP_CENTER``,
+    """Adds ``observation.tcp_pos``: the end effector's position (forward kinematics of the
+    ``embodiment``, Pinocchio) of the raw joint state, any leading shape (history frames too), centred and scaled (``TCP_CENTER``,
     ``TCP_SCALE``). Runs before the normaliser, which leaves this key alone (not in its stats).
 
     Why: the policy acts in joint velocities but must grasp and place to within a centimetre of
@@ -34,15 +36,17 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
     imprecise part of a 1 M-parameter policy (grasps 3 cm off after a steer)."""
 
     state_key: str = "observation.state"
+    embodiment: str = DEFAULT_EMBODIMENT
     _kin: object = field(default=None, init=False, repr=False)
 
     def observation(self, observation):
         q = torch.as_tensor(observation[self.state_key])
+        emb = get_embodiment(self.embodiment)
         if self._kin is None:
-            from lerobot_flowcontrol.kinematics import PandaKinematics
-
-            self._kin = PandaKinematics()
-        flat = q.detach().reshape(-1, q.shape[-1])[:, :7].double().cpu().numpy()
+            self._kin = emb.kinematics()
+        flat = emb.joints_to_rad(
+            q.detach().reshape(-1, q.shape[-1])[:, : emb.n_joints].double().cpu().numpy()
+        )
         pos = torch.from_numpy(np.stack([self._kin.fk(row)[0] for row in flat])).float()
         pos = (pos - torch.tensor(TCP_CENTER)) / TCP_SCALE
         out = dict(observation)
@@ -54,12 +58,12 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
         return features
 
     def get_config(self) -> dict:
-        return {"state_key": self.state_key}
+        return {"state_key": self.state_key, "embodiment": self.embodiment}
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
-    tcp = [TCPPositionProcessorStep()] if config.tcp_features else []
+    tcp = [TCPPositionProcessorStep(embodiment=config.embodiment)] if config.tcp_features else []
     return make_policy_processor_pipelines(
         input_steps=[steps.rename_observations, steps.add_batch_dim, *tcp, steps.normalize, steps.to_device],
         output_steps=[steps.unnormalize, steps.to_cpu],

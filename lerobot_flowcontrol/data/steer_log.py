@@ -1,0 +1,237 @@
+"""Steering features and success labels for datasets recorded with ``lerobot-record``.
+
+``lerobot-record`` builds its dataset from the robot's features only, so the teleop cannot add
+frame features while recording. It logs every tick instead (the observed state, the keys, the
+Cartesian command, the user action, the sim's success flag), and afterwards the log is attached
+to the dataset with LeRobot's own ``dataset_tools.modify_features``:
+
+- ``steer.active`` (bool), ``steer.keys`` (int bitmask over ``teleop.keymaps.COMMANDS``),
+  ``steer.cartesian`` (3 floats, m/s), ``steer.user_action`` (the embodiment's action width, robot
+  units, the first steered step), ``next.success`` (bool: the sim's success test, or the operator's mark);
+- ``meta/flowcontrol_episodes.jsonl``: one record per episode with ``success`` and its source
+  (``keys`` when the operator marked it with y / n, else ``sim``).
+
+Recorded frames are a subsequence of the logged ticks (reset periods are not recorded); they are
+matched in order on the observed state, which the frame and its tick share exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
+EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
+ADDED_FEATURES = ("steer.active", "steer.keys", "steer.cartesian", "steer.user_action", "next.success")
+
+
+def added_features(action_dim: int) -> dict[str, dict]:
+    """The attached features' specs; ``steer.user_action`` has the embodiment's action width."""
+    return {
+        "steer.active": {"dtype": "bool", "shape": (1,), "names": None},
+        "steer.keys": {"dtype": "int64", "shape": (1,), "names": None},
+        "steer.cartesian": {"dtype": "float32", "shape": (3,), "names": ["vx", "vy", "vz"]},
+        "steer.user_action": {"dtype": "float32", "shape": (action_dim,), "names": None},
+        "next.success": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+# The simulated robot's object poses: lerobot-record only stores a robot's scalar and image
+# features, so a state-only policy's ``observation.environment_state`` is attached from the log.
+ENV_STATE = "observation.environment_state"
+
+
+@dataclass
+class SteerLog:
+    action_dim: int  # the embodiment's: width of steer.user_action
+    entries: list[dict] = field(default_factory=list)
+
+    def append(
+        self,
+        *,
+        state,
+        keys,
+        cartesian,
+        user_action,
+        is_success: bool,
+        trial: int = -1,
+        environment_state=None,
+    ) -> None:
+        self.entries.append(
+            {
+                "environment_state": None
+                if environment_state is None
+                else np.asarray(environment_state, dtype=np.float32).tolist(),
+                "state": np.asarray(state, dtype=np.float32).tolist(),
+                "keys": int(keys.bitmask()),
+                "active": bool(keys.active),
+                "mark": None if keys.mark is None else bool(keys.mark),
+                "cartesian": [0.0, 0.0, 0.0] if cartesian is None else [float(x) for x in cartesian],
+                "user_action": [0.0] * self.action_dim
+                if user_action is None
+                else [float(x) for x in user_action],
+                "is_success": bool(is_success),
+                "trial": int(trial),
+            }
+        )
+
+
+def dataset_root_from_argv(argv: list[str] | None = None) -> str | None:
+    """The dataset root ``lerobot-record`` was given (``--dataset.root``, else its repo id's default)."""
+    argv = sys.argv if argv is None else argv
+    vals: dict[str, str] = {}
+    for i, a in enumerate(argv):
+        for key in ("--dataset.root", "--dataset.repo_id"):
+            if a.startswith(key + "="):
+                vals[key] = a.split("=", 1)[1]
+            elif a == key and i + 1 < len(argv):
+                vals[key] = argv[i + 1]
+    if "--dataset.root" in vals:
+        return vals["--dataset.root"]
+    if "--dataset.repo_id" in vals:
+        from lerobot.utils.constants import HF_LEROBOT_HOME
+
+        return str(Path(HF_LEROBOT_HOME) / vals["--dataset.repo_id"])
+    return None
+
+
+def _load(root: Path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    info = json.loads((root / "meta" / "info.json").read_text())
+    return LeRobotDataset(f"local/{root.name}", root=root, video_backend="pyav"), info
+
+
+def _rewrite(root: Path, add: dict | None, remove: list[str] | None) -> None:
+    from lerobot.datasets.dataset_tools import modify_features
+
+    ds, _ = _load(root)
+    tmp = root.with_name(root.name + ".flowcontrol_tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    keep = [f for f in (LOG_FILE, EPISODES_FILE) if (root / f).exists()]
+    modify_features(
+        ds, add_features=add, remove_features=remove or None, output_dir=tmp, repo_id=f"local/{root.name}"
+    )
+    for f in keep:
+        (tmp / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / f, tmp / f)
+    old = root.with_name(root.name + ".flowcontrol_old")
+    root.rename(old)
+    tmp.rename(root)
+    shutil.rmtree(old)
+
+
+def strip_steering_features(root: str | Path) -> bool:
+    """Remove the attached features (before ``lerobot-record --resume`` checks the dataset)."""
+    root = Path(root)
+    info_file = root / "meta" / "info.json"
+    if not info_file.is_file():
+        return False
+    present = [
+        k
+        for k in (*ADDED_FEATURES, ENV_STATE)
+        if k in json.loads(info_file.read_text())["features"]
+        and (k != ENV_STATE or (root / LOG_FILE).is_file())
+    ]
+    if not present:
+        return False
+    _rewrite(root, None, present)
+    return True
+
+
+def _align(frame_states: np.ndarray, log_states: np.ndarray) -> np.ndarray:
+    """For each frame, the index of its tick in the log (-1 if none): greedy in-order exact match."""
+    idx = np.full(len(frame_states), -1)
+    j = 0
+    for i, s in enumerate(frame_states):
+        k = j
+        while k < len(log_states) and not np.array_equal(log_states[k], s):
+            k += 1
+        if k < len(log_states):
+            idx[i] = k
+            j = k + 1
+    return idx
+
+
+def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
+    """Append ``log`` to the dataset's steering log and attach the features and labels (see module doc)."""
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(root)
+    log_path = root / LOG_FILE
+    with log_path.open("a") as fh:
+        for e in log.entries:
+            fh.write(json.dumps(e) + "\n")
+    entries = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
+    ds, info = _load(root)
+    n = ds.num_frames
+    if n == 0:
+        return {"frames": 0, "episodes": 0}
+    hf = ds.hf_dataset
+    states = np.stack([np.asarray(s, dtype=np.float32) for s in hf["observation.state"]])
+    episodes = np.asarray(hf["episode_index"]).reshape(-1)
+    log_states = np.asarray([e["state"] for e in entries], dtype=np.float32).reshape(len(entries), -1)
+    idx = _align(states, log_states) if len(entries) else np.full(n, -1)
+
+    def col(key, default, dtype):
+        return np.asarray([entries[k][key] if k >= 0 else default for k in idx], dtype=dtype)
+
+    active = col("active", False, bool)[:, None]
+    keys = col("keys", 0, np.int64)[:, None]
+    cart = col("cartesian", [0.0] * 3, np.float32)
+    width = log.action_dim
+    user = col("user_action", [0.0] * width, np.float32)
+    sim_success = col("is_success", False, bool)
+    marks = [entries[k]["mark"] if k >= 0 else None for k in idx]
+    success = sim_success.copy()
+    records = []
+    for ep in np.unique(episodes):
+        rows = np.flatnonzero(episodes == ep)
+        ep_marks = [(r, marks[r]) for r in rows if marks[r] is not None]
+        if ep_marks:
+            r0, label = ep_marks[-1]
+            success[rows] = False
+            if label:
+                success[rows[rows >= r0]] = True
+            source, ok = "keys", bool(label)
+        else:
+            source, ok = "sim", bool(sim_success[rows].any())
+        trials = sorted({entries[k]["trial"] for k in idx[rows] if k >= 0})
+        records.append(
+            {
+                "episode_index": int(ep),
+                "success": ok,
+                "label_source": source,
+                "frames": int(len(rows)),
+                "steered_frames": int(active[rows].sum()),
+                "trials": trials,
+            }
+        )
+    present = [k for k in (*ADDED_FEATURES, ENV_STATE) if k in info["features"]]
+    specs = added_features(width)
+    add = {
+        "steer.active": (active, specs["steer.active"]),
+        "steer.keys": (keys, specs["steer.keys"]),
+        "steer.cartesian": (cart, specs["steer.cartesian"]),
+        "steer.user_action": (user, specs["steer.user_action"]),
+        "next.success": (success[:, None], specs["next.success"]),
+    }
+    env_rows = [entries[k].get("environment_state") if k >= 0 else None for k in idx]
+    env_width = next((len(e) for e in env_rows if e is not None), 0)
+    if env_width:
+        env = np.asarray([e if e is not None else [0.0] * env_width for e in env_rows], dtype=np.float32)
+        add[ENV_STATE] = (env, {"dtype": "float32", "shape": (env_width,), "names": None})
+    (root / EPISODES_FILE).write_text("".join(json.dumps(r) + "\n" for r in records))
+    _rewrite(root, add, present)
+    return {
+        "frames": int(n),
+        "matched": int((idx >= 0).sum()),
+        "episodes": len(records),
+        "successful": sum(r["success"] for r in records),
+    }

@@ -1,0 +1,160 @@
+"""An :class:`Embodiment`: a robot described once, for everything that needs its layout.
+
+Arm joints and gripper (names, order, units), the action spaces its policies act in, its
+kinematics (a URDF with a named end-effector frame) and its control rate (the rate its policies
+were trained at). The keyboard path, the policy-side key source, the teleop's action features,
+the default steered dims, the recorded ``steer.*`` features, the simulated operators and the
+plugin's robots ask it instead of assuming a layout.
+
+The action of every embodiment is ``[arm joints..., gripper]``: the arm dims come first, in the
+order of :attr:`Embodiment.joints`, and the gripper is the last dim.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+
+from .kinematics import IKConfig, Kinematics
+from .urdf import URDFDescription
+
+JOINT_VELOCITY = "joint_velocity"
+JOINT_POSITION = "joint_position"
+ACTION_SPACES = (JOINT_VELOCITY, JOINT_POSITION)
+
+
+@dataclass(frozen=True)
+class Embodiment:
+    """A robot as flow control sees it.
+
+    Attributes:
+        name: the embodiment's name (``--policy.embodiment``).
+        joints: the robot's own arm joint names, the prefixes of its ``<joint>.pos`` features.
+        urdf_joints: the same joints as the URDF names them (same order).
+        urdf: where the robot's URDF is; ``ee_frame`` its end-effector frame.
+        home: the rest posture (rad), also the IK's null-space target.
+        control_hz: the control rate its policies were trained at.
+        joint_unit: ``rad`` or ``deg``, the unit of the robot's joint features.
+        gripper: the gripper's feature prefix; ``gripper_range`` its (open, closed) values.
+        action_spaces: the action spaces its policies may use (``joint_velocity``, ``joint_position``).
+        robot_types: LeRobot robot types with this layout.
+    """
+
+    name: str
+    joints: tuple[str, ...]
+    urdf_joints: tuple[str, ...]
+    urdf: URDFDescription
+    ee_frame: str
+    home: tuple[float, ...]
+    control_hz: int
+    joint_unit: str = "rad"
+    gripper: str = "gripper"
+    gripper_range: tuple[float, float] = (0.0, 1.0)
+    action_spaces: tuple[str, ...] = ACTION_SPACES
+    robot_types: tuple[str, ...] = ()
+    ik: IKConfig = field(default_factory=IKConfig)
+
+    def __post_init__(self) -> None:
+        if len(self.joints) != len(self.urdf_joints) or len(self.home) != len(self.joints):
+            raise EmbodimentMismatchError(
+                f"embodiment {self.name!r}: joints, urdf_joints and home differ in length"
+            )
+        if self.joint_unit not in ("rad", "deg"):
+            raise EmbodimentMismatchError(f"embodiment {self.name!r}: joint_unit must be 'rad' or 'deg'")
+
+    # -- the action layout ----------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def arm_dims(self) -> tuple[int, ...]:
+        """Action dims of the arm joints: the default steered dims."""
+        return tuple(range(self.n_joints))
+
+    @property
+    def gripper_dim(self) -> int:
+        return self.n_joints
+
+    @property
+    def action_dim(self) -> int:
+        return self.n_joints + 1
+
+    @property
+    def state_names(self) -> list[str]:
+        """The robot's joint observation features, in action order."""
+        return [f"{j}.pos" for j in self.joints] + [f"{self.gripper}.pos"]
+
+    def action_names(self, action_space: str) -> list[str]:
+        self.check_action_space(action_space)
+        suffix = "vel" if action_space == JOINT_VELOCITY else "pos"
+        return [f"{j}.{suffix}" for j in self.joints] + [f"{self.gripper}.pos"]
+
+    def check_action_space(self, action_space: str) -> None:
+        if action_space not in self.action_spaces:
+            raise EmbodimentMismatchError(
+                f"action space {action_space!r} is not one of the {self.name} embodiment's {list(self.action_spaces)}"
+            )
+
+    # -- units ----------------------------------------------------------------------------------
+    def joints_to_rad(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        return np.deg2rad(q) if self.joint_unit == "deg" else q
+
+    def joints_from_rad(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        return np.rad2deg(q) if self.joint_unit == "deg" else q
+
+    # -- kinematics -----------------------------------------------------------------------------
+    def kinematics(self, config: IKConfig | None = None) -> Kinematics:
+        """Pinocchio kinematics of the arm joints (radians), loaded from the URDF."""
+        return Kinematics(
+            self.urdf.text(), self.urdf_joints, self.ee_frame, home=self.home, config=config or self.ik
+        )
+
+    # -- matching a robot -----------------------------------------------------------------------
+    def missing_features(
+        self, observation_features: Mapping, action_features: Mapping | None = None
+    ) -> list[str]:
+        """The features this embodiment needs that a robot lacks (empty when it fits)."""
+        missing = [n for n in self.state_names if n not in observation_features]
+        if action_features is not None and not any(
+            set(self.action_names(s)) <= set(action_features) for s in self.action_spaces
+        ):
+            missing += [f"actions {self.action_names(s)}" for s in self.action_spaces]
+        return missing
+
+    def joint_state(self, observation: Mapping) -> tuple[np.ndarray, float]:
+        """Arm joints (robot units) and gripper of a robot observation, read by feature name."""
+        missing = [n for n in self.state_names if n not in observation]
+        if missing:
+            scalars = [k for k, v in observation.items() if np.ndim(v) == 0]
+            raise EmbodimentMismatchError(
+                f"the observation has no {missing} for the {self.name} embodiment; it has {scalars}. "
+                f"Steering needs the robot's joint state by name ({self.state_names})"
+            )
+        q = np.array([float(observation[f"{j}.pos"]) for j in self.joints])
+        return q, float(observation[f"{self.gripper}.pos"])
+
+
+def match_embodiment(
+    embodiments: Sequence[Embodiment], observation_features: Mapping, action_features: Mapping | None = None
+) -> Embodiment:
+    """The embodiment whose joints and actions a robot's features carry, or a clear error."""
+    for emb in embodiments:
+        if not emb.missing_features(observation_features, action_features):
+            return emb
+    scalars = [k for k, v in observation_features.items() if not isinstance(v, tuple)]
+    acts = list(action_features or [])
+    needs = "; ".join(
+        f"{e.name}: observation {e.state_names}, actions {e.action_names(e.action_spaces[0])}"
+        for e in embodiments
+    )
+    raise EmbodimentMismatchError(
+        f"the robot's features match no embodiment: it has observation {scalars} and actions {acts}; "
+        f"flow control needs one of ({needs})"
+    )

@@ -1,0 +1,255 @@
+"""``lerobot-flowcontrol bench``: what steering costs. Prints figures; nothing here passes or fails.
+
+Steered and unsteered ``predict_action_chunk`` calls are interleaved in one run on the same model
+and observation, so the ratio is not skewed by warm-up or machine load drift.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lerobot_flowcontrol.checkpoints import checkpoint_path
+from lerobot_flowcontrol.core.config import SteeringConfig
+from lerobot_flowcontrol.policies.tiny import tiny_observation, tiny_pi_models
+from lerobot_flowcontrol.robots.config_flowcontrol_panda_sim import FlowControlPandaSimConfig
+from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.teleoperators.config_flowcontrol_keyboard import FlowControlKeyboardConfig
+from lerobot_flowcontrol.teleoperators.flowcontrol_keyboard import FlowControlKeyboard
+
+from .rollouts import load_policy, observation_batch, run_episode
+from .sim_speed import step_rates
+from .tiny_pi05 import load_tiny_pi05_fc
+
+EMBODIMENT = FlowControlPandaEnv.embodiment
+
+
+def _time_calls(fn_a, fn_b, repeats: int) -> tuple[list[float], list[float]]:
+    a, b = [], []
+    for i in range(repeats):
+        for fn, out in ((fn_a, a), (fn_b, b)) if i % 2 == 0 else ((fn_b, b), (fn_a, a)):
+            t = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t)
+    return a, b
+
+
+def steering_overhead_tiny_pi05(repeats: int = 50, device: str = "cpu", perturb_steps: int = 0) -> dict:
+    with tempfile.TemporaryDirectory() as d, tiny_pi_models():
+        policy, pre, _ = load_tiny_pi05_fc(Path(d), device=device)
+        policy.config.steering = SteeringConfig(tau=8, perturb_steps=perturb_steps)
+        obs = pre(tiny_observation())
+        u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), -1.0)).to(device)
+        sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+
+        def plain():
+            policy.predict_action_chunk(obs)
+            sync()
+
+        def steered():
+            policy.predict_action_chunk(obs, steer_action=u)
+            sync()
+
+        for _ in range(5):
+            plain()
+            steered()
+        a, b = _time_calls(plain, steered, repeats)
+    ma, mb = statistics.median(a), statistics.median(b)
+    return {
+        "model": "tiny pi05 (real PI05Policy)",
+        "device": device,
+        "repeats": repeats,
+        "K": perturb_steps,
+        "unsteered_ms": 1e3 * ma,
+        "steered_ms": 1e3 * mb,
+        "ratio": mb / ma,
+    }
+
+
+SHIPPED_MODES = (
+    ("set", 0, 0.5),
+    ("set", 4, 0.5),
+    ("add", 0, 0.5),
+    ("partial", 0, 0.5),
+    ("inversion", 0, 0.5),
+    ("override", 0, 0.5),
+)
+
+
+def steering_cost_shipped(
+    repeats: int = 50, device: str = "cpu", name: str = "two_block", modes=SHIPPED_MODES
+) -> list[dict]:
+    """Every steering mode (flow control and the baselines) vs unsteered, on a shipped policy."""
+    policy, pre, _ = load_policy(str(checkpoint_path(name)), device=device)
+    env = FlowControlPandaEnv(name, obs_images=False)
+    o, _ = env.reset(seed=0)
+    obs = pre(observation_batch(o, env))
+    u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), 0.5)).to(device)
+    rows = []
+    for mode, k, gamma in modes:
+        policy.config.steering = SteeringConfig(mode=mode, tau=8, perturb_steps=k, gamma=gamma)
+        a, b = _time_calls(
+            lambda: policy.predict_action_chunk(obs),
+            lambda: policy.predict_action_chunk(obs, steer_action=u),
+            repeats,
+        )
+        ma, mb = statistics.median(a), statistics.median(b)
+        rows.append(
+            {
+                "model": f"smallflow_fc {name} (shipped)",
+                "mode": mode,
+                "K": k,
+                "gamma": gamma,
+                "unsteered_ms": 1e3 * ma,
+                "steered_ms": 1e3 * mb,
+                "ratio": mb / ma,
+            }
+        )
+    return rows
+
+
+def ik_solve_time(repeats: int = 500) -> float:
+    """Median time of one damped-least-squares IK solve (keyboard command -> joint velocities), ms."""
+    kin = EMBODIMENT.kinematics()
+    home = np.asarray(EMBODIMENT.home)
+    twist = np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    times = []
+    for i in range(repeats):
+        q = home + 0.01 * np.sin(np.arange(EMBODIMENT.n_joints) + i)
+        t = time.perf_counter()
+        kin.joint_velocities(q, twist, position_only=True)
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
+def key_press_latency(trials: int = 20, device: str = "cpu", name: str = "two_block", seed: int = 0) -> dict:
+    """Wall time from a key press to the first action of a steered chunk leaving for the robot.
+
+    The loop is ``lerobot-record``'s: the simulated robot and our teleop at the embodiment's rate (observation ->
+    teleop action -> send, then sleep to the next tick). A second thread presses the key at a random
+    moment, as the desktop listener does; the latency is the wait for the next tick plus one steered
+    chunk. ``trials`` presses, each held until its steered action has been sent, then released.
+    """
+    import threading
+
+    hz = EMBODIMENT.control_hz
+
+    robot = FlowControlPandaSim(
+        FlowControlPandaSimConfig(task=name, camera_names=[], seed=seed, hold_after_end_s=0.0)
+    )
+    teleop = FlowControlKeyboard(
+        FlowControlKeyboardConfig(
+            policy_path=str(checkpoint_path(name)), key_source="scripted:", device=device, seed=seed
+        )
+    )
+    robot.connect()
+    teleop.connect()
+    keys = teleop.keyboard.keys
+    rng = np.random.default_rng(seed)
+    period = 1.0 / hz
+    latencies, waits = [], []
+    pressed: dict = {}
+
+    def press():
+        pressed["t"] = time.perf_counter()
+        keys.press("left_arrow")
+
+    try:
+        for _ in range(trials):
+            pressed.clear()
+            timer = threading.Timer(rng.uniform(0.3, 0.3 + period), press)
+            timer.start()
+            next_tick = time.perf_counter()
+            for _tick in range(int(2 * hz)):
+                tick_start = time.perf_counter()
+                robot.get_observation()
+                robot.send_action(teleop.get_action())
+                sent = time.perf_counter()
+                if "t" in pressed and teleop.keyboard.last_keys.active:
+                    latencies.append(sent - pressed["t"])
+                    waits.append(max(0.0, tick_start - pressed["t"]))
+                    break
+                next_tick += period
+                time.sleep(max(0.0, next_tick - time.perf_counter()))
+            timer.join()
+            keys.release("left_arrow")
+            for _tick in range(4):  # a few unsteered ticks before the next press
+                robot.get_observation()
+                robot.send_action(teleop.get_action())
+                time.sleep(period)
+    finally:
+        teleop.disconnect()
+        robot.disconnect()
+    ms = 1e3 * np.asarray(latencies)
+    return {
+        "trials": len(latencies),
+        "mean_ms": float(ms.mean()),
+        "median_ms": float(np.median(ms)),
+        "p95_ms": float(np.percentile(ms, 95)),
+        "max_ms": float(ms.max()),
+        "mean_wait_for_tick_ms": 1e3 * float(np.mean(waits)),
+        "tick_ms": 1e3 * period,
+    }
+
+
+def eval_episodes_per_minute(
+    episodes: int = 5, device: str = "cpu", name: str = "two_block", seed: int = 900000
+) -> dict:
+    """Autonomous closed-loop episodes of a shipped policy per wall-clock minute (no cameras)."""
+
+    policy, pre, post = load_policy(str(checkpoint_path(name)), device=device)
+    env = FlowControlPandaEnv(name, obs_images=False)
+    t = time.perf_counter()
+    sim_s = 0.0
+    for i in range(episodes):
+        sim_s += run_episode(policy, pre, post, env, seed + i).seconds
+    wall = time.perf_counter() - t
+    env.close()
+    return {"episodes": episodes, "episodes_per_min": 60 * episodes / wall, "x_realtime": sim_s / wall}
+
+
+def main(repeats: int = 50, device: str = "cpu", presses: int = 20, eval_episodes: int = 5) -> None:
+    print("Steering overhead: median predict_action_chunk time, interleaved calls, same model and input")
+    for k in (0, 4):
+        r = steering_overhead_tiny_pi05(repeats, device, perturb_steps=k)
+        print(
+            f"  {r['model']} on {r['device']}, K={k}: unsteered {r['unsteered_ms']:.2f} ms, "
+            f"steered {r['steered_ms']:.2f} ms, ratio {r['ratio']:.3f} ({r['repeats']} calls each)"
+        )
+    try:
+        rows = steering_cost_shipped(repeats, device)
+    except FileNotFoundError as e:
+        print(f"  (shipped policy skipped: {e})")
+        rows = []
+    for r in rows:
+        print(
+            f"  {r['model']}, mode={r['mode']} K={r['K']}: unsteered {r['unsteered_ms']:.2f} ms, "
+            f"steered {r['steered_ms']:.2f} ms, ratio {r['ratio']:.3f}"
+        )
+    print(f"IK solve (Pinocchio DLS, {EMBODIMENT.n_joints} joints): {ik_solve_time():.3f} ms median")
+
+    for label, r in step_rates().items():
+        print(
+            f"Env step ({label}): {r['ms_per_control_step']:.2f} ms per {EMBODIMENT.control_hz} Hz step, {r['x_realtime']:.1f}x real time"
+        )
+    try:
+        lat = key_press_latency(trials=presses, device=device)
+        print(
+            f"Key press -> first steered action sent (teleop + sim robot at {EMBODIMENT.control_hz} Hz, {lat['trials']} presses): "
+            f"mean {lat['mean_ms']:.1f} ms, median {lat['median_ms']:.1f}, p95 {lat['p95_ms']:.1f}, max "
+            f"{lat['max_ms']:.1f} (of which waiting for the next {lat['tick_ms']:.1f} ms tick: mean "
+            f"{lat['mean_wait_for_tick_ms']:.1f})"
+        )
+        ev = eval_episodes_per_minute(episodes=eval_episodes, device=device)
+        print(
+            f"Evaluation (shipped two_block policy, autonomous, no cameras): {ev['episodes_per_min']:.1f} episodes/min "
+            f"({ev['x_realtime']:.1f}x real time, {ev['episodes']} episodes)"
+        )
+    except FileNotFoundError as e:
+        print(f"  (shipped policy skipped: {e})")

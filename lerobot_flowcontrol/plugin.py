@@ -1,0 +1,29 @@
+"""The plugin's registration with LeRobot and gymnasium, in one place.
+
+:func:`register` is what the plugin entry module (``lerobot_policy_flowcontrol``, which LeRobot's
+CLIs import by the distribution's name) and ``lerobot-flowcontrol`` call. Importing this module
+defines LeRobot's config types of the plugin (``@register_subclass``, LeRobot's convention):
+policies ``pi05_fc``, ``pi0_fc``, ``smallflow_fc``; robots ``flowcontrol_panda_sim``,
+``flowcontrol_tap``; teleoperator ``flowcontrol_keyboard``; env ``flowcontrol_panda``.
+:func:`register` then fills the package's own registries (key sources for ``--policy.key_source``,
+the simulated operator key source, the gymnasium ids) and, when ``FLOWCONTROL_TINY_PI`` is set,
+shrinks LeRobot's pi0 / pi0.5 to the tests' tiny size.
+"""
+
+from __future__ import annotations
+
+from lerobot_flowcontrol import policies, robots, teleop, teleoperators
+from lerobot_flowcontrol.policies.tiny import maybe_apply_tiny_from_env
+from lerobot_flowcontrol.sim import lerobot_env, operators, register_gym_envs
+
+__all__ = ["register"]
+
+_TYPES = (policies, robots, teleoperators, lerobot_env)  # imported for their LeRobot types
+
+
+def register() -> None:
+    """Fill the plugin's registries (idempotent)."""
+    teleop.register()
+    operators.register()
+    register_gym_envs()
+    maybe_apply_tiny_from_env()

@@ -1,0 +1,374 @@
+"""Tiny but real pi0 / pi0.5 models and a local tokenizer, for CPUs without the Hugging Face hub.
+
+LeRobot's PI0/PI05 classes only know the 2B/300M Gemma variants and hard-code a 2048-wide SigLIP
+projection and the hub tokenizer ``google/paligemma-3b-pt-224``. :func:`tiny_pi_models` shrinks
+the Gemma and SigLIP configs *inside* LeRobot's own modules for the duration of a ``with`` block
+(the classes, their forward passes and the Euler loop stay LeRobot's), and
+:func:`make_local_tokenizer` writes a small word-level tokenizer directory that
+``AutoTokenizer.from_pretrained`` loads offline. Used by the tests, the demo and the benchmarks.
+
+Nothing is patched on import: only :func:`tiny_pi_models` / :func:`apply_tiny_patches` do it, when
+called. Setting ``FLOWCONTROL_TINY_PI=1`` makes the plugin entry module (``lerobot_policy_flowcontrol``,
+which LeRobot's CLIs import) call :func:`maybe_apply_tiny_from_env`, so ``lerobot-train`` and
+``lerobot-eval`` can build and load tiny checkpoints in the tests' subprocesses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+TINY_ENV_VAR = "FLOWCONTROL_TINY_PI"
+
+
+@dataclass(frozen=True)
+class TinySpec:
+    width: int = 64
+    depth: int = 2
+    mlp_dim: int = 128
+    num_heads: int = 8  # the training path hard-codes 8 heads
+    num_kv_heads: int = 1
+    head_dim: int = 16
+    vision_width: int = 32
+    vision_depth: int = 1
+    vision_heads: int = 2
+    vision_mlp: int = 64
+    patch_size: int = 8
+
+
+def _gemma_config_fn(module, spec: TinySpec):
+    gemma_cls = module.GemmaConfig
+
+    def get_gemma_config(variant: str):
+        # Both variants shrink to the same size; the expert must match the VLM's head layout.
+        if variant not in ("gemma_300m", "gemma_2b"):
+            raise ValueError(f"Unknown variant: {variant}")
+        return gemma_cls(
+            width=spec.width,
+            depth=spec.depth,
+            mlp_dim=spec.mlp_dim,
+            num_heads=spec.num_heads,
+            num_kv_heads=spec.num_kv_heads,
+            head_dim=spec.head_dim,
+        )
+
+    return get_gemma_config
+
+
+_PINNED_CLASS = None
+_PINNED_VALUES: dict = {}
+
+
+def _pinned_siglip_class():
+    """A SiglipVisionConfig whose size fields ignore LeRobot's hard-coded overwrites."""
+    global _PINNED_CLASS
+    if _PINNED_CLASS is None:
+        from transformers import AutoModel
+        from transformers.models.siglip.configuration_siglip import SiglipVisionConfig
+        from transformers.models.siglip.modeling_siglip import SiglipVisionModel
+
+        class PinnedSiglipVisionConfig(SiglipVisionConfig):
+            def __setattr__(self, key, value):
+                super().__setattr__(key, _PINNED_VALUES.get(key, value))
+
+        class PinnedSiglipVisionModel(SiglipVisionModel):
+            config_class = PinnedSiglipVisionConfig
+
+        AutoModel.register(PinnedSiglipVisionConfig, PinnedSiglipVisionModel, exist_ok=True)
+        _PINNED_CLASS = PinnedSiglipVisionConfig
+    return _PINNED_CLASS
+
+
+def _config_mapping(real_mapping, spec: TinySpec):
+    pinned = {
+        "hidden_size": spec.vision_width,
+        "num_hidden_layers": spec.vision_depth,
+        "num_attention_heads": spec.vision_heads,
+        "intermediate_size": spec.vision_mlp,
+        "patch_size": spec.patch_size,
+        # The projector must land in the text width; LeRobot overwrites it with 2048.
+        "projection_dim": spec.width,
+    }
+    pinned_cls = _pinned_siglip_class()
+
+    class Mapping(dict):
+        def __getitem__(self, key):
+            if key == "paligemma":
+
+                def make():
+                    cfg = real_mapping["paligemma"]()
+                    _PINNED_VALUES.clear()
+                    _PINNED_VALUES.update(pinned)
+                    cfg.vision_config = pinned_cls(**cfg.vision_config.to_dict())
+                    return cfg
+
+                return make
+            return real_mapping[key]
+
+    return Mapping()
+
+
+def _targets():
+    from lerobot.policies.pi0 import modeling_pi0
+    from lerobot.policies.pi05 import modeling_pi05
+
+    return (modeling_pi0, modeling_pi05)
+
+
+def apply_tiny_patches(spec: TinySpec = TinySpec()) -> list[tuple[object, str, object]]:
+    """Shrink LeRobot's PI0/PI05 model configs; returns what to restore (see :func:`tiny_pi_models`)."""
+    saved = []
+    for module in _targets():
+        saved.append((module, "get_gemma_config", module.get_gemma_config))
+        saved.append((module, "CONFIG_MAPPING", module.CONFIG_MAPPING))
+        module.get_gemma_config = _gemma_config_fn(module, spec)
+        module.CONFIG_MAPPING = _config_mapping(module.CONFIG_MAPPING, spec)
+    return saved
+
+
+@contextlib.contextmanager
+def tiny_pi_models(spec: TinySpec = TinySpec()):
+    """Within this block, PI0/PI05 models built by LeRobot are tiny (about 17 M parameters)."""
+    saved = apply_tiny_patches(spec)
+    try:
+        yield spec
+    finally:
+        for module, name, value in reversed(saved):
+            setattr(module, name, value)
+
+
+def maybe_apply_tiny_from_env() -> None:
+    if os.environ.get(TINY_ENV_VAR, "") not in ("", "0"):
+        apply_tiny_patches()
+
+
+_WORDS = [
+    "task",
+    "state",
+    "action",
+    "put",
+    "the",
+    "block",
+    "in",
+    "hole",
+    "pick",
+    "place",
+    "red",
+    "black",
+    "yellow",
+    "blue",
+    "green",
+    "marker",
+    "bowl",
+    "stack",
+    "cups",
+    "cup",
+    "left",
+    "right",
+    "up",
+    "down",
+    "move",
+    "grasp",
+    "open",
+    "close",
+    "gripper",
+    "robot",
+    "arm",
+    "and",
+    "a",
+    "to",
+    "of",
+    "on",
+]
+
+
+def make_local_tokenizer(out_dir: str | Path) -> Path:
+    """Write a word-level tokenizer (words, numbers 0-255, punctuation) that loads offline.
+
+    It stands in for the PaliGemma tokenizer: it has the tokens pi0.5's prompt
+    (``Task: ..., State: 12 34 ...;\\nAction: ``) needs and ids well below Gemma's vocabulary.
+    """
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+
+    out_dir = Path(out_dir)
+    if (out_dir / "tokenizer.json").exists():
+        return out_dir
+    specials = ["<pad>", "<eos>", "<bos>", "<unk>"]
+    vocab_list = specials + [str(i) for i in range(256)] + _WORDS + list(",;:.!?\n")
+    vocab = {tok: i for i, tok in enumerate(dict.fromkeys(vocab_list))}
+    tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
+    tok.normalizer = normalizers.Lowercase()
+    tok.pre_tokenizer = pre_tokenizers.Sequence(
+        [
+            pre_tokenizers.WhitespaceSplit(),
+            pre_tokenizers.Punctuation(),
+            pre_tokenizers.Digits(individual_digits=False),
+        ]
+    )
+    fast = PreTrainedTokenizerFast(
+        tokenizer_object=tok, pad_token="<pad>", eos_token="<eos>", bos_token="<bos>", unk_token="<unk>"
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fast.save_pretrained(str(out_dir))
+    return out_dir
+
+
+# -- tiny policies and checkpoints ----------------------------------------------------------------
+
+CAMERA_KEYS = ("observation.images.scene", "observation.images.wrist")
+
+
+def tiny_features(action_dim: int = 8, state_dim: int = 8, image_size: int = 32, cameras=CAMERA_KEYS):
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    inputs = {k: PolicyFeature(type=FeatureType.VISUAL, shape=(3, image_size, image_size)) for k in cameras}
+    inputs["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(state_dim,))
+    outputs = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,))}
+    return inputs, outputs
+
+
+def tiny_stats(action_dim: int = 8, state_dim: int = 8, action_scale: float = 0.5):
+    """Quantile/mean-std stats of the kind a DROID-like joint-velocity dataset has."""
+    import torch
+
+    def entry(dim, scale):
+        lo = -scale * torch.ones(dim)
+        hi = scale * torch.ones(dim)
+        return {
+            "min": 1.5 * lo,
+            "max": 1.5 * hi,
+            "mean": torch.zeros(dim),
+            "std": scale / 2 * torch.ones(dim),
+            "q01": lo,
+            "q99": hi,
+            "q10": 0.6 * lo,
+            "q90": 0.6 * hi,
+        }
+
+    return {"action": entry(action_dim, action_scale), "observation.state": entry(state_dim, 1.0)}
+
+
+def make_tiny_config(
+    policy_type: str = "pi05",
+    *,
+    action_dim: int = 8,
+    state_dim: int = 8,
+    image_size: int = 32,
+    chunk_size: int = 16,
+    n_action_steps: int = 8,
+    tokenizer_name: str | None = None,
+    **kwargs,
+):
+    """Config of a real LeRobot pi0/pi0.5 (or ``*_fc``) at tiny size (build it inside :func:`tiny_pi_models`)."""
+    from lerobot.configs import PreTrainedConfig
+
+    import lerobot_flowcontrol.policies  # noqa: F401  (registers the *_fc types)
+
+    inputs, outputs = tiny_features(action_dim, state_dim, image_size)
+    cls = PreTrainedConfig.get_choice_class(policy_type)
+    extra = {"tokenizer_name": tokenizer_name} if tokenizer_name and policy_type.endswith("_fc") else {}
+    return cls(
+        input_features=inputs,
+        output_features=outputs,
+        chunk_size=chunk_size,
+        n_action_steps=n_action_steps,
+        image_resolution=(image_size, image_size),
+        tokenizer_max_length=48,
+        device="cpu",
+        **extra,
+        **kwargs,
+    )
+
+
+def save_tiny_checkpoint(
+    out_dir: str | Path,
+    policy_type: str = "pi05",
+    *,
+    seed: int = 0,
+    tokenizer_dir: str | Path | None = None,
+    **config_kwargs,
+) -> Path:
+    """Build and save a tiny *parent-type* (``pi05`` / ``pi0``) checkpoint with processors and stats.
+
+    The result looks like a hub pi0/pi0.5 checkpoint (config.json, model.safetensors,
+    policy_{pre,post}processor*), except that its tokenizer is the local one.
+    """
+    import torch
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    out_dir = Path(out_dir)
+    tokenizer_dir = make_local_tokenizer(tokenizer_dir or out_dir.parent / "tiny_tokenizer")
+    with tiny_pi_models():
+        torch.manual_seed(seed)
+        fc_type = policy_type if policy_type.endswith("_fc") else policy_type + "_fc"
+        # Processors are made through the *_fc factory (local tokenizer), then saved unchanged.
+        fc_cfg = make_tiny_config(fc_type, tokenizer_name=str(tokenizer_dir), **config_kwargs)
+        pre, post = make_pre_post_processors(
+            fc_cfg,
+            dataset_stats=tiny_stats(
+                fc_cfg.output_features["action"].shape[0], fc_cfg.input_features["observation.state"].shape[0]
+            ),
+        )
+        cfg = make_tiny_config(policy_type, **config_kwargs) if not policy_type.endswith("_fc") else fc_cfg
+        policy = get_policy_class(policy_type)(cfg)
+        policy.save_pretrained(out_dir)
+        pre.save_pretrained(out_dir)
+        post.save_pretrained(out_dir)
+    return out_dir
+
+
+def tiny_observation(
+    batch_size: int = 1,
+    state_dim: int = 8,
+    image_size: int = 32,
+    seed: int = 0,
+    task: str = "put the block in the hole",
+):
+    """A raw observation batch (images in [0, 1], state, task) for the tiny policies."""
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    obs = {k: torch.rand(batch_size, 3, image_size, image_size, generator=g) for k in CAMERA_KEYS}
+    obs["observation.state"] = torch.rand(batch_size, state_dim, generator=g) * 2 - 1
+    obs["task"] = [task] * batch_size
+    return obs
+
+
+def make_tiny_dataset(
+    root: str | Path,
+    repo_id: str = "local/tiny_fc",
+    episodes: int = 2,
+    frames: int = 12,
+    image_size: int = 32,
+    action_dim: int = 8,
+    state_dim: int = 8,
+    fps: int = 15,
+    seed: int = 0,
+):
+    """A small LeRobotDataset (v3, images stored as images) with the tiny policies' features."""
+    import numpy as np
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {
+        k: {"dtype": "image", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"]}
+        for k in CAMERA_KEYS
+    }
+    features["observation.state"] = {"dtype": "float32", "shape": (state_dim,), "names": None}
+    features["action"] = {"dtype": "float32", "shape": (action_dim,), "names": None}
+    ds = LeRobotDataset.create(repo_id=repo_id, fps=fps, features=features, root=root, use_videos=False)
+    rng = np.random.default_rng(seed)
+    for _ in range(episodes):
+        for _ in range(frames):
+            frame = {
+                k: rng.integers(0, 255, (image_size, image_size, 3), dtype=np.uint8) for k in CAMERA_KEYS
+            }
+            frame["observation.state"] = rng.uniform(-1, 1, state_dim).astype(np.float32)
+            frame["action"] = rng.uniform(-0.5, 0.5, action_dim).astype(np.float32)
+            frame["task"] = "put the block in the hole"
+            ds.add_frame(frame)
+        ds.save_episode()
+    ds.finalize()
+    return ds

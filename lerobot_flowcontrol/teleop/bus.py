@@ -1,0 +1,47 @@
+"""The observation bus: how a teleoperator that runs a policy sees the robot's observation.
+
+``lerobot-record`` reads ``robot.get_observation()`` and then calls ``teleop.get_action()`` with no
+argument, in the same tick. Robots of this plugin (the simulated Panda, and the ``flowcontrol_tap``
+wrapper around any LeRobot robot) publish every observation here; the ``flowcontrol_keyboard``
+teleop reads the latest one. Both run in the same process, so this is a plain shared slot.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class Published:
+    observation: dict[str, Any]
+    # Facts the robot adds: its embodiment's name, and in the sim the success test, the raw joint
+    # state and the env itself (for simulated operators).
+    extras: dict[str, Any] = field(default_factory=dict)
+    seq: int = 0
+    stamp: float = 0.0
+
+
+class ObservationBus:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._latest: Published | None = None
+        self._seq = 0
+
+    def publish(self, observation: dict[str, Any], **extras: Any) -> None:
+        with self._lock:
+            self._seq += 1
+            self._latest = Published(observation, extras, self._seq, time.monotonic())
+
+    def latest(self) -> Published | None:
+        with self._lock:
+            return self._latest
+
+    def clear(self) -> None:
+        with self._lock:
+            self._latest = None
+
+
+BUS = ObservationBus()

@@ -1,0 +1,93 @@
+"""A key source as a policy's ``steering_source``: the one place keys become a policy input.
+
+Used by the ``flowcontrol_keyboard`` teleop and by ``--policy.key_source`` (e.g. under
+``lerobot-rollout``). The policy polls it once per control tick; it reads the keys, takes the joint
+state from the observation bus (by the embodiment's feature names), and returns the IK user
+action with the held keys as its signature (what re-planning compares). With no observation on
+the bus there is no joint state to steer from, and it fails loudly instead of returning nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, FlowControlError
+from lerobot_flowcontrol.embodiment import Embodiment, get_embodiment
+
+from .bus import BUS, Published
+from .control_rate import check_control_rate
+from .keymaps import KeyState
+from .keys import KeySource, make_key_source
+from .user_action import KeyboardSteering, KeyboardSteeringConfig, SteeringInput
+
+
+class NoJointStateError(FlowControlError, RuntimeError):
+    """A key source has no robot joint state to turn keys into a user action."""
+
+
+def joint_state(pub: Published, embodiment: Embodiment) -> tuple[np.ndarray, float]:
+    """Arm joints and gripper of a published observation: the sim's exact values when it provides
+    them, else the embodiment's joint features read by name."""
+    published = pub.extras.get("embodiment")
+    if published is not None and published != embodiment.name:
+        raise EmbodimentMismatchError(
+            f"the robot publishes a {published} observation but the policy acts for the {embodiment.name} "
+            "embodiment: use a policy trained for this robot"
+        )
+    q = pub.extras.get("q")
+    if q is not None:
+        return np.asarray(q, dtype=float), float(pub.extras["gripper"])
+    return embodiment.joint_state(pub.observation)
+
+
+class KeyboardPolicySource:
+    """Polls the keys once per call and returns the IK user action for the bus's latest joint state.
+
+    ``last_keys`` / ``last_input`` keep the latest reading for whoever logs it (the teleop).
+    """
+
+    def __init__(self, keys: KeySource, steering: KeyboardSteering, horizon: int) -> None:
+        self.keys = keys
+        self.steering = steering
+        self.embodiment = steering.embodiment
+        self.horizon = max(1, horizon)
+        self.last_keys = KeyState()
+        self.last_input: SteeringInput | None = None
+        self.keys.start()
+
+    @classmethod
+    def from_policy_config(cls, config) -> KeyboardPolicySource:
+        """The source ``--policy.key_source`` asks for (registered with the policies by the plugin)."""
+        emb = get_embodiment(config.embodiment)
+        check_control_rate(emb, what=f"the {config.type} policy")
+        return cls(
+            make_key_source(config.key_source, fps=emb.control_hz, keymap=config.keymap),
+            KeyboardSteering(
+                emb,
+                KeyboardSteeringConfig(
+                    speed=config.keyboard_speed, action_space=config.keyboard_action_space
+                ),
+            ),
+            horizon=config.steering.tau,
+        )
+
+    def restart(self) -> None:
+        """A new episode: scripted keys start from their beginning."""
+        if hasattr(self.keys, "reset_clock"):
+            self.keys.reset_clock()
+
+    def stop(self) -> None:
+        self.keys.stop()
+
+    def __call__(self) -> SteeringInput | None:
+        self.last_keys = self.keys.poll()
+        pub = BUS.latest()
+        if pub is None:
+            raise NoJointStateError(
+                "the key source has no joint state to steer from: nothing publishes the robot's observation. "
+                "Use --robot.type=flowcontrol_panda_sim, or wrap your robot: "
+                '--robot.type=flowcontrol_tap --robot.inner=\'{"type": "<your robot>", ...}\''
+            )
+        q, gripper = joint_state(pub, self.embodiment)
+        self.last_input = self.steering.user_action(q, gripper, self.last_keys, self.horizon)
+        return self.last_input

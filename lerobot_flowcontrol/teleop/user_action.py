@@ -1,0 +1,99 @@
+"""Keys -> Cartesian end-effector velocity -> IK -> the user action ``x_user`` in robot units.
+
+``x_user`` has the embodiment's action layout (arm joints, then the gripper) and spans the steered
+chunk steps. For joint-velocity policies (pi0.5-DROID) every step is the IK joint velocity; for
+joint-position policies the steps are the joint targets the velocity reaches after 1, 2, ...
+control periods (the embodiment's control rate), clipped to the joint limits. Joint values are in
+the robot's units (the embodiment's ``joint_unit``), the gripper in its ``gripper_range``. The
+policy then normalises it with its own statistics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+from lerobot_flowcontrol.embodiment import ACTION_SPACES, JOINT_VELOCITY, Embodiment, Kinematics
+
+from .keymaps import KeyState
+
+
+@dataclass
+class KeyboardSteeringConfig:
+    """``speed``: end-effector speed of a held direction key (m/s); ``action_space``: the policy's."""
+
+    speed: float = 0.10
+    action_space: str = JOINT_VELOCITY
+
+    def __post_init__(self):
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(f"action_space must be one of {ACTION_SPACES}, got {self.action_space!r}")
+        if self.speed <= 0:
+            raise ValueError(f"speed must be positive (m/s), got {self.speed}")
+
+
+@dataclass
+class SteeringInput:
+    """A raw user action for the policy, and which action dims it steers."""
+
+    action: np.ndarray  # (T, action_dim) robot units
+    dims: list[int]
+    cartesian: np.ndarray  # (3,) commanded end-effector velocity, m/s
+    signature: object = None  # what re-planning compares (the held keys)
+
+
+class KeyboardSteering:
+    """Turns held keys into the user action for one embodiment."""
+
+    def __init__(
+        self,
+        embodiment: Embodiment,
+        config: KeyboardSteeringConfig | None = None,
+        kinematics: Kinematics | None = None,
+    ) -> None:
+        self.embodiment = embodiment
+        self.config = config or KeyboardSteeringConfig()
+        embodiment.check_action_space(self.config.action_space)
+        self.kin = kinematics or embodiment.kinematics()
+
+    def cartesian_velocity(self, keys: KeyState) -> np.ndarray:
+        return self.config.speed * keys.direction
+
+    def user_action(
+        self, q: np.ndarray, gripper: float, keys: KeyState, horizon: int
+    ) -> SteeringInput | None:
+        """The user action for the current joint state ``q`` (robot units), or None when no key is held."""
+        emb = self.embodiment
+        q = np.asarray(q, dtype=float)
+        if q.shape != (emb.n_joints,):
+            raise EmbodimentMismatchError(
+                f"the {emb.name} embodiment has {emb.n_joints} arm joints {list(emb.joints)}, "
+                f"but the joint state has {q.size} values"
+            )
+        if not keys.active:
+            return None
+        v = self.cartesian_velocity(keys)
+        dims: list[int] = []
+        q_rad = emb.joints_to_rad(q)
+        qdot = np.zeros(emb.n_joints)
+        if np.any(v):
+            qdot = self.kin.joint_velocities(q_rad, v)
+            dims += list(emb.arm_dims)
+        g = keys.gripper
+        if g is not None:
+            dims.append(emb.gripper_dim)
+            lo, hi = emb.gripper_range
+            g_val = float(lo + g * (hi - lo))
+        else:
+            g_val = float(gripper)
+        if self.config.action_space == JOINT_VELOCITY:
+            arm = np.repeat(emb.joints_from_rad(qdot)[None], horizon, axis=0)
+        else:
+            steps = np.arange(1, horizon + 1)[:, None] / emb.control_hz
+            arm = emb.joints_from_rad(
+                np.clip(q_rad[None] + steps * qdot[None], self.kin.q_low, self.kin.q_high)
+            )
+        action = np.concatenate([arm, np.full((horizon, 1), g_val)], axis=1).astype(np.float32)
+        return SteeringInput(action=action, dims=dims, cartesian=v, signature=keys.held)

@@ -1,0 +1,20 @@
+"""End-to-end tests: LeRobot's and the plugin's real CLIs in subprocesses."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+
+def _cli_env(**extra) -> dict[str, str]:
+    """The environment of a CLI subprocess: offline, headless, tiny pi0 / pi0.5 (``FLOWCONTROL_TINY_PI``)."""
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env.update(FLOWCONTROL_TINY_PI="1", HF_HUB_OFFLINE="1", MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
+    env.update(extra)
+    return env
+
+
+@pytest.fixture
+def cli_env():
+    return _cli_env

@@ -1,0 +1,157 @@
+"""The small flow-matching policy ``smallflow_fc``: trains, acts, and steers through the shared path."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+
+SHIPPED_SEEDS = range(500000, 500008)
+
+SHIPPED_AUTONOMOUS_SUCCESS = (
+    8  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
+)
+
+
+@pytest.mark.slow
+def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
+    env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+    demos = tmp_path / "demos"
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "make-demos",
+            "--task",
+            "two_block",
+            "--episodes",
+            "3",
+            "--out",
+            str(demos),
+            "--images",
+            "none",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-train"),
+            "--dataset.repo_id=local/flowcontrol_two_block",
+            f"--dataset.root={demos}",
+            "--policy.type=smallflow_fc",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--policy.width=32",
+            "--policy.depth=1",
+            "--steps=4",
+            "--save_freq=2",
+            "--batch_size=8",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={tmp_path / 'train'}",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    # The recipe's last step: the run's checkpoints averaged into the one that is evaluated.
+    ckpt = tmp_path / "avg"
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "average-checkpoints",
+            "--run",
+            str(tmp_path / "train"),
+            "--out",
+            str(ckpt),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert r.returncode == 0 and "averaged 2 checkpoints" in r.stdout, r.stdout + r.stderr[-2000:]
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={ckpt}",
+            "--env.type=flowcontrol_panda",
+            "--env.task=two_block",
+            "--env.obs_images=false",
+            "--env.episode_length=20",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
+
+
+@pytest.mark.parametrize("name", ["two_block", "marker_bowl", "five_block"])
+def test_shipped_checkpoint_path_and_size(name):
+    r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", name], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    path = Path(r.stdout.strip())
+    cfg = json.loads((path / "config.json").read_text())
+    assert cfg["type"] == "smallflow_fc" and cfg["chunk_size"] == 16 and cfg["n_action_steps"] == 8
+    assert sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) < 20e6
+
+
+@pytest.mark.slow
+def test_shipped_checkpoint_acts_through_lerobot_eval(tmp_path):
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+
+    env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={checkpoint_path('two_block')}",
+            "--env.type=flowcontrol_panda",
+            "--env.task=two_block",
+            "--env.obs_images=false",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--policy.device=cpu",
+            "--seed=500000",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]
+    assert info["n_episodes"] == 2 and info["pc_success"] > 0  # a trained policy, not a random one
+
+
+@pytest.mark.slow
+def test_demo_job_writes_table_plot_and_strip(tmp_path):
+    env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
+    r = subprocess.run(
+        [str(BIN / "lerobot-flowcontrol"), "demo", "--episodes", "2", "--out", str(tmp_path / "demo")],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "| autonomous | 2 |" in r.stdout and "keyboard left tau=16" in r.stdout
+    for f in ("two_block_sweep.json", "two_block_sweep.png", "two_block_strip.png"):
+        assert (tmp_path / "demo" / f).stat().st_size > 1000, f

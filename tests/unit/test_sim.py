@@ -1,0 +1,288 @@
+"""The MuJoCo simulation: tasks, success tests, experts, and its LeRobot / gymnasium faces."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from lerobot_flowcontrol.embodiment import PANDA
+from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
+from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
+from lerobot_flowcontrol.sim.lerobot_env import FlowControlPandaEnvConfig
+from lerobot_flowcontrol.sim.tasks import BOWL_HEIGHT, HOLE_HEIGHT, TASKS
+
+BIN = Path(sys.executable).parent
+
+
+def _place(env: FlowControlPandaEnv, name: str, pos, quat=(1, 0, 0, 0)) -> None:
+    a = env._obj_qadr[name]
+    env.data.qpos[a : a + 3] = pos
+    env.data.qpos[a + 3 : a + 7] = quat
+    d = env._obj_dadr[name]
+    env.data.qvel[d : d + 6] = 0
+    mujoco.mj_forward(env.model, env.data)
+
+
+def _settle(env, steps=10):
+    info = None
+    for _ in range(steps):
+        _, _, _, _, info = env.step(np.r_[np.zeros(7), 0.0])
+    return info
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_reset_is_seeded_and_deterministic(task):
+    env = FlowControlPandaEnv(task, obs_images=False)
+    a, info_a = env.reset(seed=3)
+    b, _ = env.reset(seed=3)
+    c, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(a["environment_state"], b["environment_state"])
+    assert not np.allclose(a["environment_state"], c["environment_state"])
+    assert a["agent_pos"].shape == (8,) and env.action_space.shape == (8,)
+    assert info_a["is_success"] is False
+
+
+@pytest.mark.parametrize(
+    "task,gap", [("two_block", 4), ("five_block", 4), ("five_block", 0), ("marker_bowl", 4), ("cup_stack", 4)]
+)
+def test_scripted_expert_succeeds(task, gap):
+    env = FlowControlPandaEnv(task, obs_images=False, gap_cm=gap)
+    cfg = ExpertConfig(wrong_marker_prob=0.0)
+    for seed in (11, 12):
+        r = run_expert_episode(env, seed=seed, config=cfg, noise=0.05)
+        assert r["success"], (task, seed, r)
+        assert r["steps"] < env._max_episode_steps
+
+
+def test_expert_choices_follow_the_config():
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    left = run_expert_episode(env, seed=1, config=ExpertConfig(left_prob=1.0))
+    right = run_expert_episode(env, seed=1, config=ExpertConfig(left_prob=0.0))
+    assert left["info"]["placed"] == "left" and left["info"]["reached"] == "block_left"
+    assert right["info"]["placed"] == "right"
+    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+    wrong = run_expert_episode(env, seed=2, config=ExpertConfig(wrong_marker_prob=1.0))
+    assert wrong["choice"]["marker"] != "red" and not wrong["success"]
+    env = FlowControlPandaEnv("five_block", obs_images=False)
+    env.reset(seed=5)
+    r = run_expert_episode(env, seed=5)
+    assert r["choice"]["block"] == env.facts["correct_color"] and r["success"]
+
+
+def test_doing_nothing_or_the_wrong_thing_fails():
+    env = FlowControlPandaEnv("two_block", obs_images=False, max_episode_steps=30)
+    env.reset(seed=0)
+    truncated = False
+    for _ in range(30):
+        _, _, terminated, truncated, info = env.step(np.r_[np.full(7, 0.3), 0.0])
+        assert not info["is_success"]
+        if terminated:
+            break
+    assert truncated or info["failed"]
+
+
+def test_two_block_success_test_rejects_near_misses():
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env.reset(seed=0)
+    hx, hy = env.fixtures["hole"]
+    _place(env, "block_left", (hx + 0.045, hy, 0.01))  # just outside the ring
+    assert not _settle(env)["is_success"]
+    _place(env, "block_left", (hx + 0.025, hy, HOLE_HEIGHT + 0.011))  # resting on a wall
+    info = _settle(env, 3)
+    assert not info["is_success"]
+    _place(env, "block_left", (hx + 0.004, hy - 0.003, 0.011))  # in the hole
+    info = _settle(env, 3)
+    assert info["is_success"] and info["placed"] == "left"
+
+
+def test_marker_bowl_and_five_block_need_the_right_object():
+    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+    env.reset(seed=0)
+    bx, by = env.fixtures["bowl"]
+    _place(env, "marker_black", (bx, by, 0.02))
+    info = _settle(env)
+    assert not info["is_success"] and info["failed"]  # a wrong marker in the bowl fails the trial
+    env.reset(seed=0)
+    _place(env, "marker_red", (bx + 0.09, by, 0.01))  # beside the bowl
+    assert not _settle(env)["is_success"]
+    _place(env, "marker_red", (bx, by, BOWL_HEIGHT / 2))
+    assert _settle(env)["is_success"]
+    env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=2)
+    env.reset(seed=1)
+    correct = env.facts["correct_color"]
+    other = next(c for c in ("red", "black", "yellow", "blue", "green") if c != correct)
+    hx, hy = env.fixtures["hole"]
+    _place(env, f"block_{other}", (hx, hy, 0.011))
+    assert not _settle(env)["is_success"]
+    _place(env, f"block_{correct}", (hx, hy + 0.45, 0.011))  # far away: still not placed
+    assert not _settle(env, 2)["is_success"]
+
+
+def test_cup_stack_success_requires_three_nested_upright_cups():
+    env = FlowControlPandaEnv("cup_stack", obs_images=False)
+    env.reset(seed=0)
+    objs = env.objects()
+    base = objs["cup_0"][0]
+    _place(env, "cup_1", (base[0], base[1], 0.05))
+    info = _settle(env, 20)
+    assert not info["is_success"] and info["stacked"] == 2
+    _place(env, "cup_2", (base[0], base[1], 0.1))
+    info = _settle(env, 25)
+    assert info["is_success"] and info["stacked"] == 3
+    env.reset(seed=0)
+    tilted = (np.cos(0.6), np.sin(0.6), 0, 0)  # tipped over by ~70 degrees
+    _place(env, "cup_1", (base[0], base[1], 0.05), tilted)
+    assert not _settle(env, 5)["is_success"]
+
+
+def test_joint_velocity_action_integrates_into_the_servo_target():
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env.reset(seed=0)
+    q0 = env.q.copy()
+    for _ in range(CONTROL_HZ):  # 1 s at 0.2 rad/s on joint 1
+        env.step(np.r_[0.2, np.zeros(6), 0.0])
+    assert abs((env.q - q0)[0] - 0.2) < 0.02
+    assert np.abs((env.q - q0)[1:]).max() < 0.01
+    env = FlowControlPandaEnv("two_block", obs_images=False, action_mode="joint_position")
+    env.reset(seed=0)
+    target = q0 + 0.1
+    for _ in range(CONTROL_HZ):
+        env.step(np.r_[target, 0.0])
+    np.testing.assert_allclose(env.q, target, atol=0.01)
+
+
+def test_mujoco_and_pinocchio_kinematics_agree():
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env.reset(seed=0)
+    kin = PANDA.kinematics()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = np.clip(env.q + rng.uniform(-0.5, 0.5, 7), kin.q_low, kin.q_high)
+        env.data.qpos[env._arm_qadr] = q
+        mujoco.mj_forward(env.model, env.data)
+        p, R = kin.fk(q)
+        np.testing.assert_allclose(env.tcp_pos, p, atol=1e-9)
+        np.testing.assert_allclose(env.tcp_rot, R, atol=1e-9)
+
+
+def test_images_and_gym_registration():
+    env = gym.make("gym_flowcontrol_panda/two_block", image_size=(48, 64))
+    obs, _ = env.reset(seed=0)
+    assert obs["pixels"]["scene"].shape == (48, 64, 3) and obs["pixels"]["wrist"].dtype == np.uint8
+    assert obs["pixels"]["scene"].std() > 5  # something was rendered
+    assert env.unwrapped.metadata["render_fps"] == CONTROL_HZ
+    assert env.unwrapped.task_description == "put the block in the hole"
+
+
+def test_bad_options_fail_clearly():
+    with pytest.raises(ValueError, match="unknown task"):
+        FlowControlPandaEnv("three_block")
+    with pytest.raises(ValueError, match="gap"):
+        FlowControlPandaEnv("five_block", gap_cm=3)
+    with pytest.raises(ValueError, match="image_size"):
+        FlowControlPandaEnv("two_block", image_size=0)
+    with pytest.raises(ValueError, match="--env.task"):
+        FlowControlPandaEnvConfig(task="nope")
+    with pytest.raises(ValueError, match="--env.gap_cm"):
+        FlowControlPandaEnvConfig(task="five_block", gap_cm=1)
+    with pytest.raises(ValueError, match="image_size"):
+        FlowControlPandaEnvConfig(image_size=0)
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="8 entries"):
+        env.step(np.zeros(7))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.r_[np.nan, np.zeros(7)])
+
+
+def test_env_config_features_match_the_env():
+    cfg = FlowControlPandaEnvConfig(task="five_block", image_size=64)
+    env = FlowControlPandaEnv("five_block", image_size=64)
+    obs, _ = env.reset(seed=0)
+    assert cfg.features["environment_state"].shape == obs["environment_state"].shape
+    assert cfg.features["observation.images.scene"].shape == obs["pixels"]["scene"].shape
+    assert cfg.features_map["agent_pos"] == "observation.state"
+
+
+def test_make_demos_start_phase_and_max_frames_crop_episodes(tmp_path):
+    """--start-phase keeps each episode from the expert's descent on (less the history margin);
+    --max-frames keeps its first frames only."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.data.demos import DemoConfig, make_demos
+
+    full = DemoConfig(
+        task="two_block", episodes=2, out=str(tmp_path / "full"), images="none", left_prob=1.0, seed=5
+    )
+    make_demos(full, progress=False)
+    make_demos(
+        DemoConfig(**{**full.__dict__, "out": str(tmp_path / "crop"), "start_phase": "descend"}),
+        progress=False,
+    )
+    a = LeRobotDataset("local/a", root=tmp_path / "full")
+    b = LeRobotDataset("local/b", root=tmp_path / "crop")
+    recs = [
+        json.loads(line)
+        for line in (tmp_path / "crop" / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
+    ]
+    for ep in range(2):
+        first = recs[ep]["first_step"]
+        assert first > 10  # the approach (where the block is chosen) is gone
+        fa = a.meta.episodes[ep]["dataset_from_index"]
+        fb, tb = b.meta.episodes[ep]["dataset_from_index"], b.meta.episodes[ep]["dataset_to_index"]
+        assert tb - fb == recs[ep]["steps"] - first
+        # Same seed, same expert: the kept frames are the full episode's frames from `first` on.
+        assert torch.equal(b[fb]["observation.state"], a[fa + first]["observation.state"])
+        assert torch.equal(b[tb - 1]["action"], a[fa + recs[ep]["steps"] - 1]["action"])
+    with pytest.raises(ValueError, match="--start-phase"):
+        make_demos(
+            DemoConfig(**{**full.__dict__, "out": str(tmp_path / "bad"), "start_phase": "fly"}),
+            progress=False,
+        )
+    # --max-frames keeps the other end: the first N frames, the same as the full episode's.
+    make_demos(
+        DemoConfig(**{**full.__dict__, "out": str(tmp_path / "head"), "max_frames": 20}), progress=False
+    )
+    c = LeRobotDataset("local/c", root=tmp_path / "head")
+    assert c.meta.total_frames == 2 * 20
+    for ep in range(2):
+        fa, fc = a.meta.episodes[ep]["dataset_from_index"], c.meta.episodes[ep]["dataset_from_index"]
+        assert c.meta.episodes[ep]["dataset_to_index"] - fc == 20
+        assert torch.equal(c[fc + 19]["action"], a[fa + 19]["action"])
+        assert torch.equal(c[fc]["expert.choice"], a[fa]["expert.choice"])
+    with pytest.raises(ValueError, match="--max-frames"):
+        make_demos(
+            DemoConfig(**{**full.__dict__, "out": str(tmp_path / "bad2"), "max_frames": 0}), progress=False
+        )
+
+
+def test_careful_place_puts_the_block_on_the_hole_centre():
+    """--careful-place: at release the held block is over the hole's centre (the default aims the
+    TCP, so the grasp offset remains), and the demo still succeeds."""
+    from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
+
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    err = {}
+    for careful in (False, True):
+        offs = []
+        for seed in range(3):
+            track = []
+
+            def on_step(obs, action, info, track=track):
+                held = max(env.objects().values(), key=lambda v: v[0][2])[0]
+                track.append(np.linalg.norm(held[:2] - np.asarray(env.fixtures["hole"])))
+
+            r = run_expert_episode(
+                env, seed, ExpertConfig(careful_place=careful), noise=0.08, on_step=on_step
+            )
+            assert r["success"]
+            offs.append(track[r["phases"].index("release")])
+        err[careful] = float(np.mean(offs))
+    assert err[True] < 0.002 and err[True] < 0.5 * err[False], err

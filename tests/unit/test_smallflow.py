@@ -1,0 +1,379 @@
+"""The small flow-matching policy ``smallflow_fc``: trains, acts, and steers through the shared path."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+
+from lerobot_flowcontrol.core import SteeringConfig
+from lerobot_flowcontrol.core.normalization import ActionNormalizer
+from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import SmallFlowFCConfig
+from lerobot_flowcontrol.policies.smallflow_fc.modeling_smallflow_fc import SmallFlowFCPolicy, SmallFlowPolicy
+
+BIN = Path(sys.executable).parent
+
+SHIPPED_SEEDS = range(500000, 500008)
+
+SHIPPED_AUTONOMOUS_SUCCESS = (
+    8  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
+)
+
+
+def _policy(seed=0, **kw):
+    torch.manual_seed(seed)
+    cfg = SmallFlowFCConfig(
+        input_features={
+            "observation.state": PolicyFeature(FeatureType.STATE, (8,)),
+            "observation.environment_state": PolicyFeature(FeatureType.ENV, (16,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))},
+        device="cpu",
+        width=64,
+        depth=2,
+        **kw,
+    )
+    return SmallFlowFCPolicy(cfg)
+
+
+def _batch(b=4, hist=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    shape = (b, hist) if hist else (b,)
+    return {
+        "observation.state": torch.randn(*shape, 8, generator=g),
+        "observation.environment_state": torch.randn(*shape, 16, generator=g),
+    }
+
+
+def _shipped():
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+
+    torch.set_num_threads(1)
+    return load_policy(str(checkpoint_path("two_block")))
+
+
+def test_unsteered_matches_the_plain_policy_bit_for_bit():
+    fc = _policy()
+    plain = SmallFlowPolicy(fc.config)
+    plain.load_state_dict(fc.state_dict())
+    noise = torch.randn(4, 16, 8)
+    assert torch.equal(
+        fc.predict_action_chunk(_batch(), noise=noise.clone()),
+        plain.predict_action_chunk(_batch(), noise=noise.clone()),
+    )
+
+
+def test_steering_uses_the_shared_ic_path():
+    fc = _policy()
+    with torch.no_grad():
+        fc.model.out.weight.zero_()
+        fc.model.out.bias.zero_()  # zero velocity: the chunk is the initial condition
+    fc.config.steering = SteeringConfig(tau=8, dims=[0, 1])
+    fc.set_action_normalizer(ActionNormalizer(mode="IDENTITY", stats={}))
+    u = torch.full((8,), 0.7)
+    noise = torch.randn(4, 16, 8)
+    out = fc.predict_action_chunk(_batch(), noise=noise.clone(), steer_action=u)
+    assert torch.allclose(out[:, :8, :2], torch.full((4, 8, 2), 0.7))
+    assert torch.equal(out[:, 8:], noise[:, 8:]) and torch.equal(out[:, :, 2:], noise[:, :, 2:])
+    assert torch.allclose(fc.last_steering_diagnostics.alignment, torch.ones(4))
+
+
+def test_training_reduces_the_flow_matching_loss():
+    fc = _policy()
+    b = {
+        **_batch(32, hist=3),
+        "action": torch.randn(32, 16, 8) * 0.1 + 0.5,
+        "action_is_pad": torch.zeros(32, 16, dtype=torch.bool),
+    }
+    opt = torch.optim.AdamW(fc.parameters(), lr=3e-3)
+    first = None
+    for _ in range(60):
+        loss, _ = fc.forward(b)
+        first = first if first is not None else loss.item()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.5 * first
+
+
+def test_select_action_keeps_an_observation_history():
+    fc = _policy(obs_history=[-2, 0])
+    fc.reset()
+    for t in range(3):
+        a = fc.select_action(_batch(1, seed=t))
+        assert a.shape == (1, 8)
+    assert len(fc._history) == 3
+    with pytest.raises(ValueError, match="obs_history"):
+        _policy(obs_history=[-3, -1])
+
+
+def test_obs_clip_bounds_outlying_inputs_in_training_and_acting():
+    """obs_clip: an input far outside the data (a held block's tilt at 35 std) acts like one at
+    the clip, in sampling and in the training loss; inputs inside the clip are untouched."""
+    clipped, plain = _policy(obs_clip=5.0), _policy()
+    with torch.no_grad():  # adaLN gates start at zero (every block the identity, blind to obs): open them
+        for blk in clipped.model.blocks:
+            blk.ada.weight.normal_(std=0.1)
+            blk.ada.bias.normal_(std=0.1)
+    plain.load_state_dict(clipped.state_dict())
+    noise = torch.randn(4, 16, 8)
+    far, edge, inside = _batch(), _batch(), _batch()
+    far["observation.environment_state"][:, 4] = 35.0
+    edge["observation.environment_state"][:, 4] = 5.0
+    inside["observation.environment_state"] = inside["observation.environment_state"].clamp(-4.0, 4.0)
+    inside["observation.state"] = inside["observation.state"].clamp(-4.0, 4.0)
+
+    def chunk(p, b):
+        return p.predict_action_chunk(b, noise=noise.clone())
+
+    assert torch.equal(chunk(clipped, far), chunk(clipped, edge))
+    assert not torch.allclose(chunk(plain, far), chunk(plain, edge))
+    assert torch.equal(chunk(clipped, inside), chunk(plain, inside))
+    act = {"action": torch.randn(4, 16, 8), "action_is_pad": torch.zeros(4, 16, dtype=torch.bool)}
+    torch.manual_seed(1)
+    loss_far, _ = clipped.forward({**far, **act})
+    torch.manual_seed(1)
+    loss_edge, _ = clipped.forward({**edge, **act})
+    assert torch.equal(loss_far, loss_edge)
+    with pytest.raises(ValueError, match="obs_clip"):
+        _policy(obs_clip=0.0)
+
+
+def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
+    """tcp_features: the preprocessor adds the TCP position by forward kinematics of the raw joints
+    (the MuJoCo site's position, for single frames and history stacks), the policy conditions on it,
+    and a saved checkpoint reloads with the step (registered by name)."""
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_TCP
+    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_CENTER, TCP_SCALE
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    fc = _policy(tcp_features=True)
+    stats = {
+        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
+        for k, f in fc.config.input_features.items()
+    }
+    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
+    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(np.r_[np.full(7, 0.3), 0.0].astype(np.float32))
+    state = torch.from_numpy(obs["agent_pos"])[None]
+    want = (torch.from_numpy(env.tcp_pos).float() - torch.tensor(TCP_CENTER)) / TCP_SCALE
+    one = pre({"observation.state": state, "observation.environment_state": torch.zeros(1, 16)})
+    # 1 mm: MuJoCo's site position after mj_step lags the joints by one 2 ms physics substep.
+    assert torch.allclose(one[OBS_TCP][0], want, atol=0.01)
+    hist = pre(
+        {
+            "observation.state": state[:, None].expand(2, 3, 8),
+            "observation.environment_state": torch.zeros(2, 3, 16),
+        }
+    )
+    assert hist[OBS_TCP].shape == (2, 3, 3) and torch.equal(hist[OBS_TCP][1, 2], one[OBS_TCP][0])
+    # The model sees it: another TCP, another chunk (same noise). adaLN gates start at zero (every
+    # block the identity), so open them first.
+    with torch.no_grad():
+        for blk in fc.model.blocks:
+            blk.ada.weight.normal_(std=0.1)
+            blk.ada.bias.normal_(std=0.1)
+    noise = torch.randn(1, 16, 8)
+    b = {k: v for k, v in one.items() if k.startswith("observation.")}
+    moved = {**b, OBS_TCP: b[OBS_TCP] + 1.0}
+    assert not torch.allclose(
+        fc.predict_action_chunk(b, noise=noise.clone()), fc.predict_action_chunk(moved, noise=noise.clone())
+    )
+    with pytest.raises(KeyError, match="tcp_features"):
+        fc.predict_action_chunk({k: v for k, v in b.items() if k != OBS_TCP})
+    pre.save_pretrained(tmp_path)
+    again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
+    assert torch.allclose(
+        again({"observation.state": state, "observation.environment_state": torch.zeros(1, 16)})[OBS_TCP],
+        one[OBS_TCP],
+    )
+
+
+def test_average_checkpoints_is_the_mean_of_the_weights_and_loads(tmp_path):
+    from lerobot_flowcontrol.checkpoints.averaging import average_checkpoints, run_checkpoints
+
+    dirs = []
+    for i in range(3):
+        d = tmp_path / "run" / "checkpoints" / f"{(i + 1) * 100:06d}" / "pretrained_model"
+        _policy(seed=i).save_pretrained(d)
+        dirs.append(d)
+    assert run_checkpoints(tmp_path / "run", from_step=200) == dirs[1:]
+    out = average_checkpoints(dirs, tmp_path / "avg")
+    avg = SmallFlowFCPolicy.from_pretrained(out)
+    parts = [SmallFlowFCPolicy.from_pretrained(d).state_dict() for d in dirs]
+    for k, v in avg.state_dict().items():
+        torch.testing.assert_close(v, sum(p[k] for p in parts) / 3)
+    assert not torch.equal(avg.state_dict()["model.out.weight"], parts[-1]["model.out.weight"])
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        average_checkpoints(dirs, out)
+    with pytest.raises(ValueError, match="at least 2"):
+        average_checkpoints(dirs[:1], tmp_path / "one")
+    other = tmp_path / "other"
+    _policy(seed=0, heads=2).save_pretrained(other)
+    with pytest.raises(ValueError, match="one training run"):
+        average_checkpoints([dirs[0], other], tmp_path / "mixed")
+    with pytest.raises(FileNotFoundError, match="saved steps: 100, 200, 300"):
+        run_checkpoints(tmp_path / "run", from_step=400)
+
+
+def test_action_history_conditions_the_chunk_and_is_recorded():
+    fc = _policy(seed=1, action_history=8)
+    with torch.no_grad():
+        # adaLN gates start at zero (blocks are identity): open them so conditioning reaches the output
+        for blk in fc.model.blocks:
+            blk.ada.bias.normal_(0, 0.5)
+    fc.reset()
+    b = _batch(1)
+    torch.manual_seed(0)
+    first = fc.select_action(b)
+    assert len(fc._executed) == 1 and torch.equal(fc._executed[-1], first)
+    for _ in range(fc.config.n_action_steps - 1):
+        fc.select_action(b)
+    hist = fc._with_executed(fc._with_history(b))
+    assert hist["action_history_is_pad"].sum().item() == 0  # 8 executed actions fill the history
+    noise = torch.randn(1, 16, 8)
+    with_past = fc.predict_action_chunk(hist, noise=noise)
+    without = fc.predict_action_chunk(b, noise=noise)
+    assert not torch.allclose(with_past, without, atol=1e-4)
+
+
+def test_training_splits_past_and_future_actions():
+    fc = _policy(action_history=8)
+    with torch.no_grad():
+        for blk in fc.model.blocks:
+            blk.ada.bias.normal_(0, 0.5)  # zero-initialised gates would hide the condition
+    h, c = fc.config.action_history, fc.config.chunk_size
+    assert fc.config.action_delta_indices == list(range(-h, c))
+    acts = torch.randn(4, h + c, 8)
+    pad = torch.zeros(4, h + c, dtype=torch.bool)
+    torch.manual_seed(0)
+    loss_a, _ = fc.forward({**_batch(4, hist=3), "action": acts, "action_is_pad": pad})
+    acts2 = acts.clone()
+    acts2[:, :h] += 1.0  # only the past changes: a different condition, same targets
+    torch.manual_seed(0)
+    loss_b, _ = fc.forward({**_batch(4, hist=3), "action": acts2, "action_is_pad": pad})
+    assert loss_a.item() != loss_b.item()
+    pad[:, h:] = True  # every target padded: nothing to learn
+    loss_c, _ = fc.forward({**_batch(4, hist=3), "action": acts, "action_is_pad": pad})
+    assert loss_c.item() == 0.0
+
+
+def test_in_memory_frames_give_lerobots_items(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.data.demos import DemoConfig, make_demos
+    from lerobot_flowcontrol.data.frame_reader import preload
+
+    make_demos(
+        DemoConfig(task="two_block", episodes=2, out=str(tmp_path / "d"), images="none", push_prob=1.0),
+        progress=False,
+    )
+    fps = 15
+    dt = {"observation.state": [i / fps for i in (-6, -3, 0)], "action": [i / fps for i in range(-8, 16)]}
+    ref = LeRobotDataset("local/t", root=tmp_path / "d", delta_timestamps=dt)
+    fast = LeRobotDataset("local/t", root=tmp_path / "d", delta_timestamps=dt)
+    assert preload(fast)
+    n = len(ref)
+    for i in (0, 1, 7, n // 2, n - 3, n - 1):
+        a, b = ref[i], fast[i]
+        assert a.keys() == b.keys()
+        for k in a:
+            if torch.is_tensor(a[k]):
+                assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), (i, k)
+            else:
+                assert a[k] == b[k], (i, k)
+
+
+def test_shipped_checkpoint_seeded_success_count():
+    from lerobot_flowcontrol.experiments.rollouts import run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped()
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    res = [run_episode(policy, pre, post, env, s) for s in SHIPPED_SEEDS]
+    assert sum(r.success for r in res) == SHIPPED_AUTONOMOUS_SUCCESS, [
+        (r.seed, r.success, r.reached) for r in res
+    ]
+
+
+def test_a_short_left_press_reaches_left_more_often_than_no_press():
+    from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped()
+    policy.config.steering.tau = 16
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    seeds = range(500100, 500106)
+    none = [run_episode(policy, pre, post, env, s) for s in seeds]
+    left = [
+        run_episode(policy, pre, post, env, s, operator=press_left_until_near_left_block()) for s in seeds
+    ]
+    n_none = sum(r.reached == "block_left" for r in none)
+    n_left = sum(r.reached == "block_left" for r in left)
+    assert n_left > n_none and n_left >= 5, (n_none, n_left)
+    assert all(r.steered_steps > 0 for r in left) and not any(r.steered_steps for r in none)
+
+
+def test_baseline_modes_through_the_policy():
+    fc = _policy(seed=2)
+    b = _batch(2, hist=3)
+    noise = torch.randn(2, 16, 8)
+    u = torch.full((8,), 0.7)
+    plain = fc.predict_action_chunk(b, noise=noise.clone())
+    fc.config.steering = SteeringConfig(mode="override", tau=4, dims=[0, 2])
+    out = fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True)
+    torch.testing.assert_close(out[:, :4, [0, 2]], torch.full((2, 4, 2), 0.7))
+    torch.testing.assert_close(out[:, 4:], plain[:, 4:])
+    fc.config.steering = SteeringConfig(mode="partial", tau=4, dims=[0, 2], gamma=0.0)
+    torch.testing.assert_close(
+        fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True), out
+    )
+    fc.config.steering = SteeringConfig(mode="partial", tau=4, dims=[0, 2], gamma=1.0)
+    torch.testing.assert_close(
+        fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True), plain
+    )
+    fc.config.steering = SteeringConfig(mode="inversion", tau=4, dims=[0, 2])
+    inv = fc.predict_action_chunk(b, noise=noise.clone(), steer_action=u, steer_normalized=True)
+    assert inv.shape == plain.shape and torch.isfinite(inv).all()
+    assert fc.last_steering_diagnostics is not None
+
+
+def test_sample_distance_probe_leaves_the_episode_unchanged():
+    """The conformity probe draws extra samples; with the RNG and steering state restored the
+    episode is the same one, action for action."""
+    from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped()
+    policy.config.steering.tau = 16
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    plain = run_episode(policy, pre, post, env, 500200, operator=press_left_until_near_left_block())
+    q_plain = env.q.copy()
+    probed = run_episode(
+        policy, pre, post, env, 500200, operator=press_left_until_near_left_block(), sample_distance=3
+    )
+    assert (plain.seconds, plain.reached, plain.success, plain.alignment) == (
+        probed.seconds,
+        probed.reached,
+        probed.success,
+        probed.alignment,
+    )
+    assert np.array_equal(q_plain, env.q)
+    chunks = probed.sample_distance
+    assert (
+        len(chunks) >= round(probed.seconds * 15 / 8)
+        and any(s for s, _ in chunks)
+        and not all(s for s, _ in chunks)
+    )
+    assert all(d >= 0 for _, d in chunks)
