@@ -22,6 +22,7 @@ class FlowControlTap(Robot):
 
     def __init__(self, config: FlowControlTapConfig):  # noqa: D107
         super().__init__(config)
+        self.config = config
         self.inner = make_robot_from_config(config.inner_config())
         self.robot_type = self.inner.name
         self.cameras = getattr(self.inner, "cameras", {})

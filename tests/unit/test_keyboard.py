@@ -115,7 +115,7 @@ def test_key_states_and_scripted_source():
     assert src.poll().direction[1] == 1
     assert KeyState(frozenset({"left", "right"})).direction.tolist() == [0, 0, 0]  # cancelling keys
     with pytest.raises(ValueError, match="KEY@START-END"):
-        ScriptedKeySource.parse("left_arrow:0-1")
+        ScriptedKeySource.parse("left_arrow:0-1", fps=10)
     ijkl = make_key_source("scripted:j@0-1", fps=PANDA.control_hz, keymap="ijkl")
     assert ijkl.poll().direction[1] == 1
 

@@ -194,3 +194,36 @@ def test_policy_path_loading_picks_the_fc_class(tiny, pi05_fc_ckpt, pi0_fc_ckpt)
         cfg = PreTrainedConfig.from_pretrained(path)
         assert get_policy_class(cfg.type) is cls
         assert cfg.steering.tau == 8 and cfg.steering.mode == "set"
+
+
+@pytest.mark.parametrize("loaded", ["pi05", "pi0"], indirect=True)
+def test_lerobot_flow_loop_is_what_the_velocity_hook_relies_on(loaded):
+    """What ``policies/steerable.py`` states it relies on in LeRobot's flow loop, checked on the real
+    classes: a LeRobot release that changes one of these fails here, not silently in steering."""
+    _, fc, obs, noise = loaded
+    n = fc.config.num_inference_steps
+    seen = []
+
+    def record(denoise_step, args, kwargs):
+        v = denoise_step(*args, **kwargs)
+        seen.append((kwargs["x_t"].clone(), kwargs["timestep"].clone(), v.clone()))
+        return v
+
+    with fc.velocity_hook(record):
+        out = fc.sample_unsteered(obs, noise=noise.clone())
+    # denoise_step is looked up on the flow module at every Euler step, with x_t / timestep by keyword.
+    assert len(seen) == n
+    # noise= is the state at t = 1, and the steps start at t = 1 with dt = -1 / num_steps.
+    assert torch.equal(seen[0][0], noise)
+    torch.testing.assert_close(torch.stack([t[0] for _, t, _ in seen]), 1 - torch.arange(n) / n)
+    # x <- x + dt * v.
+    for (x0, _, v0), (x1, _, _) in zip(seen[:-1], seen[1:], strict=True):
+        torch.testing.assert_close(x1, x0 - v0 / n)
+    x_last, _, v_last = seen[-1]
+    torch.testing.assert_close(out, (x_last - v_last / n)[..., : fc.action_dim])
+    # select_action pops from the parent's _action_queue.
+    fc.reset()
+    assert len(fc._action_queue) == 0
+    fc.select_action(obs)
+    assert len(fc._action_queue) == fc.config.n_action_steps - 1
+    assert "denoise_step" not in fc.flow_module.__dict__

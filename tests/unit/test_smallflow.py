@@ -377,3 +377,52 @@ def test_sample_distance_probe_leaves_the_episode_unchanged():
         and not all(s for s, _ in chunks)
     )
     assert all(d >= 0 for _, d in chunks)
+
+
+def test_velocity_hook_nests_and_restores_the_parents_method_on_exceptions():
+    fc = _policy()
+    module = fc.flow_module
+    calls = []
+
+    def outer(denoise_step, args, kwargs):
+        calls.append("outer")
+        return denoise_step(*args, **kwargs)
+
+    def zero(denoise_step, args, kwargs):
+        calls.append("zero")
+        return 0 * denoise_step(*args, **kwargs)
+
+    noise = torch.randn(2, fc.config.chunk_size, fc.config.max_action_dim)
+    with fc.velocity_hook(outer):
+        outer_hook = module.__dict__["denoise_step"]
+        with fc.velocity_hook(zero):
+            out = fc.predict_action_chunk(_batch(2), noise=noise.clone())
+        # The inner hook wrapped the outer one (zero velocity: the chunk is the noise), then left it in place.
+        assert torch.equal(out, noise)
+        n = fc.config.num_inference_steps
+        assert calls == ["zero", "outer"] * n
+        assert module.__dict__["denoise_step"] is outer_hook
+        with pytest.raises(RuntimeError, match="boom"), fc.velocity_hook(zero):
+            raise RuntimeError("boom")
+        assert module.__dict__["denoise_step"] is outer_hook
+    assert "denoise_step" not in module.__dict__
+    # Without hooks the plain method runs again.
+    assert not torch.equal(fc.predict_action_chunk(_batch(2), noise=noise.clone()), noise)
+
+
+def test_observers_and_unsteered_samples_leave_the_rng_and_the_state_alone():
+    fc = _policy()
+    fc.set_action_normalizer(ActionNormalizer("IDENTITY", {}))
+    b = _batch(2)
+    seen = []
+    torch.manual_seed(3)
+    ref = fc.predict_action_chunk(b, steer_action=torch.ones(8))
+    torch.manual_seed(3)
+    with fc.observe_chunks(lambda batch, actions, steered: seen.append((steered, fc.sample_unsteered(batch)))):
+        got = fc.predict_action_chunk(b, steer_action=torch.ones(8))
+        fc.predict_action_chunk(b)
+    assert torch.equal(got, ref)  # the observer's extra samples did not move the RNG stream
+    assert [s for s, _ in seen] == [True, False]
+    assert fc.last_steering_diagnostics is None  # the last chunk was unsteered
+    fc.predict_action_chunk(b)
+    assert len(seen) == 2  # the observer is gone after the block

@@ -18,6 +18,7 @@ from lerobot_flowcontrol.core import (
 )
 
 B, CHUNK, D, A = 3, 16, 32, 8
+ARM_DIMS = tuple(range(A - 1))  # the default steered dims: every dim but the last (the gripper)
 
 
 def euler_integrate(field, x, num_steps, steer=None):
@@ -32,7 +33,7 @@ def _setup(cfg: SteeringConfig, u=None, seed=0):
     noise = torch.randn(B, CHUNK, D, generator=g)
     if u is None:
         u = torch.randn(B, A, generator=g)
-    mask = steer_mask(noise.shape, cfg.tau, resolve_dims(cfg, A))
+    mask = steer_mask(noise.shape, cfg.tau, resolve_dims(cfg, A, ARM_DIMS))
     u_full = expand_user_action(u, noise.shape)
     return noise, u, mask, u_full
 
