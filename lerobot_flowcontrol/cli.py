@@ -1,11 +1,15 @@
-"""``lerobot-flowcontrol``: the plugin's command line. ``lerobot-flowcontrol --help`` lists the subcommands."""
+"""``lerobot-flowcontrol``: the plugin's command line. ``lerobot-flowcontrol --help`` lists the subcommands.
+
+Each subcommand imports what it needs when it runs, so ``--help`` and ``checkpoint`` answer at
+once instead of loading LeRobot, torch and MuJoCo first.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from lerobot_flowcontrol.core.errors import FlowControlError
+from lerobot_flowcontrol.core.errors import FlowControlError, InvalidInputError
 
 
 def _parse_dims(text: str) -> list[int]:
@@ -77,7 +81,7 @@ def cmd_average_checkpoints(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.checkpoints.averaging import average_checkpoints, run_checkpoints
 
     if bool(args.run) == bool(args.checkpoints):
-        raise ValueError("give either checkpoint folders or --run OUTPUT_DIR, not both or neither")
+        raise InvalidInputError("give either checkpoint folders or --run OUTPUT_DIR, not both or neither")
     paths = run_checkpoints(args.run, args.from_step) if args.run else args.checkpoints
     out = average_checkpoints(paths, args.out, overwrite=args.overwrite)
     print(

@@ -21,8 +21,15 @@ __all__ = ["register"]
 _TYPES = (policies, robots, teleoperators, lerobot_env)  # imported for their LeRobot types
 
 
+_registered = False
+
+
 def register() -> None:
-    """Fill the plugin's registries (idempotent)."""
+    """Fill the plugin's registries; later calls do nothing."""
+    global _registered
+    if _registered:
+        return
+    _registered = True
     teleop.register()
     operators.register()
     register_gym_envs()

@@ -26,6 +26,8 @@ import sys
 import time
 from pathlib import Path
 
+from lerobot_flowcontrol.embodiment import PANDA
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
@@ -142,7 +144,7 @@ def main() -> None:
             "--dataset.single_task=flow control",
             "--dataset.push_to_hub=false",
             "--play_sounds=false",
-            "--dataset.fps=15",
+            f"--dataset.fps={PANDA.control_hz}",
             "--display_data=false",
         ],
         out / "record.log",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lerobot_flowcontrol.core.errors import InputNotFoundError, InvalidInputError, OutputExistsError
+
 
 def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
     """The ``pretrained_model`` folders a ``lerobot-train`` run saved at step >= ``from_step``, in step order."""
@@ -12,7 +14,7 @@ def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
 
     ckpts = Path(run_dir) / CHECKPOINTS_DIR
     if not ckpts.is_dir():
-        raise FileNotFoundError(
+        raise InputNotFoundError(
             f"{run_dir} has no {CHECKPOINTS_DIR}/ folder: pass a lerobot-train --output_dir"
         )
     found = sorted(
@@ -23,7 +25,7 @@ def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
     kept = [p for step, p in found if step >= from_step]
     if not kept:
         steps = ", ".join(str(s) for s, _ in found) or "none"
-        raise FileNotFoundError(
+        raise InputNotFoundError(
             f"no checkpoint of {run_dir} at step >= {from_step} (saved steps: {steps}); "
             "train with a smaller --save_freq or lower --from-step"
         )
@@ -35,8 +37,8 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
 
     Why: on two_block the minority mode's share at the start state wanders from checkpoint to
     checkpoint of one run and the last one settles on the majority; the mean of the weights over
-    the run's second half keeps the minority mode (measured in docs/smallflow-model-card.md). Config, processors (the normaliser stats), train
-    config and non-float tensors (counters such as BatchNorm's ``num_batches_tracked``) come from
+    the run's second half keeps the minority mode (docs/smallflow-model-card.md). Config,
+    processors (the normaliser stats), train config and non-float tensors (counters such as BatchNorm's ``num_batches_tracked``) come from
     the last path, so all paths must come from one run.
     """
     import shutil
@@ -47,19 +49,19 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
 
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
-        raise ValueError(f"averaging needs at least 2 checkpoints, got {len(paths)}")
+        raise InvalidInputError(f"averaging needs at least 2 checkpoints, got {len(paths)}")
     for p in paths:
         if not (p / SAFETENSORS_SINGLE_FILE).is_file():
-            raise FileNotFoundError(f"{p} has no {SAFETENSORS_SINGLE_FILE}: pass pretrained_model folders")
+            raise InputNotFoundError(f"{p} has no {SAFETENSORS_SINGLE_FILE}: pass pretrained_model folders")
     # One config means one architecture: the same tensor names and shapes in every checkpoint.
     if len({(p / CONFIG_NAME).read_text() for p in paths}) != 1:
-        raise ValueError(
+        raise InvalidInputError(
             f"the checkpoints have different {CONFIG_NAME} files: average checkpoints of one training run"
         )
     out = Path(out)
     if out.exists():
         if not overwrite:
-            raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+            raise OutputExistsError(f"{out} exists; pass --overwrite to replace it")
         shutil.rmtree(out)
     states = [load_file(p / SAFETENSORS_SINGLE_FILE) for p in paths]
     mean = {

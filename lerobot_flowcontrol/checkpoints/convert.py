@@ -13,7 +13,13 @@ from pathlib import Path
 
 import lerobot_flowcontrol.policies  # noqa: F401  (registers the *_fc types that the load check needs)
 from lerobot_flowcontrol.core.config import SteeringConfig
-from lerobot_flowcontrol.core.errors import FlowControlError, WeightsNotLoadedError
+from lerobot_flowcontrol.core.errors import (
+    FlowControlError,
+    InputNotFoundError,
+    InvalidInputError,
+    OutputExistsError,
+    WeightsNotLoadedError,
+)
 
 #: parent type -> steerable type
 FC_TYPES = {"pi05": "pi05_fc", "pi0": "pi0_fc"}
@@ -48,7 +54,7 @@ def resolve_checkpoint(src: str) -> Path:
     p = Path(src)
     if p.is_dir():
         if not (p / "config.json").is_file():
-            raise FileNotFoundError(f"{p} has no config.json: is it a LeRobot policy checkpoint directory?")
+            raise InputNotFoundError(f"{p} has no config.json: is it a LeRobot policy checkpoint directory?")
         return p
     if p.exists():
         raise NotADirectoryError(f"{src} is a file; pass the checkpoint directory (with config.json)")
@@ -57,7 +63,7 @@ def resolve_checkpoint(src: str) -> Path:
 
         return Path(snapshot_download(src))
     except Exception as e:  # noqa: BLE001 - turned into an actionable message
-        raise FileNotFoundError(
+        raise InputNotFoundError(
             f"'{src}' is not a local directory and could not be fetched from the Hugging Face hub "
             f"({type(e).__name__}: {e}). On a machine with internet run "
             f"`huggingface-cli download {src} --local-dir DIR` and pass DIR."
@@ -77,18 +83,18 @@ def convert_checkpoint(
     src_dir = resolve_checkpoint(str(src))
     dst = Path(dst)
     if dst.resolve() == src_dir.resolve():
-        raise ValueError("DST must differ from SRC: the source checkpoint is never modified")
+        raise InvalidInputError("DST must differ from SRC: the source checkpoint is never modified")
     if dst.exists() and any(dst.iterdir()):
         if not overwrite:
-            raise FileExistsError(f"{dst} exists and is not empty; pass --overwrite to replace it")
+            raise OutputExistsError(f"{dst} exists and is not empty; pass --overwrite to replace it")
         shutil.rmtree(dst)
     config = json.loads((src_dir / "config.json").read_text())
     parent_type = config.get("type")
     if parent_type is None:
-        raise ValueError(f"{src_dir / 'config.json'} has no 'type' field")
+        raise InvalidInputError(f"{src_dir / 'config.json'} has no 'type' field")
     fc_type = fc_type_for(parent_type)
     if not (src_dir / "model.safetensors").is_file():
-        raise FileNotFoundError(f"{src_dir} has no model.safetensors; nothing to convert")
+        raise InputNotFoundError(f"{src_dir} has no model.safetensors; nothing to convert")
 
     dst.mkdir(parents=True, exist_ok=True)
     for f in src_dir.iterdir():

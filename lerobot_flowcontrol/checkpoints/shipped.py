@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lerobot_flowcontrol.core.errors import InputNotFoundError
+
 ROOT = Path(__file__).parents[1] / "assets" / "checkpoints"
 
 
@@ -17,5 +19,5 @@ def checkpoint_path(name: str) -> Path:
     path = ROOT / name
     if not (path / "config.json").is_file():
         have = ", ".join(available_checkpoints()) or "none"
-        raise FileNotFoundError(f"no shipped checkpoint named {name!r} (shipped: {have})")
+        raise InputNotFoundError(f"no shipped checkpoint named {name!r} (shipped: {have})")
     return path

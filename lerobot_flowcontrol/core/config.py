@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 #: Flow control itself: write the user action into the initial noise, or add it.
 FLOW_CONTROL_MODES = ("set", "add")
 #: Rival methods (``lerobot_flowcontrol.baselines``), for comparison.
@@ -44,14 +46,18 @@ class SteeringConfig:
 
     def validate(self) -> None:
         if self.mode not in STEER_MODES:
-            raise ValueError(f"steering mode must be one of {STEER_MODES}, got {self.mode!r}")
+            raise InvalidInputError(f"steering mode must be one of {STEER_MODES}, got {self.mode!r}")
         if self.tau < 0:
-            raise ValueError(f"steering tau must be >= 0 (number of chunk steps), got {self.tau}")
+            raise InvalidInputError(f"steering tau must be >= 0 (number of chunk steps), got {self.tau}")
         if self.perturb_steps < 0:
-            raise ValueError(f"steering perturb_steps (K) must be >= 0, got {self.perturb_steps}")
+            raise InvalidInputError(f"steering perturb_steps (K) must be >= 0, got {self.perturb_steps}")
         if self.on_invalid not in ("raise", "ignore"):
-            raise ValueError(f"steering on_invalid must be 'raise' or 'ignore', got {self.on_invalid!r}")
+            raise InvalidInputError(
+                f"steering on_invalid must be 'raise' or 'ignore', got {self.on_invalid!r}"
+            )
         if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"steering gamma (partial noising level) must be in [0, 1], got {self.gamma}")
+            raise InvalidInputError(
+                f"steering gamma (partial noising level) must be in [0, 1], got {self.gamma}"
+            )
         if any(d < 0 for d in self.dims):
-            raise ValueError(f"steering dims must be non-negative action indices, got {self.dims}")
+            raise InvalidInputError(f"steering dims must be non-negative action indices, got {self.dims}")

@@ -16,6 +16,8 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 ACTION_KEY = "action"
 _EPS = 1e-8
 
@@ -37,7 +39,7 @@ class ActionNormalizer:
         ]
         missing = [k for k in keys if k not in self.stats]
         if missing:
-            raise ValueError(f"action stats lack {missing} needed for {self.mode} normalisation")
+            raise InvalidInputError(f"action stats lack {missing} needed for {self.mode} normalisation")
         return self.stats[keys[0]], self.stats[keys[1]]
 
     @property
@@ -78,7 +80,9 @@ class ActionNormalizer:
     @classmethod
     def from_stats(cls, stats: dict[str, dict[str, Tensor]], mode: str) -> ActionNormalizer:
         if ACTION_KEY not in stats:
-            raise ValueError("dataset stats have no 'action' entry; steering needs the action statistics")
+            raise InvalidInputError(
+                "dataset stats have no 'action' entry; steering needs the action statistics"
+            )
         return cls(
             mode=str(getattr(mode, "value", mode)),
             stats={k: torch.as_tensor(v).float() for k, v in stats[ACTION_KEY].items()},

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError, OutputExistsError
 from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
 
@@ -105,15 +106,17 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     from tqdm import tqdm
 
     if cfg.images not in IMAGE_MODES:
-        raise ValueError(f"--images must be one of {IMAGE_MODES}, got {cfg.images!r}")
+        raise InvalidInputError(f"--images must be one of {IMAGE_MODES}, got {cfg.images!r}")
     if cfg.episodes <= 0:
-        raise ValueError("--episodes must be positive")
+        raise InvalidInputError("--episodes must be positive")
     if cfg.start_phase is not None and cfg.start_phase not in PHASES:
-        raise ValueError(f"--start-phase must be one of {PHASES}, got {cfg.start_phase!r}")
+        raise InvalidInputError(f"--start-phase must be one of {PHASES}, got {cfg.start_phase!r}")
     if cfg.max_frames is not None and cfg.max_frames <= 0:
-        raise ValueError(f"--max-frames must be positive, got {cfg.max_frames}")
+        raise InvalidInputError(f"--max-frames must be positive, got {cfg.max_frames}")
     if cfg.start_phase is not None and cfg.max_frames is not None:
-        raise ValueError("--start-phase and --max-frames keep opposite ends of an episode; pass one of them")
+        raise InvalidInputError(
+            "--start-phase and --max-frames keep opposite ends of an episode; pass one of them"
+        )
     out = Path(cfg.out)
     repo_id = cfg.repo_id or f"local/flowcontrol_{cfg.task}"
     env = FlowControlPandaEnv(
@@ -126,7 +129,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     done_records: list[dict] = []
     if out.exists() and any(out.iterdir()):
         if not cfg.resume:
-            raise FileExistsError(
+            raise OutputExistsError(
                 f"{out} already exists; pass --resume to add episodes to it, or choose another --out"
             )
         side = out / EPISODES_FILE
@@ -136,7 +139,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         if ds.meta.info.get("fps") != EMBODIMENT.control_hz or set(ds.features) < set(
             _features(env, cfg.images)
         ):
-            raise ValueError(
+            raise InvalidInputError(
                 f"{out} holds a dataset with other features/fps; it cannot be resumed with these options"
             )
     else:
@@ -207,7 +210,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     stats["kept"] = kept
     (out / "meta" / "flowcontrol_demo_config.json").write_text(json.dumps(asdict(cfg), indent=2))
     if kept < cfg.episodes:
-        raise RuntimeError(
+        raise FlowControlRuntimeError(
             f"only {kept} of {cfg.episodes} episodes succeeded after {stats['attempts']} attempts; "
             f"the kept ones are in {out} (use --resume to continue)"
         )

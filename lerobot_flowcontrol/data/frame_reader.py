@@ -1,12 +1,11 @@
 """A faster frame reader for small state-only LeRobotDatasets, used by ``lerobot-flowcontrol train``.
 
 LeRobot reads every training item through Hugging Face ``datasets`` column views; each view
-deep-copies the feature schema, which costs ~3.4 ms per item with an action chunk and an
-observation history (measured on 60 k two_block frames), i.e. ~0.4 s per batch of 128. A 1 M
-parameter policy trains in a fraction of that, so a plain ``lerobot-train`` run spends most of its
-time in the reader. Here the parquet frames are loaded once into torch tensors and served through
+deep-copies the feature schema, which costs milliseconds per item with an action chunk and an
+observation history (docs/benchmarks.md). A 1 M parameter policy trains in a fraction of that, so a
+plain ``lerobot-train`` run spends most of its time in the reader. Here the parquet frames are loaded once into torch tensors and served through
 the same three access patterns LeRobot's ``DatasetReader`` uses (row, column, list of rows); the
-items that come out are the same tensors, dtypes included (``tests/test_smallflow.py`` checks it).
+items that come out are the same tensors, dtypes included (``tests/unit/test_smallflow.py`` checks it).
 Datasets with cameras keep LeRobot's reader: their frames do not fit in memory as tensors.
 """
 
@@ -17,6 +16,8 @@ from collections.abc import Sequence
 
 import torch
 
+from lerobot_flowcontrol.core.errors import InvalidInputError, InvalidTypeError
+
 log = logging.getLogger(__name__)
 
 
@@ -26,7 +27,7 @@ class InMemoryFrames:
     def __init__(self, columns: dict[str, torch.Tensor | list]):
         lengths = {len(v) for v in columns.values()}
         if len(lengths) != 1:
-            raise ValueError(f"columns have different lengths: {sorted(lengths)}")
+            raise InvalidInputError(f"columns have different lengths: {sorted(lengths)}")
         self.columns = columns
         self._len = lengths.pop()
 
@@ -51,7 +52,7 @@ class InMemoryFrames:
                     and torch.equal(got, ref)
                 ) or (not torch.is_tensor(ref) and got == ref)
                 if not same:
-                    raise ValueError(
+                    raise InvalidInputError(
                         f"in-memory frames differ from LeRobot's at row {i}, column {name!r}; "
                         "train with plain lerobot-train instead"
                     )
@@ -74,7 +75,7 @@ class InMemoryFrames:
             return {
                 k: (v[idx] if torch.is_tensor(v) else [v[i] for i in idx]) for k, v in self.columns.items()
             }
-        raise TypeError(f"cannot index frames with {type(key).__name__}")
+        raise InvalidTypeError(f"cannot index frames with {type(key).__name__}")
 
 
 class _Column:

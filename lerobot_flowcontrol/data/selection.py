@@ -21,12 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InputNotFoundError, InvalidInputError, OutputExistsError
+
 from .steer_log import EPISODES_FILE
 
 STATS_CHOICES = ("base", "dataset")
 
 
-class NoLabelsError(ValueError):
+class NoLabelsError(InvalidInputError):
     pass
 
 
@@ -93,7 +95,7 @@ def base_policy_stats(policy_path: str | Path) -> dict[str, dict[str, list]]:
     policy_path = Path(policy_path)
     files = sorted(policy_path.glob("policy_preprocessor_step_*_normalizer_processor.safetensors"))
     if not files:
-        raise FileNotFoundError(
+        raise InputNotFoundError(
             f"{policy_path} has no normaliser stats (policy_preprocessor_step_*_normalizer_processor"
             ".safetensors); is it a LeRobot checkpoint's pretrained_model directory?"
         )
@@ -136,22 +138,22 @@ def select_successful(
 
     src, dst = Path(src), Path(dst)
     if stats not in STATS_CHOICES:
-        raise ValueError(f"stats must be one of {STATS_CHOICES}, got {stats!r}")
+        raise InvalidInputError(f"stats must be one of {STATS_CHOICES}, got {stats!r}")
     if stats == "base" and base_policy is None:
-        raise ValueError(
+        raise InvalidInputError(
             "pass --base-policy CKPT: the fine-tune keeps that policy's normalisation (so steering's "
             "normalised space is unchanged); or pass --stats dataset to use the selected episodes' stats"
         )
     if not (src / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"{src} is not a LeRobotDataset (no meta/info.json)")
+        raise InputNotFoundError(f"{src} is not a LeRobotDataset (no meta/info.json)")
     if dst.exists():
         if not overwrite:
-            raise FileExistsError(f"{dst} exists; pass --overwrite to replace it")
+            raise OutputExistsError(f"{dst} exists; pass --overwrite to replace it")
         shutil.rmtree(dst)
     base = base_policy_stats(base_policy) if stats == "base" else None
     sel = select(src)
     if not sel.successful:
-        raise ValueError(
+        raise InvalidInputError(
             f"{src}: none of its {sel.total} episodes is labelled successful ({sel.label_source}); "
             "nothing to fine-tune on"
         )

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InputNotFoundError
+
 LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
 EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
 ADDED_FEATURES = ("steer.active", "steer.keys", "steer.cartesian", "steer.user_action", "next.success")
@@ -163,7 +165,7 @@ def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
     """Append ``log`` to the dataset's steering log and attach the features and labels (see module doc)."""
     root = Path(root)
     if not (root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(root)
+        raise InputNotFoundError(root)
     log_path = root / LOG_FILE
     with log_path.open("a") as fh:
         for e in log.entries:

@@ -19,7 +19,7 @@ import numpy as np
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, SteeringInputError
 
 
-@dataclass
+@dataclass(frozen=True)
 class IKConfig:
     damping: float = 0.05  # DLS lambda: larger is smoother near singularities, less exact elsewhere
     nullspace_gain: float = 0.5  # 1/s pull of the redundant DOF toward ``home``

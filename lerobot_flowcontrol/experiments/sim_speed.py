@@ -32,10 +32,10 @@ def step_rates(task: str = "two_block", image_size: int = 224, steps: int = 150,
     for label, images in (("env_no_cameras", False), (f"env_2_cameras_{image_size}px", True)):
         env = FlowControlPandaEnv(task, obs_images=images, image_size=image_size)
         env.reset(seed=seed)
-        env.step(np.zeros(8))  # renderer warm-up
+        env.step(np.zeros(FlowControlPandaEnv.embodiment.action_dim))  # renderer warm-up
         t = time.perf_counter()
         for _ in range(steps):
-            env.step(np.r_[rng.uniform(-0.2, 0.2, 7), 0.0])
+            env.step(np.r_[rng.uniform(-0.2, 0.2, FlowControlPandaEnv.embodiment.n_joints), 0.0])
         dt = (time.perf_counter() - t) / steps
         out[label] = {"ms_per_control_step": 1e3 * dt, "x_realtime": (1 / CONTROL_HZ) / dt}
         env.close()
@@ -63,7 +63,7 @@ def expert_success(task: str, episodes: int, seed: int = 1000, gap_cm: int = 4, 
 def main(episodes: int = 40, image_size: int = 224, tasks=TASKS) -> None:
     print(f"threads: LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS', 'unset')} (1 = one core for rendering)")
     rates = step_rates(image_size=image_size)
-    print("\nStep rate (two_block, 15 Hz control, 33 physics substeps):")
+    print(f"\nStep rate (two_block, {CONTROL_HZ} Hz control, {SUBSTEPS} physics substeps):")
     for k, v in rates.items():
         print(f"  {k:<24} {v['ms_per_control_step']:7.2f} ms/step   {v['x_realtime']:7.1f}x real time")
     print(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lerobot_flowcontrol.checkpoints.convert import convert_checkpoint
+from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
 from lerobot_flowcontrol.policies.tiny import save_tiny_checkpoint
 
 
@@ -13,9 +15,6 @@ def load_tiny_pi05_fc(out_dir: str | Path, seed: int = 0, device: str = "cpu"):
     Returns ``(policy, preprocessor, checkpoint_dir)``. Call inside :func:`tiny_pi_models`.
     """
     from lerobot.policies.factory import make_pre_post_processors
-
-    from lerobot_flowcontrol.checkpoints.convert import convert_checkpoint
-    from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
 
     out_dir = Path(out_dir)
     src = save_tiny_checkpoint(out_dir / "tiny_pi05", "pi05", seed=seed)

@@ -189,8 +189,8 @@ def plot(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_steps: int = 15) -> Path | None:
-    """IC alignment of each steered chunk against the episode time (Fig. 4d's question)."""
+def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_steps: int = HZ) -> Path | None:
+    """IC alignment of each steered chunk against the episode time (Fig. 4d's question), in 1 s bins."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -44,7 +44,7 @@ from torch import Tensor
 
 from lerobot_flowcontrol.baselines import BASELINE_STRATEGIES
 from lerobot_flowcontrol.core.config import SteeringConfig
-from lerobot_flowcontrol.core.errors import SteeringUnavailableError, WeightsNotLoadedError
+from lerobot_flowcontrol.core.errors import InvalidInputError, SteeringUnavailableError, WeightsNotLoadedError
 from lerobot_flowcontrol.core.initial_condition import (
     check_user_action,
     expand_user_action,
@@ -304,7 +304,7 @@ class FlowSteeringMixin:
         for v in batch.values():
             if isinstance(v, Tensor) and v.dim() > 0:
                 return int(v.shape[0]), v.device
-        raise ValueError("cannot infer the batch size: the batch has no tensors")
+        raise InvalidInputError("cannot infer the batch size: the batch has no tensors")
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:

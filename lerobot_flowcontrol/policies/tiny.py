@@ -20,6 +20,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.embodiment import PANDA
+
 TINY_ENV_VAR = "FLOWCONTROL_TINY_PI"
 
 
@@ -44,7 +47,7 @@ def _gemma_config_fn(module, spec: TinySpec):
     def get_gemma_config(variant: str):
         # Both variants shrink to the same size; the expert must match the VLM's head layout.
         if variant not in ("gemma_300m", "gemma_2b"):
-            raise ValueError(f"Unknown variant: {variant}")
+            raise InvalidInputError(f"Unknown variant: {variant}")
         return gemma_cls(
             width=spec.width,
             depth=spec.depth,
@@ -345,7 +348,7 @@ def make_tiny_dataset(
     image_size: int = 32,
     action_dim: int = 8,
     state_dim: int = 8,
-    fps: int = 15,
+    fps: int = PANDA.control_hz,
     seed: int = 0,
 ):
     """A small LeRobotDataset (v3, images stored as images) with the tiny policies' features."""

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 
 from lerobot.robots.config import RobotConfig
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 
 @RobotConfig.register_subclass("flowcontrol_tap")
 @dataclass(kw_only=True)
@@ -30,9 +32,11 @@ class FlowControlTapConfig(RobotConfig):
         try:
             spec = json.loads(self.inner)
         except json.JSONDecodeError as e:
-            raise ValueError(
+            raise InvalidInputError(
                 f"--robot.inner must be the JSON of a robot config with a 'type'; got {self.inner!r}"
             ) from e
         if not isinstance(spec, dict) or "type" not in spec:
-            raise ValueError('--robot.inner needs a "type", e.g. \'{"type": "flowcontrol_panda_sim"}\'')
+            raise InvalidInputError(
+                '--robot.inner needs a "type", e.g. \'{"type": "flowcontrol_panda_sim"}\''
+            )
         return draccus.decode(RobotConfig, spec)

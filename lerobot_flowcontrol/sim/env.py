@@ -20,6 +20,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 from .mujoco_gl import mujoco
 from .panda import ARM_JOINTS, EMBODIMENT, FINGER_JOINTS, FINGER_OPEN, HOME_Q
 from .scene import build_model
@@ -39,7 +41,7 @@ REACH_HEIGHT = 0.06  # TCP below this (m) over an object counts as "reached" it
 def _image_hw(image_size) -> tuple[int, int]:
     hw = (image_size, image_size) if isinstance(image_size, int) else tuple(int(v) for v in image_size)
     if len(hw) != 2 or min(hw) <= 0:
-        raise ValueError(f"image_size must be a positive int or (height, width), got {image_size!r}")
+        raise InvalidInputError(f"image_size must be a positive int or (height, width), got {image_size!r}")
     return hw
 
 
@@ -61,10 +63,10 @@ class FlowControlPandaEnv(gym.Env):
     ) -> None:
         super().__init__()
         if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+            raise InvalidInputError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:
-            raise ValueError(f"unknown cameras {unknown}; available: {CAMERAS}")
+            raise InvalidInputError(f"unknown cameras {unknown}; available: {CAMERAS}")
         self.task: Task = make_task(task, gap_cm=gap_cm)
         self.task_name = task
         self.task_description = self.task.instruction
@@ -173,11 +175,11 @@ class FlowControlPandaEnv(gym.Env):
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (ACTION_DIM,):
-            raise ValueError(
+            raise InvalidInputError(
                 f"action must have {ACTION_DIM} entries ({N_ARM} arm + gripper), got shape {action.shape}"
             )
         if not np.isfinite(action).all():
-            raise ValueError(f"action has NaN/inf entries: {action}")
+            raise InvalidInputError(f"action has NaN/inf entries: {action}")
         dt = 1.0 / CONTROL_HZ
         if self.action_mode == "joint_velocity":
             qdot = np.clip(action[:N_ARM], -MAX_JOINT_VEL, MAX_JOINT_VEL)

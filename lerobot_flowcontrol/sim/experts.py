@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotation_error
 
 from .env import FlowControlPandaEnv
@@ -118,7 +119,7 @@ class ScriptedExpert:
             for level, name in enumerate(order[1:], start=1):
                 self.plan += self._pick_place(name, base[:2], kind="cup", level=level)
         else:  # pragma: no cover - make_task already rejects unknown tasks
-            raise ValueError(task)
+            raise InvalidInputError(task)
         return dict(self.choice)
 
     def retarget_nearest(self) -> bool:

@@ -7,8 +7,9 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
 
+from . import GYM_NAMESPACE, register_gym_envs
 from .env import ACTION_MODES, CAMERAS, _image_hw
 from .panda import EMBODIMENT
 from .tasks import ALLOWED_GAPS_CM, TASKS, make_task
@@ -49,15 +50,17 @@ class FlowControlPandaEnvConfig(EnvConfig):
                 f"--env.fps={EMBODIMENT.control_hz}"
             )
         if self.task not in TASKS:
-            raise ValueError(f"--env.task must be one of {', '.join(TASKS)}; got {self.task!r}")
+            raise InvalidInputError(f"--env.task must be one of {', '.join(TASKS)}; got {self.task!r}")
         if self.gap_cm not in ALLOWED_GAPS_CM:
-            raise ValueError(f"--env.gap_cm must be one of {ALLOWED_GAPS_CM}; got {self.gap_cm}")
+            raise InvalidInputError(f"--env.gap_cm must be one of {ALLOWED_GAPS_CM}; got {self.gap_cm}")
         if self.action_mode not in ACTION_MODES:
-            raise ValueError(f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}")
+            raise InvalidInputError(
+                f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
+            )
         h, w = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
-            raise ValueError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
+            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
         a = EMBODIMENT.action_dim
         self.features = {
             "action": PolicyFeature(type=FeatureType.ACTION, shape=(a,)),
@@ -76,6 +79,16 @@ class FlowControlPandaEnvConfig(EnvConfig):
                 key = f"observation.images.{cam}"
                 self.features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=(h, w, 3))
                 self.features_map[key] = key
+
+    @property
+    def gym_id(self) -> str:
+        """The id LeRobot passes to ``gym.make``, registered on first use in whichever process asks.
+
+        ``lerobot-eval`` builds batched envs in forkserver workers, which unpickle this config and
+        ask for the id there; nothing else registers the plugin in those processes.
+        """
+        register_gym_envs()
+        return f"{GYM_NAMESPACE}/{self.task}"
 
     @property
     def gym_kwargs(self) -> dict:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_flowcontrol.core.errors import FlowControlError
+from lerobot_flowcontrol.core.errors import FlowControlError, InvalidInputError
 from lerobot_flowcontrol.embodiment import Embodiment
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.keymaps import DEFAULT_KEYMAP, KeyState
@@ -209,12 +209,14 @@ def parse_operator_spec(spec: str) -> tuple[str, dict]:
         if "=" in p:
             k, v = p.split("=", 1)
             if k not in ("goal", "seed"):
-                raise ValueError(f"unknown operator option {k!r} in {spec!r}; options: goal=..., seed=N")
+                raise InvalidInputError(
+                    f"unknown operator option {k!r} in {spec!r}; options: goal=..., seed=N"
+                )
             kw[k] = int(v) if k == "seed" else v
         else:
             skill = p
     if skill not in SKILLS:
-        raise ValueError(f"unknown operator skill {skill!r}; choose one of {sorted(SKILLS)}")
+        raise InvalidInputError(f"unknown operator skill {skill!r}; choose one of {sorted(SKILLS)}")
     return skill, kw
 
 

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 from .scene import BLOCK_HALF, CUP_HEIGHT, TABLE_CENTER_X, TABLE_SIZE, Fixture, FreeObject, SceneLayout
 
 TASKS = ("two_block", "five_block", "marker_bowl", "cup_stack")
@@ -234,7 +236,7 @@ _REGISTRY = {cls.name: cls for cls in (TwoBlock, FiveBlock, MarkerBowl, CupStack
 
 def make_task(name: str, gap_cm: int = 4) -> Task:
     if name not in _REGISTRY:
-        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
+        raise InvalidInputError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
     if gap_cm not in ALLOWED_GAPS_CM:
-        raise ValueError(f"five_block gap must be one of {ALLOWED_GAPS_CM} (cm), got {gap_cm}")
+        raise InvalidInputError(f"five_block gap must be one of {ALLOWED_GAPS_CM} (cm), got {gap_cm}")
     return _REGISTRY[name](gap_cm=gap_cm)

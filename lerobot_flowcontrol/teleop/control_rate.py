@@ -1,6 +1,6 @@
 """The embodiment's control rate against the rate LeRobot was told to run at.
 
-A policy trained at 15 Hz run at ``lerobot-record``'s default 30 fps moves at twice its speed in
+A policy trained at one rate and run at another (``lerobot-record``'s default is 30 fps) moves at the wrong speed in
 joint-velocity space and sees its observation history at the wrong spacing; nothing would fail,
 it would just act badly. So wherever LeRobot is given a rate (``--fps`` for ``lerobot-rollout``,
 ``--dataset.fps`` for ``lerobot-record``, or the fps of the dataset being written), a different
@@ -10,6 +10,7 @@ value is an error that names both.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -20,10 +21,24 @@ from lerobot_flowcontrol.embodiment import Embodiment
 RATE_FLAGS = ("--fps", "--dataset.fps")
 
 
+def _rollout_default_fps() -> float:
+    """``lerobot-rollout``'s own default ``--fps`` (read from its config, not assumed)."""
+    from lerobot.rollout.configs import RolloutConfig
+
+    return next(f.default for f in dataclasses.fields(RolloutConfig) if f.name == "fps")
+
+
 def rates_from_argv(argv: list[str] | None = None) -> dict[str, float]:
-    """The rates given on the command line, by flag (only those present)."""
+    """The rates LeRobot runs at, by flag: those on the command line, and ``lerobot-rollout``'s
+    default ``--fps`` when it was not given."""
     argv = sys.argv if argv is None else argv
     found: dict[str, float] = {}
+    if (
+        argv
+        and Path(argv[0]).name == "lerobot-rollout"
+        and not any(a == "--fps" or a.startswith("--fps=") for a in argv)
+    ):
+        found["--fps"] = float(_rollout_default_fps())
     for i, a in enumerate(argv):
         for flag in RATE_FLAGS:
             value = None

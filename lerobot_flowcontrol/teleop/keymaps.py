@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 DIRECTIONS: dict[str, tuple[float, float, float]] = {
     "forward": (1.0, 0.0, 0.0),
     "backward": (-1.0, 0.0, 0.0),
@@ -63,7 +65,7 @@ KEYMAPS = {"arrows": DEFAULT_KEYMAP, "ijkl": IJKL_KEYMAP}
 
 def get_keymap(name: str) -> dict[str, str]:
     if name not in KEYMAPS:
-        raise ValueError(f"unknown keymap {name!r}; choose one of {sorted(KEYMAPS)}")
+        raise InvalidInputError(f"unknown keymap {name!r}; choose one of {sorted(KEYMAPS)}")
     return dict(KEYMAPS[name])
 
 

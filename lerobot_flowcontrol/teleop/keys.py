@@ -208,12 +208,6 @@ class DesktopKeySource:
 
 
 KeySourceFactory = Callable[[str, float, dict[str, str]], KeySource]
-_KINDS: dict[str, KeySourceFactory] = {}
-
-
-def register_key_source(kind: str, factory: KeySourceFactory) -> None:
-    """Make ``make_key_source("<kind>[:<options>]")`` call ``factory(spec, fps, keymap)``."""
-    _KINDS[kind] = factory
 
 
 def _auto(spec: str, fps: float, keymap: dict[str, str]) -> KeySource:
@@ -228,18 +222,24 @@ def _auto(spec: str, fps: float, keymap: dict[str, str]) -> KeySource:
     )
 
 
-register_key_source("desktop", lambda spec, fps, keymap: DesktopKeySource(keymap=keymap))
-register_key_source("terminal", lambda spec, fps, keymap: TerminalKeySource(keymap=keymap))
-register_key_source("auto", _auto)
-
-
 def _scripted(spec: str, fps: float, keymap: dict[str, str]) -> KeySource:
     src = ScriptedKeySource.parse(spec.partition(":")[2], fps=fps)
     src.keymap = keymap
     return src
 
 
-register_key_source("scripted", _scripted)
+#: kind -> factory(spec, fps, keymap); the built-in kinds, and those added by register_key_source.
+_KINDS: dict[str, KeySourceFactory] = {
+    "desktop": lambda spec, fps, keymap: DesktopKeySource(keymap=keymap),
+    "terminal": lambda spec, fps, keymap: TerminalKeySource(keymap=keymap),
+    "scripted": _scripted,
+    "auto": _auto,
+}
+
+
+def register_key_source(kind: str, factory: KeySourceFactory) -> None:
+    """Make ``make_key_source("<kind>[:<options>]")`` call ``factory(spec, fps, keymap)``."""
+    _KINDS[kind] = factory
 
 
 def make_key_source(spec: str, fps: float, keymap: str = "arrows") -> KeySource:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
 from lerobot_flowcontrol.embodiment import ACTION_SPACES, JOINT_VELOCITY, Embodiment, Kinematics
 
 from .keymaps import KeyState
@@ -29,9 +29,9 @@ class KeyboardSteeringConfig:
 
     def __post_init__(self):
         if self.action_space not in ACTION_SPACES:
-            raise ValueError(f"action_space must be one of {ACTION_SPACES}, got {self.action_space!r}")
+            raise InvalidInputError(f"action_space must be one of {ACTION_SPACES}, got {self.action_space!r}")
         if self.speed <= 0:
-            raise ValueError(f"speed must be positive (m/s), got {self.speed}")
+            raise InvalidInputError(f"speed must be positive (m/s), got {self.speed}")
 
 
 @dataclass

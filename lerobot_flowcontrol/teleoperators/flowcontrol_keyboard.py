@@ -24,7 +24,12 @@ import numpy as np
 import torch
 from lerobot.teleoperators.teleoperator import Teleoperator
 
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, FlowControlError
+from lerobot_flowcontrol.core.errors import (
+    EmbodimentMismatchError,
+    FlowControlError,
+    InvalidInputError,
+    MissingInputError,
+)
 from lerobot_flowcontrol.data.steer_log import (
     SteerLog,
     attach_steering_log,
@@ -108,7 +113,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         cfg.device = self.config.device
         policy = get_policy_class(cfg.type).from_pretrained(self.config.policy_path, config=cfg)
         if not isinstance(policy, FlowSteeringMixin):
-            raise ValueError(
+            raise InvalidInputError(
                 f"{self.config.policy_path} is a '{cfg.type}' policy, which cannot be steered; convert it "
                 "with `lerobot-flowcontrol convert SRC DST` and pass DST as --teleop.policy_path"
             )
@@ -143,14 +148,14 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             if key.startswith("observation.images."):
                 cam = key.removeprefix("observation.images.")
                 if cam not in obs:
-                    raise KeyError(
+                    raise MissingInputError(
                         f"the policy needs camera '{cam}' but the robot observation has {sorted(obs)}"
                     )
                 img = torch.from_numpy(np.ascontiguousarray(obs[cam])).permute(2, 0, 1).float() / 255.0
                 batch[key] = img[None]
             elif key == "observation.state":
                 if state.shape[0] != ft.shape[0]:
-                    raise ValueError(
+                    raise InvalidInputError(
                         f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "
                         f"scalars {state_names(obs)}"
                     )
@@ -158,13 +163,13 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             elif key == "observation.environment_state":
                 env_state = (extras or {}).get("environment_state")
                 if env_state is None:
-                    raise KeyError(
+                    raise MissingInputError(
                         "the policy needs observation.environment_state (object poses), which only the "
                         "simulated robot provides: use --robot.type=flowcontrol_panda_sim"
                     )
                 env_state = np.asarray(env_state, dtype=np.float32)
                 if env_state.shape[0] != ft.shape[0]:
-                    raise ValueError(
+                    raise InvalidInputError(
                         f"the policy expects a {ft.shape[0]}-D environment_state; the sim gives "
                         f"{env_state.shape[0]} (was the policy trained on another task?)"
                     )

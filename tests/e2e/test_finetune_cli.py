@@ -169,7 +169,7 @@ def test_pi05_fc_finetune_config_trains_the_expert_only_and_keeps_base_stats(pi0
     base = convert_checkpoint(pi05_ckpt, tmp_path / "pi05_fc", check=False)
     make_tiny_dataset(tmp_path / "data", episodes=2, frames=10)
     write_stats(tmp_path / "data", base_policy_stats(base))  # what select-successful --base-policy does
-    cfg = Path(__file__).parents[1] / "configs" / "pi05_fc_finetune.json"
+    cfg = Path(__file__).parents[2] / "configs" / "pi05_fc_finetune.json"
     r = subprocess.run(
         [
             str(BIN / "lerobot-train"),
@@ -220,7 +220,7 @@ def test_finetune_chain_smoke(tmp_path):
 
     task = "marker_bowl" if "marker_bowl" in available_checkpoints() else "two_block"
     assert task in available_checkpoints()
-    script = Path(__file__).parents[1] / "scripts" / "finetune_chain.py"
+    script = Path(__file__).parents[2] / "scripts" / "finetune_chain.py"
     r = subprocess.run(
         [sys.executable, str(script), "--smoke", "--task", task, "--out", str(tmp_path / "chain")],
         capture_output=True,
@@ -239,7 +239,7 @@ def test_finetune_chain_smoke(tmp_path):
 @pytest.mark.slow
 def test_reproduce_paper_smoke(tmp_path):
     """scripts/reproduce_paper.py all --smoke: every experiment runs and writes its table and plot."""
-    script = Path(__file__).parents[1] / "scripts" / "reproduce_paper.py"
+    script = Path(__file__).parents[2] / "scripts" / "reproduce_paper.py"
     r = subprocess.run(
         [sys.executable, str(script), "all", "--smoke", "--out", str(tmp_path)],
         capture_output=True,

@@ -152,7 +152,7 @@ def test_desktop_source_without_display_is_a_clear_error(cli_env, pi05_fc_ckpt, 
     assert r.returncode != 0
     assert "needs a display" in r.stderr and "key_source=terminal" in r.stderr
     # (LeRobot may log torchcodec's own load traceback; ours must not be there.)
-    assert "KeySourceUnavailable" not in r.stderr and "flowcontrol/keyboard/keys.py" not in r.stderr
+    assert "KeySourceUnavailable" not in r.stderr and "flowcontrol/teleop/keys.py" not in r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("flowcontrol_keyboard:")
 
 

@@ -29,7 +29,7 @@ def _so101_observation() -> dict:
     from lerobot.robots.so_follower import SO101Follower
 
     robot = SO101Follower(SO101FollowerConfig(port="/dev/null"))
-    return {k: 0.0 for k in robot.observation_features}
+    return dict.fromkeys(robot.observation_features, 0.0)
 
 
 def test_the_panda_is_described_once():
@@ -81,7 +81,9 @@ def test_tap_refuses_a_robot_that_fits_no_embodiment_before_connecting_it():
         tap.connect()
     assert "joint1.pos" in str(err.value) and isinstance(err.value, FlowControlError)
     assert not tap.is_connected
-    panda = FlowControlTap(FlowControlTapConfig(inner=json.dumps({"type": "flowcontrol_panda_sim", "camera_names": []})))
+    panda = FlowControlTap(
+        FlowControlTapConfig(inner=json.dumps({"type": "flowcontrol_panda_sim", "camera_names": []}))
+    )
     try:
         panda.connect()
         assert panda.embodiment is PANDA
@@ -123,7 +125,9 @@ def test_checkpoints_saved_before_embodiments_act_for_the_panda():
 
     target = policy.action_normalizer.unnormalize(torch.full((8,), 3.0))  # 3 in normalised units
     env_dim = policy.config.input_features["observation.environment_state"].shape[0]
-    batch = pre({"observation.state": torch.zeros(1, 8), "observation.environment_state": torch.zeros(1, env_dim)})
+    batch = pre(
+        {"observation.state": torch.zeros(1, 8), "observation.environment_state": torch.zeros(1, env_dim)}
+    )
     with policy.velocity_hook(record):
         policy.predict_action_chunk(batch, steer_action=target)
     x_init = seen[0][0, : policy.config.steering.tau]

@@ -418,7 +418,9 @@ def test_observers_and_unsteered_samples_leave_the_rng_and_the_state_alone():
     torch.manual_seed(3)
     ref = fc.predict_action_chunk(b, steer_action=torch.ones(8))
     torch.manual_seed(3)
-    with fc.observe_chunks(lambda batch, actions, steered: seen.append((steered, fc.sample_unsteered(batch)))):
+    with fc.observe_chunks(
+        lambda batch, actions, steered: seen.append((steered, fc.sample_unsteered(batch)))
+    ):
         got = fc.predict_action_chunk(b, steer_action=torch.ones(8))
         fc.predict_action_chunk(b)
     assert torch.equal(got, ref)  # the observer's extra samples did not move the RNG stream

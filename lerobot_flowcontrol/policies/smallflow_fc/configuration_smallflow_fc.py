@@ -17,6 +17,8 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 from ..common import FlowControlFields
 
 OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`` (3-D)
@@ -27,9 +29,9 @@ OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`
 class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     n_obs_steps: int = 1
     obs_history: list[int] = field(default_factory=lambda: [-6, -3, 0])
-    # Optionally also condition on the last executed actions. Off by default: with 8 past actions the
-    # policy copied them (0/10 two_block successes after 4000 steps, lagging at every reversal),
-    # the classic copycat failure of behaviour cloning with action history (README).
+    # Optionally also condition on the last executed actions. Off by default: with past actions the
+    # policy copied them and lagged at every reversal, the classic copycat failure of behaviour
+    # cloning with action history (docs/smallflow-model-card.md).
     action_history: int = 0
     # Share of training samples whose action history is hidden (all padding): the policy must act
     # from the state alone, and uses the history as a hint of the chosen mode rather than copying it.
@@ -41,10 +43,10 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
     # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
     # inference. Why: a component that is near-constant in the demos has a tiny std, so a small
-    # unseen deviation becomes a huge input. On two_block a held block that tilts 6 degrees in the
-    # fingers puts its quaternion's x at 21-88 std, and the unclipped policy opened the gripper
-    # mid-transport (7 of its 8 failed left hand-overs on seeds 400000-400029). None: no clipping
-    # (the default, so older checkpoints act as they were trained).
+    # unseen deviation becomes a huge input. On two_block a held block that tilts in the fingers
+    # puts its quaternion's x tens of std out, and the unclipped policy opened the gripper
+    # mid-transport (docs/smallflow-model-card.md). None: no clipping (the default, so older
+    # checkpoints act as they were trained).
     obs_clip: float | None = None
     chunk_size: int = 16
     n_action_steps: int = 8
@@ -78,21 +80,21 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
         super().__post_init__()
         self.validate_flow_control()
         if not self.obs_history or max(self.obs_history) != 0:
-            raise ValueError(f"obs_history must end at the current frame 0, got {self.obs_history}")
+            raise InvalidInputError(f"obs_history must end at the current frame 0, got {self.obs_history}")
         if self.obs_clip is not None and self.obs_clip <= 0:
-            raise ValueError(
+            raise InvalidInputError(
                 f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}"
             )
         if self.action_history < 0:
-            raise ValueError(f"action_history must be >= 0, got {self.action_history}")
+            raise InvalidInputError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:
-            raise ValueError("n_action_steps cannot exceed chunk_size")
+            raise InvalidInputError("n_action_steps cannot exceed chunk_size")
 
     def validate_features(self) -> None:
         if "observation.state" not in self.input_features:
-            raise ValueError("smallflow_fc needs observation.state")
+            raise InvalidInputError("smallflow_fc needs observation.state")
         if self.action_feature is None:
-            raise ValueError("smallflow_fc needs an action feature")
+            raise InvalidInputError("smallflow_fc needs an action feature")
         a = self.action_feature.shape[0]
         if a > self.max_action_dim:
             self.max_action_dim = a

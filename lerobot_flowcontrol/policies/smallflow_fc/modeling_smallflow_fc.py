@@ -11,6 +11,8 @@ from lerobot.policies.common.flow_matching import euler_integrate, sample_noise,
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
+from lerobot_flowcontrol.core.errors import MissingInputError
+
 from ..steerable import FlowSteeringMixin
 from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
 
@@ -134,7 +136,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
         parts = []
         for k in self.obs_keys:
             if k not in batch:
-                raise KeyError(
+                raise MissingInputError(
                     f"smallflow_fc needs {k!r} in its batch; run the policy's own preprocessor "
                     "(make_pre_post_processors) before it"
                     + (" (tcp_features adds it)" if k == OBS_TCP else "")
