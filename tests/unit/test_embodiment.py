@@ -100,6 +100,9 @@ def test_a_control_rate_other_than_the_embodiments_is_an_error_naming_both(tmp_p
         check_control_rate(PANDA, argv=["lerobot-record", "--dataset.fps", "30"])
     with pytest.raises(EmbodimentMismatchError, match="--fps is 10 fps.*--fps=15"):
         check_control_rate(PANDA, argv=["lerobot-rollout", "--fps=10"])
+    with pytest.raises(EmbodimentMismatchError, match="--fps is 30 fps"):  # lerobot-rollout's own default
+        check_control_rate(PANDA, argv=["/venv/bin/lerobot-rollout", "--policy.path=x"])
+    check_control_rate(PANDA, argv=["/venv/bin/lerobot-rollout", "--fps", "15"])
     (tmp_path / "meta").mkdir()
     (tmp_path / "meta" / "info.json").write_text(json.dumps({"fps": 30}))
     with pytest.raises(EmbodimentMismatchError, match="the dataset at .* is 30 fps"):
