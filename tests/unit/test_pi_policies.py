@@ -17,21 +17,37 @@ from lerobot_flowcontrol.core.errors import SteeringUnavailableError, WeightsNot
 from lerobot_flowcontrol.core.normalization import ActionNormalizer
 from lerobot_flowcontrol.policies.pi0_fc.modeling_pi0_fc import PI0FCPolicy
 from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
-from lerobot_flowcontrol.policies.tiny import tiny_observation
+from lerobot_flowcontrol.policies.tiny import tiny_observation, tiny_pi_models
 
 BATCH = 8
 
 CASES = {"pi05": (PI05Policy, PI05FCPolicy), "pi0": (PI0Policy, PI0FCPolicy)}
 
 
+@pytest.fixture(scope="module")
+def _built(pi05_ckpt, pi05_fc_ckpt, pi0_ckpt, pi0_fc_ckpt):
+    """Each parent / fc pair loaded once per module (loading is most of these tests' time)."""
+    built = {}
+    with tiny_pi_models():
+        for kind, (parent_cls, fc_cls) in CASES.items():
+            parent_path, fc_path = (pi05_ckpt, pi05_fc_ckpt) if kind == "pi05" else (pi0_ckpt, pi0_fc_ckpt)
+            parent = parent_cls.from_pretrained(parent_path)
+            fc = fc_cls.from_pretrained(fc_path)
+            pre, _ = make_pre_post_processors(fc.config, pretrained_path=str(fc_path))
+            built[kind] = (parent, fc, pre, fc.action_normalizer)
+    return built
+
+
 @pytest.fixture
-def loaded(request, tiny, pi05_ckpt, pi05_fc_ckpt, pi0_ckpt, pi0_fc_ckpt):
-    kind = request.param
-    parent_cls, fc_cls = CASES[kind]
-    parent_path, fc_path = (pi05_ckpt, pi05_fc_ckpt) if kind == "pi05" else (pi0_ckpt, pi0_fc_ckpt)
-    parent = parent_cls.from_pretrained(parent_path)
-    fc = fc_cls.from_pretrained(fc_path)
-    pre, _ = make_pre_post_processors(fc.config, pretrained_path=str(fc_path))
+def loaded(request, _built):
+    """A pair in its as-loaded steering state (the tests change steering settings and inputs)."""
+    parent, fc, pre, normalizer = _built[request.param]
+    fc.config.steering = SteeringConfig()
+    fc.set_action_normalizer(normalizer)
+    fc.clear_steering()
+    fc.steering_source = None
+    fc.reset()
+    parent.reset()
     obs = pre(tiny_observation(batch_size=BATCH, seed=1))
     noise = torch.randn(
         BATCH, fc.config.chunk_size, fc.config.max_action_dim, generator=torch.Generator().manual_seed(2)
