@@ -64,6 +64,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
         args.dst,
         steering=steering,
         tokenizer_name=args.tokenizer_name,
+        embodiment=args.embodiment,
         overwrite=args.overwrite,
         check=False,
     )
@@ -199,6 +200,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--tokenizer-name",
         default=None,
         help="tokenizer for processors built from scratch (e.g. a local directory)",
+    )
+    from lerobot_flowcontrol.embodiment import EMBODIMENTS
+
+    p.add_argument(
+        "--embodiment",
+        choices=sorted(EMBODIMENTS),
+        default=None,
+        help="the robot the policy was trained on (default: panda, DROID's Franka)",
     )
     _add_steering_args(p)
     p.set_defaults(func=cmd_convert)

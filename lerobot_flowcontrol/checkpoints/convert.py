@@ -20,6 +20,7 @@ from lerobot_flowcontrol.core.errors import (
     OutputExistsError,
     WeightsNotLoadedError,
 )
+from lerobot_flowcontrol.embodiment import get_embodiment
 
 #: parent type -> steerable type
 FC_TYPES = {"pi05": "pi05_fc", "pi0": "pi0_fc"}
@@ -76,10 +77,17 @@ def convert_checkpoint(
     *,
     steering: SteeringConfig | None = None,
     tokenizer_name: str | None = None,
+    embodiment: str | None = None,
     overwrite: bool = False,
     check: bool = True,
 ) -> Path:
-    """Write a ``*_fc`` copy of ``src`` to ``dst`` and (by default) verify it loads completely."""
+    """Write a ``*_fc`` copy of ``src`` to ``dst`` and (by default) verify it loads completely.
+
+    ``embodiment`` names the robot the policy was trained on (``lerobot_flowcontrol.embodiment``);
+    None leaves the default, the Panda of DROID checkpoints.
+    """
+    if embodiment is not None:
+        get_embodiment(embodiment)
     src_dir = resolve_checkpoint(str(src))
     dst = Path(dst)
     if dst.resolve() == src_dir.resolve():
@@ -112,6 +120,8 @@ def convert_checkpoint(
     config.setdefault("check_weights_loaded", True)
     if tokenizer_name:
         config["tokenizer_name"] = tokenizer_name
+    if embodiment is not None:
+        config["embodiment"] = embodiment
     (dst / "config.json").write_text(json.dumps(config, indent=4) + "\n")
     if check:
         check_loads(dst)

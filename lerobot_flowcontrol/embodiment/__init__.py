@@ -7,8 +7,9 @@ from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
 from .embodiment import ACTION_SPACES, JOINT_POSITION, JOINT_VELOCITY, Embodiment, match_embodiment
 from .kinematics import IKConfig, Kinematics
 from .panda import PANDA
+from .so_arm import SO101
 
-EMBODIMENTS: dict[str, Embodiment] = {PANDA.name: PANDA}
+EMBODIMENTS: dict[str, Embodiment] = {e.name: e for e in (PANDA, SO101)}
 #: What checkpoints saved before embodiments existed (8-D DROID actions) were trained on.
 DEFAULT_EMBODIMENT = PANDA.name
 
@@ -19,9 +20,11 @@ def get_embodiment(name: str) -> Embodiment:
     return EMBODIMENTS[name]
 
 
-def embodiment_for_robot(observation_features, action_features=None) -> Embodiment:
+def embodiment_for_robot(
+    observation_features, action_features=None, robot_type: str | None = None
+) -> Embodiment:
     """The embodiment a robot's features fit (see :func:`match_embodiment`)."""
-    return match_embodiment(list(EMBODIMENTS.values()), observation_features, action_features)
+    return match_embodiment(list(EMBODIMENTS.values()), observation_features, action_features, robot_type)
 
 
 __all__ = [
@@ -31,6 +34,7 @@ __all__ = [
     "JOINT_POSITION",
     "JOINT_VELOCITY",
     "PANDA",
+    "SO101",
     "Embodiment",
     "IKConfig",
     "Kinematics",

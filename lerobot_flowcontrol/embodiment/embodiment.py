@@ -40,8 +40,15 @@ class Embodiment:
         control_hz: the control rate its policies were trained at.
         joint_unit: ``rad`` or ``deg``, the unit of the robot's joint features.
         gripper: the gripper's feature prefix; ``gripper_range`` its (open, closed) values.
-        action_spaces: the action spaces its policies may use (``joint_velocity``, ``joint_position``).
-        robot_types: LeRobot robot types with this layout.
+        action_spaces: the action spaces its policies may use (``joint_velocity``, ``joint_position``);
+            the first is the default.
+        robot_types: LeRobot robot types (config ``type``) with this layout.
+        robot_config: ``(field, value)`` pairs a robot's config must have for this layout (e.g.
+            ``use_degrees=True``: the joints in degrees).
+        zero_offsets: per-joint offsets, robot units, of the robot's calibrated zero from the URDF's
+            zero (``q_urdf = q_robot - zero_offsets``); zeros for a robot calibrated at the URDF's zero.
+        key_speed: end-effector speed of a held direction key (m/s), sized to the arm's reach.
+        ik: the differential IK's weights and limits.
     """
 
     name: str
@@ -56,6 +63,9 @@ class Embodiment:
     gripper_range: tuple[float, float] = (0.0, 1.0)
     action_spaces: tuple[str, ...] = ACTION_SPACES
     robot_types: tuple[str, ...] = ()
+    robot_config: tuple[tuple[str, object], ...] = ()
+    zero_offsets: tuple[float, ...] | None = None
+    key_speed: float = 0.10
     ik: IKConfig = field(default_factory=IKConfig)
 
     def __post_init__(self) -> None:
@@ -102,12 +112,28 @@ class Embodiment:
 
     # -- units ----------------------------------------------------------------------------------
     def joints_to_rad(self, q) -> np.ndarray:
+        """Robot joint values (robot units, calibrated zero) -> URDF angles (rad)."""
         q = np.asarray(q, dtype=float)
+        if self.zero_offsets is not None:
+            q = q - np.asarray(self.zero_offsets, dtype=float)
         return np.deg2rad(q) if self.joint_unit == "deg" else q
 
     def joints_from_rad(self, q) -> np.ndarray:
+        """URDF angles (rad) -> robot joint values."""
         q = np.asarray(q, dtype=float)
-        return np.rad2deg(q) if self.joint_unit == "deg" else q
+        q = np.rad2deg(q) if self.joint_unit == "deg" else q
+        if self.zero_offsets is not None:
+            q = q + np.asarray(self.zero_offsets, dtype=float)
+        return q
+
+    def rates_to_rad(self, qdot) -> np.ndarray:
+        """Joint velocities, robot units per second -> rad/s (offsets do not apply to rates)."""
+        qdot = np.asarray(qdot, dtype=float)
+        return np.deg2rad(qdot) if self.joint_unit == "deg" else qdot
+
+    def rates_from_rad(self, qdot) -> np.ndarray:
+        qdot = np.asarray(qdot, dtype=float)
+        return np.rad2deg(qdot) if self.joint_unit == "deg" else qdot
 
     # -- kinematics -----------------------------------------------------------------------------
     def kinematics(self, config: IKConfig | None = None) -> Kinematics:
@@ -142,12 +168,27 @@ class Embodiment:
 
 
 def match_embodiment(
-    embodiments: Sequence[Embodiment], observation_features: Mapping, action_features: Mapping | None = None
+    embodiments: Sequence[Embodiment],
+    observation_features: Mapping,
+    action_features: Mapping | None = None,
+    robot_type: str | None = None,
 ) -> Embodiment:
-    """The embodiment whose joints and actions a robot's features carry, or a clear error."""
-    for emb in embodiments:
-        if not emb.missing_features(observation_features, action_features):
-            return emb
+    """The embodiment whose joints and actions a robot's features carry, or a clear error.
+
+    Robots of one feature layout can differ in kinematics: ``robot_type`` (the robot config's
+    ``type``) picks among the embodiments that fit.
+    """
+    fits = [e for e in embodiments if not e.missing_features(observation_features, action_features)]
+    typed = [e for e in fits if robot_type is not None and robot_type in e.robot_types]
+    if typed:
+        return typed[0]
+    if len(fits) == 1:
+        return fits[0]
+    if len(fits) > 1:
+        raise EmbodimentMismatchError(
+            f"the robot's features fit the embodiments {[e.name for e in fits]} and its type "
+            f"{robot_type!r} picks none: name one with --robot.embodiment"
+        )
     scalars = [k for k, v in observation_features.items() if not isinstance(v, tuple)]
     acts = list(action_features or [])
     needs = "; ".join(

@@ -28,7 +28,8 @@ class FlowControlFields:
             joint state for IK comes from the observation bus, so the robot must be
             ``flowcontrol_panda_sim`` or wrapped in ``flowcontrol_tap``; a source with no joint
             state to read fails loudly.
-        keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop.
+        keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop
+            (None: the embodiment's key speed and first action space).
         embodiment: the robot the policy acts for (``lerobot_flowcontrol.embodiment``): its action
             layout, default steered dims, kinematics and control rate. Checkpoints saved without
             this field act for the Panda, the layout of their 8-D DROID actions.
@@ -40,8 +41,8 @@ class FlowControlFields:
     check_weights_loaded: bool = True
     key_source: str | None = None
     keymap: str = "arrows"
-    keyboard_speed: float = 0.10
-    keyboard_action_space: str = "joint_velocity"
+    keyboard_speed: float | None = None
+    keyboard_action_space: str | None = None
     embodiment: str = DEFAULT_EMBODIMENT
 
     def validate_flow_control(self) -> None:

@@ -26,6 +26,11 @@ class FlowControlTapConfig(RobotConfig):
     inner: str = ""
     embodiment: str | None = None
 
+    @property
+    def inner_type(self) -> str:
+        """The inner robot's type as given (LeRobot's config classes may serve several type names)."""
+        return json.loads(self.inner)["type"]
+
     def inner_config(self) -> RobotConfig:
         import draccus
 

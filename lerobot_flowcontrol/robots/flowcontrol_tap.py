@@ -47,14 +47,29 @@ class FlowControlTap(Robot):
     def _check_embodiment(self):
         """The embodiment the inner robot fits; refuses (before connecting it) a robot that fits none."""
         obs, act = self.inner.observation_features, self.inner.action_features
+        inner_cfg = getattr(self.inner, "config", None)
+        robot_type = self.config.inner_type
         if self.config.embodiment is None:
-            return embodiment_for_robot(obs, act)
-        emb = get_embodiment(self.config.embodiment)
-        missing = emb.missing_features(obs, act)
-        if missing:
+            emb = embodiment_for_robot(obs, act, robot_type)
+        else:
+            emb = get_embodiment(self.config.embodiment)
+            missing = emb.missing_features(obs, act)
+            if missing:
+                raise EmbodimentMismatchError(
+                    f"--robot.embodiment={emb.name}, but the {self.inner.name} robot lacks {missing}; "
+                    f"it has observation {sorted(obs)} and actions {sorted(act)}"
+                )
+        # Units: the same feature names can carry other units (so_follower with use_degrees=false).
+        wrong = [
+            (k, getattr(inner_cfg, k, None), v)
+            for k, v in emb.robot_config
+            if getattr(inner_cfg, k, None) != v
+        ]
+        if wrong:
+            fixes = ", ".join(f'"{k}": {str(v).lower()}' for k, _, v in wrong)
             raise EmbodimentMismatchError(
-                f"--robot.embodiment={emb.name}, but the {self.inner.name} robot lacks {missing}; "
-                f"it has observation {sorted(obs)} and actions {sorted(act)}"
+                f"the {robot_type} robot has {', '.join(f'{k}={g}' for k, g, _ in wrong)}, but the {emb.name} "
+                f"embodiment's joints are in {emb.joint_unit}: set {fixes} in --robot.inner"
             )
         return emb
 

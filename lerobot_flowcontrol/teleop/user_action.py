@@ -22,15 +22,18 @@ from .keymaps import KeyState
 
 @dataclass
 class KeyboardSteeringConfig:
-    """``speed``: end-effector speed of a held direction key (m/s); ``action_space``: the policy's."""
+    """``speed``: end-effector speed of a held direction key (m/s); ``action_space``: the policy's.
 
-    speed: float = 0.10
-    action_space: str = JOINT_VELOCITY
+    None: the embodiment's (its ``key_speed``, its first action space).
+    """
+
+    speed: float | None = None
+    action_space: str | None = None
 
     def __post_init__(self):
-        if self.action_space not in ACTION_SPACES:
+        if self.action_space is not None and self.action_space not in ACTION_SPACES:
             raise InvalidInputError(f"action_space must be one of {ACTION_SPACES}, got {self.action_space!r}")
-        if self.speed <= 0:
+        if self.speed is not None and self.speed <= 0:
             raise InvalidInputError(f"speed must be positive (m/s), got {self.speed}")
 
 
@@ -55,11 +58,13 @@ class KeyboardSteering:
     ) -> None:
         self.embodiment = embodiment
         self.config = config or KeyboardSteeringConfig()
-        embodiment.check_action_space(self.config.action_space)
+        self.speed = self.config.speed if self.config.speed is not None else embodiment.key_speed
+        self.action_space = self.config.action_space or embodiment.action_spaces[0]
+        embodiment.check_action_space(self.action_space)
         self.kin = kinematics or embodiment.kinematics()
 
     def cartesian_velocity(self, keys: KeyState) -> np.ndarray:
-        return self.config.speed * keys.direction
+        return self.speed * keys.direction
 
     def user_action(
         self, q: np.ndarray, gripper: float, keys: KeyState, horizon: int
@@ -88,8 +93,8 @@ class KeyboardSteering:
             g_val = float(lo + g * (hi - lo))
         else:
             g_val = float(gripper)
-        if self.config.action_space == JOINT_VELOCITY:
-            arm = np.repeat(emb.joints_from_rad(qdot)[None], horizon, axis=0)
+        if self.action_space == JOINT_VELOCITY:
+            arm = np.repeat(emb.rates_from_rad(qdot)[None], horizon, axis=0)
         else:
             steps = np.arange(1, horizon + 1)[:, None] / emb.control_hz
             arm = emb.joints_from_rad(

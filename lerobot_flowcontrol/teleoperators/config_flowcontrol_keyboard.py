@@ -18,8 +18,10 @@ class FlowControlKeyboardConfig(TeleoperatorConfig):
         keymap: ``arrows`` (default; LeRobot's keyboard end-effector layout) or ``ijkl``. In a
             desktop session ``lerobot-record``'s own listener also takes the left / right arrows
             (re-record / next episode): use ``ijkl`` there.
-        speed: end-effector speed of a held direction key, m/s.
-        action_space: ``joint_velocity`` (pi0.5-DROID) or ``joint_position`` policies.
+        speed: end-effector speed of a held direction key, m/s; default the policy's embodiment's
+            (the Panda's 0.10, the SO-101's 0.05).
+        action_space: ``joint_velocity`` (pi0.5-DROID) or ``joint_position`` policies; default the
+            embodiment's first (the Panda's ``joint_velocity``, the SO-101's ``joint_position``).
         task: the language instruction; default: the simulated robot's task, else empty.
         device: torch device for the policy.
         dataset_root: where ``lerobot-record`` writes; default read from its ``--dataset.root``
@@ -30,8 +32,8 @@ class FlowControlKeyboardConfig(TeleoperatorConfig):
     policy_path: str
     key_source: str = "auto"
     keymap: str = "arrows"
-    speed: float = 0.10
-    action_space: str = "joint_velocity"
+    speed: float | None = None
+    action_space: str | None = None
     task: str | None = None
     device: str = "cpu"
     dataset_root: str | None = None

@@ -91,7 +91,11 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
 
     @property
     def action_features(self) -> dict:
-        return dict.fromkeys(self.embodiment.action_names(self.config.action_space), float)
+        return dict.fromkeys(self.embodiment.action_names(self.action_space), float)
+
+    @property
+    def action_space(self) -> str:
+        return self.config.action_space or self.embodiment.action_spaces[0]
 
     @property
     def feedback_features(self) -> dict:
@@ -125,6 +129,12 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             preprocessor_overrides={"device_processor": {"device": self.config.device}},
         )
         emb = self.embodiment
+        if self.policy.action_dim != emb.action_dim:
+            raise EmbodimentMismatchError(
+                f"{self.config.policy_path} outputs {self.policy.action_dim} action dims, but it acts for the "
+                f"{emb.name} embodiment, whose action has {emb.action_dim} ({emb.action_names(self.action_space)}): "
+                "set the policy's embodiment to the robot it was trained on"
+            )
         steering = KeyboardSteering(
             emb, KeyboardSteeringConfig(speed=self.config.speed, action_space=self.config.action_space)
         )
@@ -195,7 +205,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             batch = self.pre(self._batch(obs, state, task, pub.extras))
             action = self.post(self.policy.select_action(batch))
         a = action.squeeze(0).cpu().numpy().astype(float)
-        names = pub.extras.get("action_names") or self.embodiment.action_names(self.config.action_space)
+        names = pub.extras.get("action_names") or self.embodiment.action_names(self.action_space)
         if len(names) != a.shape[0]:
             raise EmbodimentMismatchError(
                 f"the policy outputs {a.shape[0]} action dims but the robot takes {len(names)}: {names}"

@@ -16,7 +16,7 @@ from lerobot_flowcontrol.checkpoints.convert import (
     convert_checkpoint,
     fc_type_for,
 )
-from lerobot_flowcontrol.core import SteeringConfig
+from lerobot_flowcontrol.core import EmbodimentMismatchError, SteeringConfig
 
 BIN = Path(sys.executable).parent
 
@@ -71,3 +71,11 @@ def test_unsupported_and_bad_sources_fail_clearly(tiny, pi05_ckpt, tmp_path):
     convert_checkpoint(pi05_ckpt, tmp_path / "out3", check=False)
     with pytest.raises(FileExistsError, match="--overwrite"):
         convert_checkpoint(pi05_ckpt, tmp_path / "out3", check=False)
+
+
+def test_convert_names_the_embodiment(tiny, pi05_ckpt, tmp_path):
+    dst = convert_checkpoint(pi05_ckpt, tmp_path / "so101_fc", embodiment="so101", check=False)
+    assert json.loads((dst / "config.json").read_text())["embodiment"] == "so101"
+    with pytest.raises(EmbodimentMismatchError, match="unknown embodiment 'ur5'"):
+        convert_checkpoint(pi05_ckpt, tmp_path / "ur5_fc", embodiment="ur5", check=False)
+    assert not (tmp_path / "ur5_fc").exists()
