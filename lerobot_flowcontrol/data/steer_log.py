@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import InputNotFoundError
+from lerobot_flowcontrol.teleop.runner_args import flag_values
 
 LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
 EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
@@ -85,14 +85,7 @@ class SteerLog:
 
 def dataset_root_from_argv(argv: list[str] | None = None) -> str | None:
     """The dataset root ``lerobot-record`` was given (``--dataset.root``, else its repo id's default)."""
-    argv = sys.argv if argv is None else argv
-    vals: dict[str, str] = {}
-    for i, a in enumerate(argv):
-        for key in ("--dataset.root", "--dataset.repo_id"):
-            if a.startswith(key + "="):
-                vals[key] = a.split("=", 1)[1]
-            elif a == key and i + 1 < len(argv):
-                vals[key] = argv[i + 1]
+    vals = flag_values(("--dataset.root", "--dataset.repo_id"), argv)
     if "--dataset.root" in vals:
         return vals["--dataset.root"]
     if "--dataset.repo_id" in vals:

@@ -21,10 +21,19 @@ def get_embodiment(name: str) -> Embodiment:
 
 
 def embodiment_for_robot(
-    observation_features, action_features=None, robot_type: str | None = None
+    observation_features,
+    action_features=None,
+    robot_type: str | None = None,
+    robot_config: object = None,
+    name: str | None = None,
 ) -> Embodiment:
-    """The embodiment a robot's features fit (see :func:`match_embodiment`)."""
-    return match_embodiment(list(EMBODIMENTS.values()), observation_features, action_features, robot_type)
+    """The embodiment a robot fits: by its features and type (:func:`match_embodiment`), among all
+    embodiments or only the one ``name``d, then checked against its config's units."""
+    candidates = [get_embodiment(name)] if name is not None else list(EMBODIMENTS.values())
+    emb = match_embodiment(candidates, observation_features, action_features, robot_type)
+    if robot_config is not None:
+        emb.check_robot_config(robot_type, robot_config)
+    return emb
 
 
 __all__ = [

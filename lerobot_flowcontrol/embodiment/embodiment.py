@@ -126,11 +126,6 @@ class Embodiment:
             q = q + np.asarray(self.zero_offsets, dtype=float)
         return q
 
-    def rates_to_rad(self, qdot) -> np.ndarray:
-        """Joint velocities, robot units per second -> rad/s (offsets do not apply to rates)."""
-        qdot = np.asarray(qdot, dtype=float)
-        return np.deg2rad(qdot) if self.joint_unit == "deg" else qdot
-
     def rates_from_rad(self, qdot) -> np.ndarray:
         qdot = np.asarray(qdot, dtype=float)
         return np.rad2deg(qdot) if self.joint_unit == "deg" else qdot
@@ -153,6 +148,20 @@ class Embodiment:
         ):
             missing += [f"actions {self.action_names(s)}" for s in self.action_spaces]
         return missing
+
+    def check_robot_config(self, robot_type: str | None, robot_config: object) -> None:
+        """Refuse a robot config whose units differ (e.g. ``so_follower`` with ``use_degrees=False``)."""
+        wrong = [
+            (k, getattr(robot_config, k, None), v)
+            for k, v in self.robot_config
+            if getattr(robot_config, k, None) != v
+        ]
+        if wrong:
+            fixes = ", ".join(f'"{k}": {str(v).lower()}' for k, _, v in wrong)
+            raise EmbodimentMismatchError(
+                f"the {robot_type} robot has {', '.join(f'{k}={g}' for k, g, _ in wrong)}, but the {self.name} "
+                f"embodiment's joints are in {self.joint_unit}: set {fixes} in the robot's config"
+            )
 
     def joint_state(self, observation: Mapping) -> tuple[np.ndarray, float]:
         """Arm joints (robot units) and gripper of a robot observation, read by feature name."""

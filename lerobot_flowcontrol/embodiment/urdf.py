@@ -29,10 +29,6 @@ class URDFDescription:
     package: str
     urdf: str
 
-    @property
-    def directory(self) -> Path:
-        return _package_dir(self.package, self.urdf)
-
     def text(self) -> str:
         """The URDF with its ``package://`` mesh paths made absolute."""
         return _urdf_text(self.package, self.urdf)

@@ -10,12 +10,10 @@ import time
 
 import numpy as np
 
-from lerobot_flowcontrol.sim.env import SUBSTEPS, FlowControlPandaEnv
+from lerobot_flowcontrol.sim.env import CONTROL_HZ, SUBSTEPS, FlowControlPandaEnv
 from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
 from lerobot_flowcontrol.sim.mujoco_gl import mujoco
 from lerobot_flowcontrol.sim.tasks import TASKS
-
-CONTROL_HZ = FlowControlPandaEnv.control_hz
 
 
 def step_rates(task: str = "two_block", image_size: int = 224, steps: int = 150, seed: int = 0) -> dict:

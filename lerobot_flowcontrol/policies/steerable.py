@@ -348,8 +348,10 @@ class FlowSteeringMixin:
         return chunk.actions
 
     def _notify(self, batch: dict, actions: Tensor, steered: bool) -> None:
-        for observer in list(self.steering_state.observers):
-            observer(batch, actions, steered)
+        observers = self.steering_state.observers
+        if observers:  # the control loop's usual case: nobody observes, nothing to copy
+            for observer in list(observers):
+                observer(batch, actions, steered)
 
     def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device) -> Tensor:
         """The steered-entry mask, rebuilt only when its inputs change (not every chunk)."""

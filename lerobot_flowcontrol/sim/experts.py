@@ -18,13 +18,10 @@ import numpy as np
 from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotation_error
 
-from .env import FlowControlPandaEnv
+from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
 from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
 from .tasks import HOLE_HEIGHT, MARKER_COLORS
-
-N_ARM = EMBODIMENT.n_joints
-HZ = EMBODIMENT.control_hz
 
 
 @dataclass

@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
+from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.teleop.control_rate import require_control_rate
 
 from . import GYM_NAMESPACE, register_gym_envs
 from .env import ACTION_MODES, CAMERAS, _image_hw
@@ -43,12 +44,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.fps != EMBODIMENT.control_hz:
-            raise EmbodimentMismatchError(
-                f"--env.fps={self.fps}, but the simulated {EMBODIMENT.name} runs at its embodiment's control rate "
-                f"{EMBODIMENT.control_hz} Hz (the rate its policies were trained at): drop --env.fps or pass "
-                f"--env.fps={EMBODIMENT.control_hz}"
-            )
+        require_control_rate(EMBODIMENT, self.fps, "--env.fps", "--env.fps", what="the simulated robot")
         if self.task not in TASKS:
             raise InvalidInputError(f"--env.task must be one of {', '.join(TASKS)}; got {self.task!r}")
         if self.gap_cm not in ALLOWED_GAPS_CM:

@@ -56,18 +56,35 @@ class KeyboardPolicySource:
         self.keys.start()
 
     @classmethod
+    def build(
+        cls,
+        embodiment: Embodiment,
+        key_source: str,
+        *,
+        keymap: str,
+        speed: float | None,
+        action_space: str | None,
+        horizon: int,
+    ) -> KeyboardPolicySource:
+        """Keys of ``key_source`` (at the embodiment's rate) through its IK; the teleop and
+        ``--policy.key_source`` both build their source here."""
+        keys = make_key_source(key_source, fps=embodiment.control_hz, keymap=keymap)
+        steering = KeyboardSteering(
+            embodiment, KeyboardSteeringConfig(speed=speed, action_space=action_space)
+        )
+        return cls(keys, steering, horizon=horizon)
+
+    @classmethod
     def from_policy_config(cls, config) -> KeyboardPolicySource:
         """The source ``--policy.key_source`` asks for (registered with the policies by the plugin)."""
         emb = get_embodiment(config.embodiment)
         check_control_rate(emb, what=f"the {config.type} policy")
-        return cls(
-            make_key_source(config.key_source, fps=emb.control_hz, keymap=config.keymap),
-            KeyboardSteering(
-                emb,
-                KeyboardSteeringConfig(
-                    speed=config.keyboard_speed, action_space=config.keyboard_action_space
-                ),
-            ),
+        return cls.build(
+            emb,
+            config.key_source,
+            keymap=config.keymap,
+            speed=config.keyboard_speed,
+            action_space=config.keyboard_action_space,
             horizon=config.steering.tau,
         )
 

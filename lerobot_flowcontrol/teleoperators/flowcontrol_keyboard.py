@@ -40,11 +40,10 @@ from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.control_rate import check_control_rate
-from lerobot_flowcontrol.teleop.keys import KeySourceUnavailable, make_key_source
+from lerobot_flowcontrol.teleop.keys import KeySourceUnavailable
 from lerobot_flowcontrol.teleop.no_calibration import NeedsNoCalibration
 from lerobot_flowcontrol.teleop.policy_source import KeyboardPolicySource
 from lerobot_flowcontrol.teleop.record_phases import watch_record_phases
-from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
 
 from .config_flowcontrol_keyboard import FlowControlKeyboardConfig
 
@@ -135,12 +134,15 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 f"{emb.name} embodiment, whose action has {emb.action_dim} ({emb.action_names(self.action_space)}): "
                 "set the policy's embodiment to the robot it was trained on"
             )
-        steering = KeyboardSteering(
-            emb, KeyboardSteeringConfig(speed=self.config.speed, action_space=self.config.action_space)
-        )
         try:
-            keys = make_key_source(self.config.key_source, fps=emb.control_hz, keymap=self.config.keymap)
-            self.keyboard = KeyboardPolicySource(keys, steering, horizon=self.policy.config.steering.tau)
+            self.keyboard = KeyboardPolicySource.build(
+                emb,
+                self.config.key_source,
+                keymap=self.config.keymap,
+                speed=self.config.speed,
+                action_space=self.config.action_space,
+                horizon=self.policy.config.steering.tau,
+            )
         except KeySourceUnavailable as e:
             # A clear message, not a traceback: nothing has been recorded yet.
             raise SystemExit(f"flowcontrol_keyboard: {e}") from None

@@ -103,7 +103,8 @@ def test_tap_refuses_a_robot_that_fits_no_embodiment_before_connecting_it():
     ):
         raw.connect()
     with pytest.raises(
-        EmbodimentMismatchError, match="--robot.embodiment=panda, but the so_follower robot lacks"
+        EmbodimentMismatchError,
+        match=r"match no embodiment.*shoulder_pan.pos.*needs one of \(panda: observation \['joint1.pos'",
     ):
         FlowControlTap(FlowControlTapConfig(inner=SO101_INNER, embodiment="panda")).connect()
     panda = FlowControlTap(
@@ -128,11 +129,13 @@ def test_a_control_rate_other_than_the_embodiments_is_an_error_naming_both(tmp_p
     with pytest.raises(EmbodimentMismatchError, match="--fps is 30 fps"):  # lerobot-rollout's own default
         check_control_rate(PANDA, argv=["/venv/bin/lerobot-rollout", "--policy.path=x"])
     check_control_rate(PANDA, argv=["/venv/bin/lerobot-rollout", "--fps", "15"])
+    with pytest.raises(EmbodimentMismatchError, match="--dataset.fps is 30 fps"):  # lerobot-record's default
+        check_control_rate(PANDA, argv=["/venv/bin/lerobot-record", "--robot.type=flowcontrol_panda_sim"])
     (tmp_path / "meta").mkdir()
     (tmp_path / "meta" / "info.json").write_text(json.dumps({"fps": 30}))
     with pytest.raises(EmbodimentMismatchError, match="the dataset at .* is 30 fps"):
         check_control_rate(PANDA, argv=[], dataset_root=tmp_path)
-    with pytest.raises(EmbodimentMismatchError, match="--env.fps=30.*15 Hz"):
+    with pytest.raises(EmbodimentMismatchError, match="--env.fps is 30 fps.*15 Hz.*--env.fps=15"):
         FlowControlPandaEnvConfig(fps=30)
 
 

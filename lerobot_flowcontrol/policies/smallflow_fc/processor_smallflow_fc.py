@@ -37,13 +37,15 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
 
     state_key: str = "observation.state"
     embodiment: str = DEFAULT_EMBODIMENT
+    _emb: object = field(default=None, init=False, repr=False)
     _kin: object = field(default=None, init=False, repr=False)
 
     def observation(self, observation):
         q = torch.as_tensor(observation[self.state_key])
-        emb = get_embodiment(self.embodiment)
-        if self._kin is None:
-            self._kin = emb.kinematics()
+        if self._kin is None:  # once: this runs every control step
+            self._emb = get_embodiment(self.embodiment)
+            self._kin = self._emb.kinematics()
+        emb = self._emb
         flat = emb.joints_to_rad(
             q.detach().reshape(-1, q.shape[-1])[:, : emb.n_joints].double().cpu().numpy()
         )

@@ -1,0 +1,22 @@
+"""What LeRobot's runners were told on their command line.
+
+A robot or teleop of the plugin never sees the runner's parsed config (``lerobot-record`` hands it
+none), so the few values it must agree with are read from ``sys.argv`` here, in one way.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def flag_values(flags: tuple[str, ...], argv: list[str] | None = None) -> dict[str, str]:
+    """The values of ``flags`` given as ``--flag=value`` or ``--flag value`` (the last one wins)."""
+    argv = sys.argv if argv is None else argv
+    found: dict[str, str] = {}
+    for i, a in enumerate(argv):
+        for flag in flags:
+            if a.startswith(flag + "="):
+                found[flag] = a.split("=", 1)[1]
+            elif a == flag and i + 1 < len(argv):
+                found[flag] = argv[i + 1]
+    return found
