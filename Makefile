@@ -26,7 +26,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/lerobot-flowcontrol demo
+	$(VENV)/bin/lerobot-flowcontrol demo --robot both
 
 # ruff as LeRobot configures it, then every test (unit and end-to-end), with the slowest listed.
 test: lint

@@ -97,13 +97,23 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     if args.tiny_pi05:
         return run_tiny_pi05_demo(out_dir=args.out, seed=args.seed if args.seed is not None else 0)
-    return run_demo(
-        out_dir=args.out,
-        seed=args.seed if args.seed is not None else 200000,
-        episodes=args.episodes,
-        policy_path=args.policy,
-        device=args.device,
-    )
+    robots = ["panda", "so101"] if args.robot == "both" else [args.robot]
+    if args.policy and len(robots) > 1:
+        raise InvalidInputError(
+            "--policy names one robot's checkpoint: pass --robot panda or --robot so101 with it"
+        )
+    for robot in robots:
+        rc = run_demo(
+            out_dir=args.out,
+            seed=args.seed if args.seed is not None else 200000,
+            episodes=args.episodes,
+            policy_path=args.policy,
+            device=args.device,
+            robot=robot,
+        )
+        if rc:
+            return rc
+    return 0
 
 
 def cmd_make_demos(args: argparse.Namespace) -> int:
@@ -111,6 +121,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
 
     cfg = DemoConfig(
         task=args.task,
+        robot=args.robot,
         episodes=args.episodes,
         out=args.out,
         repo_id=args.repo_id,
@@ -213,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_convert)
 
     from lerobot_flowcontrol.data.demos import IMAGE_MODES, PHASES
+    from lerobot_flowcontrol.sim.robots import SIM_ROBOTS
     from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, TASKS
 
     p = sub.add_parser(
@@ -222,6 +234,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(only successful episodes unless --keep-failed).",
     )
     p.add_argument("--task", required=True, choices=TASKS)
+    p.add_argument(
+        "--robot",
+        choices=SIM_ROBOTS,
+        default="panda",
+        help="simulated robot: panda (DROID-like Franka, all tasks) or so101 (two_block; actions are "
+        "so101_follower's joint positions in degrees) (default: panda)",
+    )
     p.add_argument("--episodes", type=int, required=True, help="number of episodes to keep")
     p.add_argument(
         "--out", required=True, help="dataset root directory (refused if it exists, unless --resume)"
@@ -236,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--noise",
         type=float,
         default=0.08,
-        help="execution noise in rad/s during transit; recorded actions stay clean (default: 0.08)",
+        help="execution noise in rad/s during transit (integrated into the joint targets for "
+        "position-controlled robots); recorded actions stay clean (default: 0.08)",
     )
     p.add_argument(
         "--push-prob",
@@ -364,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="the main job: keyboard steering vs autonomous on the shipped two_block policy",
+        help="the main job: keyboard steering vs autonomous on a shipped two_block policy (Panda, SO-101)",
         description="Autonomous vs the keyboard user path at tau 4/8/16 on the same seeds, with a table, "
         "a plot and an image strip (offline, CPU, a few minutes).",
     )
@@ -374,7 +394,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--episodes", type=int, default=30, help="paired episodes per condition (default: 30)")
     p.add_argument(
-        "--policy", default=None, help="a smallflow_fc checkpoint (default: the shipped two_block)"
+        "--robot",
+        choices=["panda", "so101", "both"],
+        default="panda",
+        help="simulated robot: panda, so101 (files prefixed so101_) or both, one after the other "
+        "(default: panda)",
+    )
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="a smallflow_fc checkpoint (default: the robot's shipped two_block / so101_two_block)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument(

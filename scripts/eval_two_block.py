@@ -7,6 +7,10 @@ first-chunk decision analysis, and writes JSON + plots to --out.
 
     python scripts/eval_two_block.py --episodes 60            # the shipped policy, full sweep
     python scripts/eval_two_block.py --policy PATH --episodes 10 --joint-taus --no-handover
+    python scripts/eval_two_block.py --robot so101 --episodes 60 --joint-taus   # the SO-101's
+
+On the SO-101 the keyboard press is held until the gripper is within 2 cm of the left block
+sideways (the Panda's 5 cm scaled to the arm) and the hand-over lasts 1 s (30 steps).
 """
 
 import argparse
@@ -18,7 +22,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
-        "--policy", default=None, help="steerable policy checkpoint (default: the shipped two_block)"
+        "--robot", choices=["panda", "so101"], default="panda", help="simulated robot (default: panda)"
+    )
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="steerable policy checkpoint (default: the shipped two_block, or so101_two_block with --robot so101)",
     )
     p.add_argument("--episodes", type=int, default=60)
     p.add_argument(
@@ -44,23 +53,25 @@ def main() -> None:
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments import two_block as tb
     from lerobot_flowcontrol.experiments.rollouts import load_policy
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots import sim_robot
 
     torch.set_num_threads(a.threads)
-    path = a.policy or str(checkpoint_path("two_block"))
+    path = a.policy or str(checkpoint_path("two_block" if a.robot == "panda" else "so101_two_block"))
     policy, pre, post = load_policy(path, device=a.device)
-    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env = sim_robot(a.robot).make_env("two_block", obs_images=False)
     conds = tb.conditions(a.keyboard_taus, a.joint_taus, a.joint_modes, handover=not a.no_handover)
     seeds = range(a.seed, a.seed + a.episodes)
     rows, episodes = tb.sweep(policy, pre, post, env, conds, seeds)
     out = Path(a.out)
-    extra = {"policy": path, "seeds": [a.seed, a.seed + a.episodes - 1]}
+    extra = {"policy": path, "robot": a.robot, "seeds": [a.seed, a.seed + a.episodes - 1]}
     if a.decision_seeds:
         extra["decision"] = tb.decision_dims(policy, pre, env, range(a.seed, a.seed + a.decision_seeds))
     print(tb.table(rows))
     if "decision" in extra:
         d = extra["decision"]
-        gaps = ", ".join(f"j{i + 1} {g:.2f}" for i, g in enumerate(d["gap_per_dim"][:7]))
+        gaps = ", ".join(
+            f"j{i + 1} {g:.2f}" for i, g in enumerate(d["gap_per_dim"][: env.embodiment.n_joints])
+        )
         print(
             f"\nfirst chunk at the start state: {100 * d['first_chunk_left_share']:.0f}% head left; "
             f"left-right gap per dim (normalised, first 8 steps): {gaps}"
@@ -68,7 +79,7 @@ def main() -> None:
     js = tb.save(rows, out, extra)
     figs = [
         tb.plot(rows, out / "two_block_sweep.png"),
-        tb.alignment_plot(episodes, out / "two_block_alignment.png"),
+        tb.alignment_plot(episodes, out / "two_block_alignment.png", env.control_hz),
     ]
     print(f"\nwrote {js}, " + ", ".join(str(f) for f in figs if f))
 

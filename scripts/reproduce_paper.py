@@ -44,6 +44,7 @@ def fig3(a, policy, pre, post, env, tb):
     tb.alignment_plot(
         {k: v for k, v in eps.items() if "keyboard set" in k or "joint1 set" in k},
         a.out / "fig4d_alignment.png",
+        env.control_hz,
     )
     return rows, tb.table(rows)
 

@@ -26,21 +26,19 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError, OutputExistsError
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
-from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
+from lerobot_flowcontrol.sim.robots import SIM_ROBOTS, sim_robot
 
 from .steer_log import EPISODES_FILE
 
 IMAGE_MODES = ("video", "image", "none")
 # The expert's waypoint labels, in plan order (experts.ScriptedExpert._pick_place).
 PHASES = ("approach", "descend", "grasp", "lift", "transit", "over_target", "lower", "release", "retreat")
-EMBODIMENT = FlowControlPandaEnv.embodiment
-JOINT_NAMES = list(EMBODIMENT.joints)
 
 
 @dataclass
 class DemoConfig:
     task: str = "two_block"
+    robot: str = "panda"  # panda | so101
     episodes: int = 100
     out: str = "outputs/demos/two_block"
     repo_id: str | None = None
@@ -65,7 +63,11 @@ class DemoConfig:
     max_attempts_factor: float = 3.0
 
 
-def _features(env: FlowControlPandaEnv, images: str) -> dict:
+def _features(env, images: str) -> dict:
+    emb = env.embodiment
+    action_space = emb.action_spaces[0] if env.robot != "panda" else "joint_velocity"
+    # The Panda's state names predate the robot's feature names and stay as they were.
+    state_names = list(emb.joints) + [emb.gripper] if env.robot == "panda" else emb.state_names
     feats = {}
     h, w = env.image_hw
     if images != "none":
@@ -75,24 +77,20 @@ def _features(env: FlowControlPandaEnv, images: str) -> dict:
                 "shape": (h, w, 3),
                 "names": ["height", "width", "channels"],
             }
-    feats["observation.state"] = {
-        "dtype": "float32",
-        "shape": (EMBODIMENT.action_dim,),
-        "names": JOINT_NAMES + [EMBODIMENT.gripper],
-    }
+    feats["observation.state"] = {"dtype": "float32", "shape": (emb.action_dim,), "names": state_names}
     n_env = env.observation_space["environment_state"].shape[0]
     feats["observation.environment_state"] = {"dtype": "float32", "shape": (n_env,), "names": None}
     feats["action"] = {
         "dtype": "float32",
-        "shape": (EMBODIMENT.action_dim,),
-        "names": EMBODIMENT.action_names("joint_velocity"),
+        "shape": (emb.action_dim,),
+        "names": emb.action_names(action_space),
     }
     feats["next.success"] = {"dtype": "bool", "shape": (1,), "names": None}
     feats["expert.choice"] = {"dtype": "int64", "shape": (1,), "names": None}
     return feats
 
 
-def _choice_index(env: FlowControlPandaEnv, choice: dict) -> int:
+def _choice_index(env, choice: dict) -> int:
     names = [o.name for o in env.layout.objects]
     key = choice.get("block") or choice.get("marker")
     if key is None:
@@ -117,14 +115,21 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         raise InvalidInputError(
             "--start-phase and --max-frames keep opposite ends of an episode; pass one of them"
         )
+    if cfg.robot not in SIM_ROBOTS:
+        raise InvalidInputError(f"--robot must be one of {SIM_ROBOTS}, got {cfg.robot!r}")
+    robot = sim_robot(cfg.robot)
+    if cfg.task not in robot.tasks:
+        raise InvalidInputError(f"the simulated {cfg.robot} has the tasks {robot.tasks}; got {cfg.task!r}")
     out = Path(cfg.out)
     repo_id = cfg.repo_id or f"local/flowcontrol_{cfg.task}"
-    env = FlowControlPandaEnv(
-        cfg.task, image_size=cfg.image_size, gap_cm=cfg.gap_cm, obs_images=cfg.images != "none"
-    )
-    expert_cfg = ExpertConfig(
+    env_kwargs = {"image_size": cfg.image_size, "obs_images": cfg.images != "none"}
+    if cfg.robot == "panda":
+        env_kwargs["gap_cm"] = cfg.gap_cm
+    env = robot.make_env(cfg.task, **env_kwargs)
+    expert_cfg = robot.expert_config_class(
         left_prob=cfg.left_prob, wrong_marker_prob=cfg.wrong_marker_prob, careful_place=cfg.careful_place
     )
+    fps = env.embodiment.control_hz
 
     done_records: list[dict] = []
     if out.exists() and any(out.iterdir()):
@@ -136,19 +141,17 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         if side.is_file():
             done_records = [json.loads(line) for line in side.read_text().splitlines() if line.strip()]
         ds = LeRobotDataset.resume(repo_id, root=out)
-        if ds.meta.info.get("fps") != EMBODIMENT.control_hz or set(ds.features) < set(
-            _features(env, cfg.images)
-        ):
+        if ds.meta.info.get("fps") != fps or set(ds.features) < set(_features(env, cfg.images)):
             raise InvalidInputError(
                 f"{out} holds a dataset with other features/fps; it cannot be resumed with these options"
             )
     else:
         ds = LeRobotDataset.create(
             repo_id=repo_id,
-            fps=EMBODIMENT.control_hz,
+            fps=fps,
             features=_features(env, cfg.images),
             root=out,
-            robot_type="franka_panda_sim",
+            robot_type=robot.dataset_robot_type,
             use_videos=cfg.images == "video",
         )
     kept = sum(r["kept"] for r in done_records)
@@ -167,7 +170,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         while kept < cfg.episodes and attempt < max_attempts:
             seed = cfg.seed + attempt
             frames, result = _record_episode(
-                env, seed, expert_cfg, cfg.noise, cfg.images != "none", cfg.push_prob
+                robot, env, seed, expert_cfg, cfg.noise, cfg.images != "none", cfg.push_prob
             )
             first = 0
             if cfg.start_phase is not None:
@@ -218,9 +221,10 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
 
 
 def _record_episode(
-    env: FlowControlPandaEnv,
+    robot,
+    env,
     seed: int,
-    expert_cfg: ExpertConfig,
+    expert_cfg,
     noise: float,
     images: bool,
     push_prob: float = 0.0,
@@ -240,7 +244,9 @@ def _record_episode(
                 frame[f"observation.images.{cam}"] = img
         frames.append(frame)
 
-    result = run_expert_episode(env, seed, expert_cfg, noise=noise, on_step=on_step, push_prob=push_prob)
+    result = robot.run_expert_episode(
+        env, seed, expert_cfg, noise=noise, on_step=on_step, push_prob=push_prob
+    )
     choice = np.array([_choice_index(env, result["choice"])])  # known once the expert has planned
     for f in frames:
         f["expert.choice"] = choice

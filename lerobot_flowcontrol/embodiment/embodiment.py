@@ -49,6 +49,8 @@ class Embodiment:
             zero (``q_urdf = q_robot - zero_offsets``); zeros for a robot calibrated at the URDF's zero.
         key_speed: end-effector speed of a held direction key (m/s), sized to the arm's reach.
         ik: the differential IK's weights and limits.
+        workspace_center: the middle of the arm's table workspace (m, base frame): policies that
+            take the end effector's position as an input centre it here.
     """
 
     name: str
@@ -67,6 +69,7 @@ class Embodiment:
     zero_offsets: tuple[float, ...] | None = None
     key_speed: float = 0.10
     ik: IKConfig = field(default_factory=IKConfig)
+    workspace_center: tuple[float, float, float] = (0.5, 0.0, 0.15)
 
     def __post_init__(self) -> None:
         if len(self.joints) != len(self.urdf_joints) or len(self.home) != len(self.joints):

@@ -134,6 +134,41 @@ class Kinematics:
         qdot += null @ (self.config.nullspace_gain * (self.home - q))
         return self._limit(q, qdot)
 
+    def inverse(
+        self,
+        q0: np.ndarray,
+        position: np.ndarray,
+        rotation: np.ndarray | None = None,
+        iterations: int = 5,
+    ) -> np.ndarray:
+        """Joint positions (n,) near ``q0`` that put the frame at ``position`` (and ``rotation``).
+
+        Damped least squares on the pose error, ``iterations`` Newton steps from ``q0``, the
+        orientation weighed by the config's ``orientation_weight`` and the result clipped to the
+        joint limits: a best fit, never NaN, when the pose is out of reach (the typical caller
+        tracks a path in small steps, each starting from the last solution).
+        """
+        q = np.asarray(q0, float).reshape(-1).copy()
+        if q.shape != (self.n,):
+            raise EmbodimentMismatchError(
+                f"IK got {q.size} joint values for the {self.n} joints {list(self.joints)}"
+            )
+        target = np.asarray(position, float).reshape(3)
+        if not (np.isfinite(q).all() and np.isfinite(target).all()):
+            raise SteeringInputError("IK input has NaN/inf entries (joint state or target pose)")
+        w = np.r_[np.ones(3), self.config.orientation_weight * np.ones(3)]
+        lam2 = self.config.damping**2
+        for _ in range(iterations):
+            p, R = self.fk(q)
+            J = self.jacobian(q)
+            if rotation is None:
+                J, err = J[:3], target - p
+            else:
+                J, err = J * w[:, None], np.r_[target - p, rotation_error(R, rotation)] * w
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(J.shape[0]), err)
+            q = np.clip(q + dq, self.q_low, self.q_high)
+        return np.nan_to_num(q, nan=0.0)
+
     def _limit(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         m = self.config.limit_margin
         # Slow down motion into a joint limit, linearly to zero at the limit.

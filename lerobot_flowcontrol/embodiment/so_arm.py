@@ -29,9 +29,10 @@ SO101 = Embodiment(
     joint_unit="deg",
     gripper_range=(0.0, 100.0),
     action_spaces=(JOINT_POSITION,),
-    robot_types=("so101_follower",),
+    robot_types=("so101_follower", "flowcontrol_so101_sim"),
     robot_config=(("use_degrees", True),),
     # A 30 cm arm: a fifth of the Panda's reach, half its key speed.
     key_speed=0.05,
     ik=IKConfig(orientation_weight=0.01, nullspace_gain=0.0),
+    workspace_center=(0.2, 0.0, 0.05),
 )

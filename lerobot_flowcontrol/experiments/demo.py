@@ -1,9 +1,10 @@
 """The main job, ``lerobot-flowcontrol demo`` (``make demo``): flow control on the shipped policy.
 
-:func:`run_demo` runs, on the shipped ``two_block`` smallflow_fc checkpoint, the autonomous
-baseline and the keyboard user path ("left" held until the arm heads to the left block) at
-tau 4 / 8 / 16 on the same seeds, prints the table, and writes a bar plot and an image strip of one
-steered episode next to the unsteered one (same seed). Offline, CPU, a few minutes.
+:func:`run_demo` runs, on a simulated robot's shipped two_block smallflow_fc checkpoint
+(``two_block`` on the Panda, ``so101_two_block`` on the SO-101), the autonomous baseline and the
+keyboard user path ("left" held until the arm heads to the left block) at tau 4 / 8 / 16 on the
+same seeds, prints the table, and writes a bar plot and an image strip of one steered episode next
+to the unsteered one (same seed). Offline, CPU, a few minutes per robot.
 
 :func:`run_tiny_pi05_demo` (``--tiny-pi05``) shows the mechanics on a tiny real pi0.5 instead.
 It builds a tiny ``pi05`` checkpoint with LeRobot's own classes, converts it to ``pi05_fc``, then
@@ -23,7 +24,7 @@ import torch
 from lerobot_flowcontrol.checkpoints import checkpoint_path
 from lerobot_flowcontrol.core.config import SteeringConfig
 from lerobot_flowcontrol.policies.tiny import tiny_observation, tiny_pi_models
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.robots import sim_robot
 
 from . import two_block as tb
 from .rollouts import load_policy, press_left_until_near_left_block, run_episode
@@ -37,22 +38,34 @@ def run_demo(
     policy_path: str | None = None,
     taus=(4, 8, 16),
     device: str = "cpu",
+    robot: str = "panda",
 ) -> int:
+    """Files: ``two_block_sweep.{json,png}`` and ``two_block_strip.png``, prefixed ``so101_`` for the SO-101."""
     t0 = time.perf_counter()
     torch.set_num_threads(1)  # a 1 M-parameter policy: threads cost more than they give
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = policy_path or str(checkpoint_path("two_block"))
+    name = "two_block" if robot == "panda" else f"{robot}_two_block"
+    sim = sim_robot(robot)
+    path = policy_path or str(checkpoint_path(name))
     policy, pre, post = load_policy(path, device=device)
-    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env = sim.make_env("two_block", obs_images=False)
     conds = tb.conditions(keyboard_taus=taus, joint_taus=(), handover=False)
     seeds = range(seed, seed + episodes)
-    print(f"flow control on the shipped two_block policy ({path}); {episodes} paired episodes per condition")
+    print(
+        f"flow control on the {robot}'s shipped two_block policy ({path}); "
+        f"{episodes} paired episodes per condition"
+    )
     rows, eps = tb.sweep(policy, pre, post, env, conds, seeds)
     print()
     print(tb.table(rows))
-    js = tb.save(rows, out, {"policy": path, "seeds": [seed, seed + episodes - 1]})
-    fig = tb.plot(rows, out / "two_block_sweep.png")
+    js = tb.save(
+        rows,
+        out,
+        {"policy": path, "robot": robot, "seeds": [seed, seed + episodes - 1]},
+        stem=f"{name}_sweep",
+    )
+    fig = tb.plot(rows, out / f"{name}_sweep.png", title="" if robot == "panda" else f"{robot} ")
     # One seed where the autonomous policy went right and the keyboard took it left.
     best_tau = max(rows[1:], key=lambda r: (r["placed_left"], r["reached_left"]))["tau"]
     auto, steered = eps["autonomous"], eps[f"keyboard left tau={best_tau}"]
@@ -65,12 +78,12 @@ def run_demo(
         seed,
     )
     policy.config.steering.tau = best_tau
-    env_img = FlowControlPandaEnv("two_block", image_size=160, obs_images=False)
+    env_img = sim.make_env("two_block", image_size=160, obs_images=False)
     a = run_episode(policy, pre, post, env_img, pick, frame_every=5)
     s = run_episode(
         policy, pre, post, env_img, pick, operator=press_left_until_near_left_block(), frame_every=5
     )
-    strip = tb.image_strip(s, a, out / "two_block_strip.png")
+    strip = tb.image_strip(s, a, out / f"{name}_strip.png", env.control_hz)
     print(
         f"\nwrote {js}, {fig} and {strip} (seed {pick}, tau {best_tau}) in {time.perf_counter() - t0:.0f} s"
     )

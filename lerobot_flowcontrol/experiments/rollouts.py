@@ -14,27 +14,27 @@ import numpy as np
 import torch
 
 from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
-from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
+from lerobot_flowcontrol.sim.robots import sim_robot_of
 from lerobot_flowcontrol.teleop.keymaps import KeyState
 from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
-
-HZ = FlowControlPandaEnv.control_hz
 
 Operator = Callable[[FlowControlPandaEnv, int], KeyState]
 
 
-def press_left_until_near_left_block(margin: float = 0.05, start_s: float = 0.0) -> Operator:
+def press_left_until_near_left_block(margin: float | None = None, start_s: float = 0.0) -> Operator:
     """The paper's user path on two_block: from ``start_s`` on, hold "left" until the TCP is within
-    ``margin`` of the left block in y, then let go for the rest of the episode (a late start is
-    the paper's "change of mind")."""
+    ``margin`` of the left block in y (default: the simulated robot's ``key_release_margin``, 5 cm
+    on the Panda), then let go for the rest of the episode (a late start is the paper's "change of
+    mind")."""
     state = {"released": False}
 
-    def op(env: FlowControlPandaEnv, step: int) -> KeyState:
+    def op(env, step: int) -> KeyState:
         if step == 0:
             state["released"] = False
-        if state["released"] or step < round(start_s * HZ):
+        m = sim_robot_of(env).key_release_margin if margin is None else margin
+        if state["released"] or step < round(start_s * env.control_hz):
             return KeyState()
-        if env.tcp_pos[1] >= env.object_pose("block_left")[0][1] - margin:
+        if env.tcp_pos[1] >= env.object_pose("block_left")[0][1] - m:
             state["released"] = True
             return KeyState()
         return KeyState(frozenset({"left"}))
@@ -130,7 +130,7 @@ def run_episode(
     policy,
     pre,
     post,
-    env: FlowControlPandaEnv,
+    env,
     seed: int,
     operator: Operator | None = None,
     steering: KeyboardSteering | None = None,
@@ -178,8 +178,9 @@ def run_episode(
         joint_u[list(joint_input.dims)] = joint_input.value
     terminated = truncated = False
     if expert_side is not None and handover_steps > 0:
-        expert = ScriptedExpert(
-            env, ExpertConfig(left_prob=1.0 if expert_side == "left" else 0.0), seed=seed + 7919
+        robot = sim_robot_of(env)
+        expert = robot.expert_class(
+            env, robot.expert_config_class(left_prob=1.0 if expert_side == "left" else 0.0), seed=seed + 7919
         )
         expert.reset()
         for _ in range(handover_steps):
@@ -216,7 +217,7 @@ def run_episode(
             if any(fresh):  # a fresh steered chunk
                 align.append((steps, float(policy.last_steering_diagnostics.alignment.mean())))
             if frame_every and steps % frame_every == 0:
-                frames.append((steps, env.render_camera("scene")))
+                frames.append((steps, env.render()))  # the scene camera (the SO-101's front one)
             obs, _, terminated, truncated, info = env.step(action.squeeze(0).numpy())
             steps += 1
             for name, (p, _) in env.objects().items():
@@ -229,7 +230,7 @@ def run_episode(
         info.get("reached", ""),
         sorted(picked),
         info.get("placed", ""),
-        steps / HZ,
+        steps / env.control_hz,
         steered,
         align,
         frames,

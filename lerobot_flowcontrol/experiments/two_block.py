@@ -17,11 +17,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.embodiment import JOINT_VELOCITY
+from lerobot_flowcontrol.sim.robots import sim_robot_of
 
 from .rollouts import EpisodeResult, JointInput, press_left_until_near_left_block, run_episode, summarize
-
-HZ = FlowControlPandaEnv.control_hz
 
 
 @dataclass(frozen=True)
@@ -73,7 +72,7 @@ def run_condition(
     elif cond.kind == "joint":
         kw["joint_input"] = JointInput((0,), cond.value)
     elif cond.kind == "handover":
-        kw.update(expert_side=cond.side, handover_steps=15)
+        kw.update(expert_side=cond.side, handover_steps=round(sim_robot_of(env).handover_s * env.control_hz))
     it = tqdm(list(seeds), desc=cond.name, unit="ep", leave=False, disable=not progress)
     return [
         run_episode(policy, pre, post, env, s, frame_every=frame_every, sample_distance=sample_distance, **kw)
@@ -104,11 +103,13 @@ def decision_dims(policy, pre, env, seeds, samples: int = 200, steps: int = 8) -
     """Which action dims carry the left/right decision in the first chunk.
 
     Samples ``samples`` first chunks at each seed's start state, calls a chunk "left" when its
-    first ``steps`` actions move the TCP > 1 cm toward +y (Jacobian at the start pose), and
-    returns the share of left chunks and, per dim, the mean |left - right| gap in normalised units.
+    first ``steps`` actions move the TCP > 1 cm toward +y (Jacobian at the start pose; joint
+    velocities integrated, or joint targets less the start joints), and returns the share of left
+    chunks and, per dim, the mean |left - right| gap in normalised units.
     """
     emb = env.embodiment
     kin = emb.kinematics()
+    velocity = getattr(env, "action_mode", JOINT_VELOCITY) == JOINT_VELOCITY
     gaps, left_share = [], []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
@@ -123,8 +124,11 @@ def decision_dims(policy, pre, env, seeds, samples: int = 200, steps: int = 8) -
         }
         chunk = policy.predict_action_chunk(pre(b))  # normalised
         raw = policy.action_normalizer.unnormalize(chunk)
-        dq = raw[:, :steps, : emb.n_joints].sum(1).numpy() / emb.control_hz
-        dy = (kin.jacobian(env.q)[:3] @ dq.T)[1]
+        if velocity:
+            dq = raw[:, :steps, : emb.n_joints].sum(1).numpy() / emb.control_hz
+        else:
+            dq = emb.joints_to_rad(raw[:, steps - 1, : emb.n_joints].numpy()) - emb.joints_to_rad(env.q)
+        dy = (kin.jacobian(emb.joints_to_rad(env.q))[:3] @ dq.T)[1]
         left, right = dy > 0.01, dy < -0.01
         left_share.append(float(left.mean()))
         if left.any() and right.any():
@@ -159,7 +163,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot(rows: list[dict], path: Path) -> Path:
+def plot(rows: list[dict], path: Path, title: str = "") -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -181,7 +185,7 @@ def plot(rows: list[dict], path: Path) -> Path:
     ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("% of episodes")
     ax.set_ylim(0, 105)
-    ax.set_title(f"two_block, {rows[0]['episodes']} paired episodes per condition")
+    ax.set_title(f"{title}two_block, {rows[0]['episodes']} paired episodes per condition")
     ax.legend(fontsize=8, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.35))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -189,7 +193,7 @@ def plot(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_steps: int = HZ) -> Path | None:
+def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, hz: int) -> Path | None:
     """IC alignment of each steered chunk against the episode time (Fig. 4d's question), in 1 s bins."""
     import matplotlib
 
@@ -197,6 +201,7 @@ def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_ste
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
+    bin_steps = hz
     any_line = False
     for name, res in episodes.items():
         pts = [(s, a) for r in res for s, a in r.alignment]
@@ -206,7 +211,7 @@ def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_ste
         bins = (s // bin_steps).astype(int)
         xs = sorted(set(bins))
         ax.plot(
-            [b * bin_steps / HZ for b in xs], [a[bins == b].mean() for b in xs], marker="o", ms=3, label=name
+            [b * bin_steps / hz for b in xs], [a[bins == b].mean() for b in xs], marker="o", ms=3, label=name
         )
         any_line = True
     if not any_line:
@@ -221,7 +226,9 @@ def alignment_plot(episodes: dict[str, list[EpisodeResult]], path: Path, bin_ste
     return path
 
 
-def image_strip(steered: EpisodeResult, unsteered: EpisodeResult, path: Path, columns: int = 6) -> Path:
+def image_strip(
+    steered: EpisodeResult, unsteered: EpisodeResult, path: Path, hz: int, columns: int = 6
+) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -237,7 +244,7 @@ def image_strip(steered: EpisodeResult, unsteered: EpisodeResult, path: Path, co
             if len(idx):
                 step, img = ep.frames[idx[c]]
                 ax.imshow(img)
-                ax.set_title(f"{label}, {step / HZ:.1f} s" if c == 0 else f"{step / HZ:.1f} s", fontsize=8)
+                ax.set_title(f"{label}, {step / hz:.1f} s" if c == 0 else f"{step / hz:.1f} s", fontsize=8)
     fig.suptitle(
         f"seed {steered.seed}: unsteered reached {unsteered.reached or '-'}, steered reached {steered.reached or '-'}",
         fontsize=9,
@@ -248,8 +255,8 @@ def image_strip(steered: EpisodeResult, unsteered: EpisodeResult, path: Path, co
     return path
 
 
-def save(rows: list[dict], out: Path, extra: dict | None = None) -> Path:
+def save(rows: list[dict], out: Path, extra: dict | None = None, stem: str = "two_block_sweep") -> Path:
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "two_block_sweep.json"
+    path = out / f"{stem}.json"
     path.write_text(json.dumps({"rows": rows, **(extra or {})}, indent=2))
     return path

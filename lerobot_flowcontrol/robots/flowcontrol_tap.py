@@ -61,11 +61,18 @@ class FlowControlTap(Robot):
         self.inner.configure()
 
     def get_observation(self):
+        before = BUS.latest()
         obs = self.inner.get_observation()
+        # An inner robot of this plugin (a simulated one) published its own facts just now: keep them.
+        after = BUS.latest()
+        inner_extras = after.extras if after is not None and after is not before else {}
         BUS.publish(
             obs,
-            action_names=list(self.inner.action_features),
-            embodiment=None if self.embodiment is None else self.embodiment.name,
+            **{
+                **inner_extras,
+                "action_names": list(self.inner.action_features),
+                "embodiment": None if self.embodiment is None else self.embodiment.name,
+            },
         )
         return obs
 

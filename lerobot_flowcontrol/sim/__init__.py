@@ -1,26 +1,28 @@
-"""The simulated Franka Panda world: MuJoCo scene, the paper's four tasks, env, experts, operators.
+"""The simulated worlds: the DROID-like Franka Panda with the paper's four tasks, and the SO-101 arm
+with two_block: MuJoCo scenes, tasks, envs, scripted experts, simulated operators.
 
 Nothing is registered on import: the plugin entry module calls :func:`register_gym_envs` (the
-gymnasium ids ``gym_flowcontrol_panda/<task>`` that LeRobot's ``--env.type=flowcontrol_panda
---env.task=<task>`` resolves to) and :func:`lerobot_flowcontrol.sim.operators.register`.
+gymnasium ids ``gym_flowcontrol_panda/<task>`` and ``gym_flowcontrol_so101/<task>`` that LeRobot's
+``--env.type=flowcontrol_panda`` / ``flowcontrol_so101`` with ``--env.task=<task>`` resolve to) and :func:`lerobot_flowcontrol.sim.operators.register`.
 """
 
-from .tasks import TASKS
+from .tasks import SO101_TASKS, TASKS
 
 GYM_NAMESPACE = "gym_flowcontrol_panda"
+SO101_GYM_NAMESPACE = "gym_flowcontrol_so101"
 
 
 def register_gym_envs() -> None:
     import gymnasium as gym
 
-    for task in TASKS:
-        gym_id = f"{GYM_NAMESPACE}/{task}"
-        if gym_id not in gym.registry:
-            gym.register(
-                id=gym_id,
-                entry_point="lerobot_flowcontrol.sim.env:FlowControlPandaEnv",
-                kwargs={"task": task},
-            )
+    for namespace, tasks, entry in (
+        (GYM_NAMESPACE, TASKS, "lerobot_flowcontrol.sim.env:FlowControlPandaEnv"),
+        (SO101_GYM_NAMESPACE, SO101_TASKS, "lerobot_flowcontrol.sim.so101_env:FlowControlSO101Env"),
+    ):
+        for task in tasks:
+            gym_id = f"{namespace}/{task}"
+            if gym_id not in gym.registry:
+                gym.register(id=gym_id, entry_point=entry, kwargs={"task": task})
 
 
-__all__ = ["GYM_NAMESPACE", "TASKS", "register_gym_envs"]
+__all__ = ["GYM_NAMESPACE", "SO101_GYM_NAMESPACE", "SO101_TASKS", "TASKS", "register_gym_envs"]

@@ -49,6 +49,7 @@ class FlowControlPandaEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
     embodiment = EMBODIMENT
     control_hz = CONTROL_HZ
+    robot = "panda"
 
     def __init__(
         self,

@@ -288,16 +288,26 @@ class ExecutionNoise:
     scale: float = 0.08  # rad/s
     theta: float = 1.5  # 1/s mean reversion
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
-    _x: np.ndarray = field(default_factory=lambda: np.zeros(N_ARM))
+    n_joints: int = N_ARM
+    hz: float = HZ
+    _x: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.reset()
 
     def reset(self) -> None:
-        self._x = np.zeros(N_ARM)
+        self._x = np.zeros(self.n_joints)
+
+    def advance(self) -> np.ndarray:
+        """One control period of the noise process: the joint-velocity offset (rad/s) now."""
+        dt = 1.0 / self.hz
+        self._x += -self.theta * self._x * dt + self.scale * np.sqrt(2 * self.theta * dt) * self.rng.normal(
+            size=self.n_joints
+        )
+        return self._x
 
     def __call__(self, action: np.ndarray, active: bool) -> np.ndarray:
-        dt = 1.0 / HZ
-        self._x += -self.theta * self._x * dt + self.scale * np.sqrt(2 * self.theta * dt) * self.rng.normal(
-            size=N_ARM
-        )
+        self.advance()
         if not active:
             return action
         out = np.array(action, dtype=np.float32, copy=True)
@@ -340,13 +350,20 @@ class SidewaysPush:
             v = float(self.rng.uniform(*self.speed)) * (1.0 if self.rng.random() < 0.5 else -1.0)
             self.window = (t0, t0 + n, v)
 
-    def __call__(self, action: np.ndarray, q: np.ndarray, step: int) -> np.ndarray:
+    def joint_velocity(self, q: np.ndarray, step: int) -> np.ndarray | None:
+        """The push's joint velocities (rad/s) at ``q`` (rad), or None outside its window."""
         if self.window is None or not (self.window[0] <= step < self.window[1]):
-            return action
-        out = np.array(action, dtype=np.float32, copy=True)
-        out[:N_ARM] += self.kin.joint_velocities(
+            return None
+        return self.kin.joint_velocities(
             q, np.array([0.0, self.window[2], 0.0, 0.0, 0.0, 0.0]), position_only=True
         )
+
+    def __call__(self, action: np.ndarray, q: np.ndarray, step: int) -> np.ndarray:
+        qdot = self.joint_velocity(q, step)
+        if qdot is None:
+            return action
+        out = np.array(action, dtype=np.float32, copy=True)
+        out[:N_ARM] += qdot
         return out
 
 

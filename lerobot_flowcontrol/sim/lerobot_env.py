@@ -1,4 +1,5 @@
-"""``--env.type=flowcontrol_panda``: the simulation as a LeRobot ``EnvConfig`` for ``lerobot-eval``."""
+"""``--env.type=flowcontrol_panda`` / ``flowcontrol_so101``: the simulations as LeRobot ``EnvConfig``s
+for ``lerobot-eval``."""
 
 from __future__ import annotations
 
@@ -10,15 +11,36 @@ from lerobot.envs.configs import EnvConfig
 from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.teleop.control_rate import require_control_rate
 
-from . import GYM_NAMESPACE, register_gym_envs
+from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
 from .env import ACTION_MODES, CAMERAS, _image_hw
 from .panda import EMBODIMENT
-from .tasks import ALLOWED_GAPS_CM, TASKS, make_task
+from .so101 import CAMERAS as SO101_CAMERAS, EMBODIMENT as SO101_EMBODIMENT
+from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TASKS, make_task
 
 
-def env_state_dim(task: str, gap_cm: int = 4) -> int:
-    layout = make_task(task, gap_cm).layout()
+def env_state_dim(task: str, gap_cm: int = 4, robot: str = "panda") -> int:
+    layout = make_task(task, gap_cm, robot=robot).layout()
     return 7 * len(layout.objects) + 2 * len(layout.fixtures)
+
+
+def _features(embodiment, task: str, gap_cm: int, robot: str, cameras, obs_images: bool, hw):
+    a = embodiment.action_dim
+    features = {
+        "action": PolicyFeature(type=FeatureType.ACTION, shape=(a,)),
+        "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(a,)),
+        "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(env_state_dim(task, gap_cm, robot),)),
+    }
+    features_map = {
+        "action": "action",
+        "agent_pos": "observation.state",
+        "environment_state": "observation.environment_state",
+    }
+    if obs_images:
+        for cam in cameras:
+            key = f"observation.images.{cam}"
+            features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=(*hw, 3))
+            features_map[key] = key
+    return features, features_map
 
 
 @EnvConfig.register_subclass("flowcontrol_panda")
@@ -53,28 +75,13 @@ class FlowControlPandaEnvConfig(EnvConfig):
             raise InvalidInputError(
                 f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
             )
-        h, w = _image_hw(self.image_size)
+        hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
             raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
-        a = EMBODIMENT.action_dim
-        self.features = {
-            "action": PolicyFeature(type=FeatureType.ACTION, shape=(a,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(a,)),
-            "environment_state": PolicyFeature(
-                type=FeatureType.ENV, shape=(env_state_dim(self.task, self.gap_cm),)
-            ),
-        }
-        self.features_map = {
-            "action": "action",
-            "agent_pos": "observation.state",
-            "environment_state": "observation.environment_state",
-        }
-        if self.obs_images:
-            for cam in self.cameras:
-                key = f"observation.images.{cam}"
-                self.features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=(h, w, 3))
-                self.features_map[key] = key
+        self.features, self.features_map = _features(
+            EMBODIMENT, self.task, self.gap_cm, "panda", self.cameras, self.obs_images, hw
+        )
 
     @property
     def gym_id(self) -> str:
@@ -94,5 +101,55 @@ class FlowControlPandaEnvConfig(EnvConfig):
             "obs_images": self.obs_images,
             "action_mode": self.action_mode,
             "gap_cm": self.gap_cm,
+            "max_episode_steps": self.episode_length,
+        }
+
+
+@EnvConfig.register_subclass("flowcontrol_so101")
+@dataclass
+class FlowControlSO101EnvConfig(EnvConfig):
+    """The simulated SO-101 arm, in ``so101_follower``'s units (degrees, gripper 0-100).
+
+    ``task``: two_block. ``cameras``: front, wrist; ``image_size`` their height = width
+    (``obs_images=false`` for a state-only run without rendering). ``episode_length``: control
+    steps, default the task's time limit. ``fps`` is the SO-101 embodiment's control rate (another
+    value is refused).
+    """
+
+    task: str | None = "two_block"
+    fps: int = SO101_EMBODIMENT.control_hz
+    image_size: int = 224
+    cameras: list[str] = field(default_factory=lambda: list(SO101_CAMERAS))
+    obs_images: bool = True
+    episode_length: int | None = None
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        require_control_rate(
+            SO101_EMBODIMENT, self.fps, "--env.fps", "--env.fps", what="the simulated SO-101"
+        )
+        if self.task not in SO101_TASKS:
+            raise InvalidInputError(f"--env.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}")
+        hw = _image_hw(self.image_size)
+        bad = [c for c in self.cameras if c not in SO101_CAMERAS]
+        if bad:
+            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(SO101_CAMERAS)}")
+        self.features, self.features_map = _features(
+            SO101_EMBODIMENT, self.task, 4, "so101", self.cameras, self.obs_images, hw
+        )
+
+    @property
+    def gym_id(self) -> str:
+        """Registered on first use in whichever process asks (see FlowControlPandaEnvConfig.gym_id)."""
+        register_gym_envs()
+        return f"{SO101_GYM_NAMESPACE}/{self.task}"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "image_size": self.image_size,
+            "cameras": tuple(self.cameras),
+            "obs_images": self.obs_images,
             "max_episode_steps": self.episode_length,
         }

@@ -136,6 +136,7 @@ class SimulatedOperator:
     # -- one step -------------------------------------------------------------------------------
     def __call__(self, env, step: int) -> KeyState:
         if step == 0:
+            self.hz = env.embodiment.control_hz  # reaction times are in seconds, of the env's robot
             self.reset()
         self.seen.append(self._snapshot(env))
         n = max(1, int(round(self.skill.reaction_s * self.hz)))
@@ -226,7 +227,7 @@ class OperatorNeedsSimError(FlowControlError, RuntimeError):
 
 class OperatorKeySource(ScriptedKeySource):
     """A scripted key source whose keys a :class:`SimulatedOperator` presses live, from the sim
-    published on the observation bus (``--robot.type=flowcontrol_panda_sim``)."""
+    published on the observation bus (``--robot.type=flowcontrol_panda_sim`` or ``flowcontrol_so101_sim``)."""
 
     def __init__(self, operator: SimulatedOperator, fps: float) -> None:
         super().__init__(fps=fps, schedule=[])
@@ -242,7 +243,8 @@ class OperatorKeySource(ScriptedKeySource):
         env = None if pub is None else pub.extras.get("env")
         if env is None:
             raise OperatorNeedsSimError(
-                "the simulated operator needs the simulated robot: use --robot.type=flowcontrol_panda_sim"
+                "the simulated operator needs a simulated robot: use --robot.type=flowcontrol_panda_sim "
+                "or flowcontrol_so101_sim"
             )
         state = self.operator(env, self.step)
         self.step += 1

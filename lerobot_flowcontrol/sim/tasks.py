@@ -12,6 +12,10 @@ Randomisation ranges (uniform, from the episode seed):
   bowl (inner radius 6.5 cm) at (0.64, 0) +- 1 cm.
 - ``cup_stack``: three identical tapered cups anywhere in x in [0.38, 0.62], y in [-0.22, 0.22], at
   least 13 cm apart; 2-minute limit.
+
+The SO-101 has its own ``two_block`` (:class:`SO101TwoBlock`), scaled to a 30 cm arm:
+hole at (0.20, 0) +- 1 cm, blocks 8 cm left/right of it, +- 1 cm each, yaw +- 10 deg, on a
+50 x 60 cm table.
 """
 
 from __future__ import annotations
@@ -49,6 +53,8 @@ class Task:
     name: str = ""
     instruction: str = ""
     max_seconds: float = 30.0
+    table_center_x: float = TABLE_CENTER_X
+    table_half: tuple[float, float] = (TABLE_SIZE[0], TABLE_SIZE[1])
 
     def __init__(self, gap_cm: int = 4) -> None:
         self.gap_cm = gap_cm
@@ -69,12 +75,11 @@ class Task:
         raise NotImplementedError
 
     # -- shared tests -------------------------------------------------------------------------
-    @staticmethod
-    def off_table(pos: np.ndarray) -> bool:
+    def off_table(self, pos: np.ndarray) -> bool:
         return bool(
             pos[2] < -0.05
-            or abs(pos[0] - TABLE_CENTER_X) > TABLE_SIZE[0] + 0.02
-            or abs(pos[1]) > TABLE_SIZE[1] + 0.02
+            or abs(pos[0] - self.table_center_x) > self.table_half[0] + 0.02
+            or abs(pos[1]) > self.table_half[1] + 0.02
         )
 
     @staticmethod
@@ -88,19 +93,25 @@ class TwoBlock(Task):
     name = "two_block"
     instruction = "put the block in the hole"
     max_seconds = 20.0
+    hole_x: float = 0.55
+    block_dy: float = 0.10  # blocks this far left / right of the hole
 
     def layout(self) -> SceneLayout:
         return SceneLayout(
             objects=[FreeObject("block_left", "block", "red"), FreeObject("block_right", "block", "red")],
-            fixtures=[Fixture("hole", "hole", (0.55, 0.0), HOLE_INNER, HOLE_HEIGHT)],
+            fixtures=[Fixture("hole", "hole", (self.hole_x, 0.0), HOLE_INNER, HOLE_HEIGHT)],
         )
 
     def sample(self, rng):
-        hole = np.array([0.55 + _u(rng, -0.01, 0.01), _u(rng, -0.01, 0.01)])
+        hole = np.array([self.hole_x + _u(rng, -0.01, 0.01), _u(rng, -0.01, 0.01)])
         poses = {}
         for name, side in (("block_left", 1.0), ("block_right", -1.0)):
             p = np.array(
-                [hole[0] + _u(rng, -0.01, 0.01), hole[1] + side * 0.10 + _u(rng, -0.01, 0.01), BLOCK_HALF]
+                [
+                    hole[0] + _u(rng, -0.01, 0.01),
+                    hole[1] + side * self.block_dy + _u(rng, -0.01, 0.01),
+                    BLOCK_HALF,
+                ]
             )
             poses[name] = ObjectPose(p, _u(rng, -np.pi / 18, np.pi / 18))
         return poses, {"hole": tuple(hole)}, {}
@@ -231,10 +242,28 @@ class CupStack(Task):
         return False
 
 
+class SO101TwoBlock(TwoBlock):
+    """two_block for the SO-101: the same blocks and hole, within a 30 cm arm's top-down reach."""
+
+    hole_x = 0.20
+    block_dy = 0.08
+    table_center_x = 0.20
+    table_half = (0.25, 0.30)
+
+
 _REGISTRY = {cls.name: cls for cls in (TwoBlock, FiveBlock, MarkerBowl, CupStack)}
+SO101_TASKS = ("two_block",)
+_SO101_REGISTRY = {"two_block": SO101TwoBlock}
 
 
-def make_task(name: str, gap_cm: int = 4) -> Task:
+def make_task(name: str, gap_cm: int = 4, robot: str = "panda") -> Task:
+    """The task ``name`` as laid out for ``robot`` (``panda`` or ``so101``)."""
+    if robot == "so101":
+        if name not in _SO101_REGISTRY:
+            raise InvalidInputError(
+                f"the simulated SO-101 has the tasks {', '.join(SO101_TASKS)}; got {name!r}"
+            )
+        return _SO101_REGISTRY[name](gap_cm=gap_cm)
     if name not in _REGISTRY:
         raise InvalidInputError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
     if gap_cm not in ALLOWED_GAPS_CM:

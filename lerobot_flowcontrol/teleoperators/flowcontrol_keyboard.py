@@ -177,7 +177,8 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 if env_state is None:
                     raise MissingInputError(
                         "the policy needs observation.environment_state (object poses), which only the "
-                        "simulated robot provides: use --robot.type=flowcontrol_panda_sim"
+                        "simulated robots provide: use --robot.type=flowcontrol_panda_sim or flowcontrol_so101_sim "
+                        "(directly or as the inner robot of flowcontrol_tap)"
                     )
                 env_state = np.asarray(env_state, dtype=np.float32)
                 if env_state.shape[0] != ft.shape[0]:

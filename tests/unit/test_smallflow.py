@@ -152,7 +152,7 @@ def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
     from lerobot.processor import PolicyProcessorPipeline
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_TCP
-    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_CENTER, TCP_SCALE
+    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_SCALE
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 
     fc = _policy(tcp_features=True)
@@ -167,7 +167,7 @@ def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
     for _ in range(5):
         obs, *_ = env.step(np.r_[np.full(7, 0.3), 0.0].astype(np.float32))
     state = torch.from_numpy(obs["agent_pos"])[None]
-    want = (torch.from_numpy(env.tcp_pos).float() - torch.tensor(TCP_CENTER)) / TCP_SCALE
+    want = (torch.from_numpy(env.tcp_pos).float() - torch.tensor(env.embodiment.workspace_center)) / TCP_SCALE
     one = pre({"observation.state": state, "observation.environment_state": torch.zeros(1, 16)})
     # 1 mm: MuJoCo's site position after mj_step lags the joints by one 2 ms physics substep.
     assert torch.allclose(one[OBS_TCP][0], want, atol=0.01)

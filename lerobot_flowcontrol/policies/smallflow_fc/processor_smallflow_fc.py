@@ -19,8 +19,7 @@ from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
 from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
 
-# Metres -> about unit scale over the Panda's table workspace, so 1 cm is 0.1 of an input unit.
-TCP_CENTER = (0.5, 0.0, 0.15)
+# Metres -> about unit scale over a table workspace, so 1 cm is 0.1 of an input unit.
 TCP_SCALE = 0.1
 
 
@@ -28,8 +27,8 @@ TCP_SCALE = 0.1
 @dataclass
 class TCPPositionProcessorStep(ObservationProcessorStep):
     """Adds ``observation.tcp_pos``: the end effector's position (forward kinematics of the
-    ``embodiment``, Pinocchio) of the raw joint state, any leading shape (history frames too), centred and scaled (``TCP_CENTER``,
-    ``TCP_SCALE``). Runs before the normaliser, which leaves this key alone (not in its stats).
+    ``embodiment``, Pinocchio) of the raw joint state, any leading shape (history frames too), centred on the embodiment's
+    ``workspace_center`` and scaled by ``TCP_SCALE``. Runs before the normaliser, which leaves this key alone (not in its stats).
 
     Why: the policy acts in joint velocities but must grasp and place to within a centimetre of
     objects given in Cartesian coordinates; learned implicitly, forward kinematics is the
@@ -50,7 +49,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
             q.detach().reshape(-1, q.shape[-1])[:, : emb.n_joints].double().cpu().numpy()
         )
         pos = torch.from_numpy(np.stack([self._kin.fk(row)[0] for row in flat])).float()
-        pos = (pos - torch.tensor(TCP_CENTER)) / TCP_SCALE
+        pos = (pos - torch.tensor(emb.workspace_center)) / TCP_SCALE
         out = dict(observation)
         out[OBS_TCP] = pos.reshape(*q.shape[:-1], 3).to(q.device)
         return out

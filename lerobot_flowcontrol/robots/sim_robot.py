@@ -1,0 +1,122 @@
+"""What the plugin's simulated robots share: trials that follow ``lerobot-record``'s episodes, and
+each observation published on the observation bus with the sim's facts (success test, trial
+number, object state) for the flow-control teleop and the simulated operators.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from lerobot.robots.robot import Robot
+
+from lerobot_flowcontrol.teleop.bus import BUS
+from lerobot_flowcontrol.teleop.control_rate import check_control_rate
+from lerobot_flowcontrol.teleop.no_calibration import NeedsNoCalibration
+from lerobot_flowcontrol.teleop.record_phases import watch_record_phases
+
+
+class SimulatedRobot(NeedsNoCalibration, Robot):
+    """A MuJoCo env as a LeRobot robot. Subclasses name the ``embodiment``, build the env
+    (:meth:`make_env`) and give the feature names; observations and actions are in the env's order.
+
+    A fresh trial (scene reset, seed ``seed + trial``) starts at ``connect`` and at the start of
+    every ``lerobot-record`` episode; under other loops, ``hold_after_end_s`` after the last one ended.
+    """
+
+    embodiment = None  # an Embodiment, set by each subclass
+
+    def __init__(self, config):
+        super().__init__(config)
+        self.config = config
+        self.env = None
+        self.cameras = dict.fromkeys(config.camera_names)
+        self.trial = -1
+        self._ended_at: float | None = None
+        self._info: dict = {}
+        self._obs: dict | None = None
+        self._phases = watch_record_phases()
+        self._seen_starts = 0
+
+    # -- subclass seams -------------------------------------------------------------------------
+    def make_env(self):
+        raise NotImplementedError
+
+    @property
+    def state_names(self) -> list[str]:
+        return self.embodiment.state_names
+
+    @property
+    def observation_features(self) -> dict:
+        s = self.config.image_size
+        return {
+            **dict.fromkeys(self.state_names, float),
+            **dict.fromkeys(self.config.camera_names, (s, s, 3)),
+        }
+
+    def env_action(self, action: dict) -> tuple[np.ndarray, dict]:
+        """The env's action vector for a robot action, and the action as sent (what ``send_action``
+        returns, as a real robot returns the goal it actually sent)."""
+        return np.array([float(action[n]) for n in self.action_features]), action
+
+    # -- Robot ----------------------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return self.env is not None
+
+    def connect(self, calibrate: bool = True) -> None:
+        check_control_rate(self.embodiment, what="the simulated robot")
+        self.env = self.make_env()
+        self._seen_starts = self._phases.episode_starts
+        self._new_trial()
+
+    def _new_trial(self) -> None:
+        self.trial += 1
+        self._obs, self._info = self.env.reset(seed=self.config.seed + self.trial)
+        self._ended_at = None
+        self._steps_in_trial = 0
+
+    def get_observation(self) -> dict:
+        now = time.monotonic()
+        starts = self._phases.episode_starts
+        hold = self.config.hold_after_end_s
+        if starts > self._seen_starts:
+            # lerobot-record began an episode: the first one keeps the trial made at connect.
+            if self._seen_starts > 0 or self._steps_in_trial > 0:
+                self._new_trial()
+            self._seen_starts = starts
+        elif hold is not None and self._ended_at is not None and now - self._ended_at >= hold:
+            self._new_trial()
+        o = self._obs
+        obs = {n: float(v) for n, v in zip(self.state_names, o["agent_pos"], strict=True)}
+        for c, img in o.get("pixels", {}).items():
+            obs[c] = img
+        n = self.embodiment.n_joints
+        BUS.publish(
+            obs,
+            embodiment=self.embodiment.name,
+            q=o["agent_pos"][:n].astype(float),
+            gripper=float(o["agent_pos"][n]),
+            trial=self.trial,
+            seed=self.config.seed + self.trial,
+            is_success=bool(self._info.get("is_success", False)),
+            info=dict(self._info),
+            task=self.env.task_description,
+            environment_state=o["environment_state"],
+            action_names=list(self.action_features),
+            env=self.env,
+        )
+        return obs
+
+    def send_action(self, action: dict) -> dict:
+        a, sent = self.env_action(action)
+        self._obs, _, terminated, truncated, self._info = self.env.step(a)
+        self._steps_in_trial += 1
+        if (terminated or truncated) and self._ended_at is None:
+            self._ended_at = time.monotonic()
+        return sent
+
+    def disconnect(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None

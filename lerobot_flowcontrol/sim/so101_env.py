@@ -1,0 +1,234 @@
+"""``FlowControlSO101Env``: a simulated SO-101 arm in MuJoCo, in ``so101_follower``'s units.
+
+Control at the SO-101 embodiment's rate (30 fps, LeRobot's default for the arm). Action (6-D, what
+``so101_follower`` takes): absolute joint targets of ``shoulder_pan, shoulder_lift, elbow_flex,
+wrist_flex, wrist_roll`` in degrees (clipped to the URDF's limits) and the gripper in 0-100
+(0 open, 100 closed), held by position servos. The calibrated zero is the URDF's zero.
+
+Observation (gymnasium Dict, LeRobot's env convention): ``pixels`` = {``front``, ``wrist``} uint8
+HWC images; ``agent_pos`` = the five joints (degrees) and the measured gripper (0-100), the
+``observation.state`` of a recording of the real arm; ``environment_state`` = object poses (pos xyz +
+quat wxyz each, in the task's object order) followed by the fixtures' xy.
+
+``info``: ``is_success``, ``failed``, ``placed`` (``left`` / ``right`` / ``""``), ``reached`` (the block
+the grasp point first went down to: below 4 cm within 2.5 cm of its centre), ``task``.
+Task: ``two_block`` (:class:`~lerobot_flowcontrol.sim.tasks.SO101TwoBlock`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
+from . import so101
+from .env import _image_hw
+from .mujoco_gl import mujoco
+from .tasks import Task, make_task
+
+EMBODIMENT = so101.EMBODIMENT
+CONTROL_HZ = EMBODIMENT.control_hz
+N_ARM = EMBODIMENT.n_joints
+ACTION_DIM = EMBODIMENT.action_dim
+SUBSTEPS = 17
+CAMERAS = so101.CAMERAS
+# The start posture (degrees): jaws down, 11 cm over the workspace's centre, open.
+START_Q_DEG = (0.0, -30.0, 30.0, 90.0, 0.0)
+START_GRIPPER = 40.0
+REACH_HEIGHT = 0.04
+REACH_RADIUS = 0.025
+
+
+class FlowControlSO101Env(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    embodiment = EMBODIMENT
+    control_hz = CONTROL_HZ
+    robot = "so101"
+
+    def __init__(
+        self,
+        task: str = "two_block",
+        image_size: int | tuple[int, int] = 224,
+        cameras: tuple[str, ...] = CAMERAS,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = "rgb_array",
+        obs_images: bool = True,
+    ) -> None:
+        super().__init__()
+        unknown = [c for c in cameras if c not in CAMERAS]
+        if unknown:
+            raise InvalidInputError(f"unknown cameras {unknown}; available: {CAMERAS}")
+        self.task: Task = make_task(task, robot="so101")
+        self.task_name = task
+        self.task_description = self.task.instruction
+        self.image_hw = _image_hw(image_size)
+        self.cameras = tuple(cameras) if obs_images else ()
+        self.action_mode = "joint_position"
+        self.render_mode = render_mode
+        self._max_episode_steps = max_episode_steps or int(self.task.max_seconds * CONTROL_HZ)
+        self.layout = self.task.layout()
+        self.model = so101.build_model(self.layout, self.image_hw)
+        self.model.opt.timestep = 1.0 / (CONTROL_HZ * SUBSTEPS)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._arm_qadr = np.array([m.joint(j).qposadr[0] for j in so101.ARM_JOINTS])
+        self._jaw_qadr = m.joint(so101.JAW_JOINT).qposadr[0]
+        self._arm_act = np.array([m.actuator(f"act_{j}").id for j in so101.ARM_JOINTS])
+        self._jaw_act = m.actuator(f"act_{so101.JAW_JOINT}").id
+        self._grasp_site = m.site("grasp").id
+        low, high = m.jnt_range[[m.joint(j).id for j in so101.ARM_JOINTS]].T
+        self.q_low, self.q_high = np.rad2deg(low), np.rad2deg(high)
+        self._obj_names = [o.name for o in self.layout.objects]
+        self._obj_qadr = {n: m.joint(f"{n}_free").qposadr[0] for n in self._obj_names}
+        self._fixture_names = [f.name for f in self.layout.fixtures]
+        self._renderer: mujoco.Renderer | None = None
+        self.q_cmd = np.asarray(START_Q_DEG, dtype=float)
+        self.facts: dict = {}
+        self._fixture_xy: dict[str, np.ndarray] = {}
+        self._steps = 0
+        self._reached = ""
+
+        h, w = self.image_hw
+        obs = {}
+        if self.cameras:
+            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
+        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
+        n_env = 7 * len(self._obj_names) + 2 * len(self._fixture_names)
+        obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)
+        self.observation_space = spaces.Dict(obs)
+        lo_g, hi_g = EMBODIMENT.gripper_range
+        self.action_space = spaces.Box(
+            np.r_[self.q_low, lo_g].astype(np.float32), np.r_[self.q_high, hi_g].astype(np.float32)
+        )
+
+    # -- state access, in the robot's units ----------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        """Measured arm joints (degrees)."""
+        return EMBODIMENT.joints_from_rad(self.data.qpos[self._arm_qadr])
+
+    @property
+    def gripper(self) -> float:
+        """Measured gripper, 0 (open) - 100 (closed)."""
+        return float(so101.jaw_to_gripper(self.data.qpos[self._jaw_qadr]))
+
+    @property
+    def tcp_pos(self) -> np.ndarray:
+        """The grasp point between the jaws (m, base frame)."""
+        return self.data.site_xpos[self._grasp_site].copy()
+
+    @property
+    def tcp_rot(self) -> np.ndarray:
+        return self.data.site_xmat[self._grasp_site].reshape(3, 3).copy()
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        a = self._obj_qadr[name]
+        return self.data.qpos[a : a + 3].copy(), self.data.qpos[a + 3 : a + 7].copy()
+
+    def objects(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return {n: self.object_pose(n) for n in self._obj_names}
+
+    @property
+    def fixtures(self) -> dict[str, np.ndarray]:
+        return dict(self._fixture_xy)
+
+    # -- gym API ---------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.model, self.data)
+        poses, fixtures, self.facts = self.task.sample(self.np_random)
+        for name, xy in fixtures.items():
+            self.model.body_pos[self.model.body(name).id, :2] = xy
+            self._fixture_xy[name] = np.asarray(xy, dtype=float)
+        for name, pose in poses.items():
+            a = self._obj_qadr[name]
+            self.data.qpos[a : a + 3] = pose.pos
+            self.data.qpos[a + 3 : a + 7] = [np.cos(pose.yaw / 2), 0, 0, np.sin(pose.yaw / 2)]
+        q0 = np.asarray(START_Q_DEG, dtype=float)
+        if options and "q0" in options:
+            q0 = np.asarray(options["q0"], dtype=float)
+        jaw = float(so101.gripper_to_jaw(START_GRIPPER))
+        self.data.qpos[self._arm_qadr] = EMBODIMENT.joints_to_rad(q0)
+        self.data.qpos[self._jaw_qadr] = jaw
+        self.q_cmd = q0.copy()
+        self.data.ctrl[self._arm_act] = EMBODIMENT.joints_to_rad(q0)
+        self.data.ctrl[self._jaw_act] = jaw
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(40):  # objects settle on the table, the arm held
+            mujoco.mj_step(self.model, self.data)
+        self._steps = 0
+        self._reached = ""
+        return self._obs(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (ACTION_DIM,):
+            raise InvalidInputError(
+                f"action must have {ACTION_DIM} entries ({N_ARM} joints in degrees + gripper 0-100), "
+                f"got shape {action.shape}"
+            )
+        if not np.isfinite(action).all():
+            raise InvalidInputError(f"action has NaN/inf entries: {action}")
+        self.q_cmd = np.clip(action[:N_ARM], self.q_low, self.q_high)
+        self.data.ctrl[self._arm_act] = EMBODIMENT.joints_to_rad(self.q_cmd)
+        self.data.ctrl[self._jaw_act] = float(so101.gripper_to_jaw(action[N_ARM]))
+        for _ in range(SUBSTEPS):
+            mujoco.mj_step(self.model, self.data)
+        self._steps += 1
+        self._update_reached()
+        info = self._info()
+        terminated = bool(info["is_success"] or info["failed"])
+        truncated = self._steps >= self._max_episode_steps
+        return self._obs(), float(info["is_success"]), terminated, truncated, info
+
+    def _update_reached(self) -> None:
+        if self._reached:
+            return
+        tcp = self.tcp_pos
+        if tcp[2] > REACH_HEIGHT:
+            return
+        best, best_d = "", REACH_RADIUS
+        for n in self._obj_names:
+            d = np.linalg.norm(self.object_pose(n)[0][:2] - tcp[:2])
+            if d < best_d:
+                best, best_d = n, d
+        self._reached = best
+
+    def evaluate(self) -> dict[str, Any]:
+        return self._info()
+
+    def _info(self) -> dict[str, Any]:
+        res = self.task.evaluate(self.objects(), self._fixture_xy, self.facts)
+        res["reached"] = self._reached
+        res["task"] = self.task_name
+        return res
+
+    def _obs(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {}
+        if self.cameras:
+            obs["pixels"] = {c: self.render_camera(c) for c in self.cameras}
+        obs["agent_pos"] = np.r_[self.q, self.gripper].astype(np.float32)
+        env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
+        env += [self._fixture_xy[f] for f in self._fixture_names]
+        obs["environment_state"] = np.concatenate(env).astype(np.float32)
+        return obs
+
+    # -- rendering -------------------------------------------------------------------------------
+    def render_camera(self, camera: str) -> np.ndarray:
+        if self._renderer is None:
+            h, w = self.image_hw
+            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render().copy()
+
+    def render(self):
+        return self.render_camera("front")
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

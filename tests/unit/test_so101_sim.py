@@ -1,0 +1,156 @@
+"""The simulated SO-101: units, kinematics, the two_block task, the expert, and its LeRobot faces."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
+from lerobot_flowcontrol.embodiment import SO101, embodiment_for_robot
+from lerobot_flowcontrol.sim import so101
+from lerobot_flowcontrol.sim.lerobot_env import FlowControlSO101EnvConfig
+from lerobot_flowcontrol.sim.mujoco_gl import mujoco
+from lerobot_flowcontrol.sim.so101_env import START_Q_DEG, FlowControlSO101Env
+from lerobot_flowcontrol.sim.so101_expert import SO101ExpertConfig, run_so101_expert_episode
+from lerobot_flowcontrol.sim.tasks import HOLE_HEIGHT
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = FlowControlSO101Env("two_block", obs_images=False)
+    yield e
+    e.close()
+
+
+def _place(env, name, pos):
+    a = env._obj_qadr[name]
+    env.data.qpos[a : a + 3] = pos
+    env.data.qpos[a + 3 : a + 7] = (1, 0, 0, 0)
+    mujoco.mj_forward(env.model, env.data)
+
+
+def _hold(env, steps):
+    info = None
+    for _ in range(steps):
+        _, _, _, _, info = env.step(np.r_[env.q_cmd, 40.0])
+    return info
+
+
+def test_observation_and_action_are_so101_follower_units(env):
+    obs, info = env.reset(seed=1)
+    assert env.action_space.shape == (6,) and obs["agent_pos"].shape == (6,)
+    np.testing.assert_allclose(obs["agent_pos"][:5], START_Q_DEG, atol=1e-4)  # degrees
+    assert 0.0 <= obs["agent_pos"][5] <= 100.0
+    # Limits in degrees from the URDF; a target beyond them is clipped there.
+    kin = SO101.kinematics()
+    np.testing.assert_allclose(env.q_high, np.rad2deg(kin.q_high), atol=1e-6)
+    target = np.r_[np.asarray(START_Q_DEG) + [30.0, 0, 0, 0, 0], 40.0]
+    for _ in range(30):
+        obs, *_ = env.step(target)
+    assert abs(obs["agent_pos"][0] - target[0]) < 1.0  # the position servo reaches it
+    env.step(np.r_[[500.0, 0, 0, 0, 0], 40.0])
+    assert env.q_cmd[0] == pytest.approx(env.q_high[0])
+    with pytest.raises(InvalidInputError, match="6 entries"):
+        env.step(np.zeros(8))
+    with pytest.raises(InvalidInputError, match="NaN"):
+        env.step(np.r_[np.full(5, np.nan), 0.0])
+
+
+def test_gripper_closes_with_larger_values_and_the_grasp_site_is_pinocchios(env):
+    env.reset(seed=2)
+    _hold(env, 10)
+    open_g = env.gripper
+    for _ in range(15):
+        env.step(np.r_[env.q_cmd, 100.0])
+    assert env.gripper > open_g + 40  # 100 = closed, as so101_follower
+    kin = so101.grasp_kinematics()
+    np.testing.assert_allclose(kin.fk(SO101.joints_to_rad(env.q))[0], env.tcp_pos, atol=2e-3)
+
+
+def test_reset_is_seeded(env):
+    a = env.reset(seed=5)[0]["environment_state"]
+    b = env.reset(seed=5)[0]["environment_state"]
+    c = env.reset(seed=6)[0]["environment_state"]
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_success_test_rejects_near_misses(env):
+    env.reset(seed=0)
+    hx, hy = env.fixtures["hole"]
+    _place(env, "block_left", (hx + 0.045, hy, 0.01))  # just outside the ring
+    assert not _hold(env, 10)["is_success"]
+    _place(env, "block_left", (hx + 0.025, hy, HOLE_HEIGHT + 0.011))  # resting on a wall
+    assert not _hold(env, 3)["is_success"]
+    _place(env, "block_left", (hx + 0.004, hy - 0.003, 0.011))  # in the hole
+    info = _hold(env, 3)
+    assert info["is_success"] and info["placed"] == "left"
+
+
+@pytest.mark.parametrize("left_prob", [0.0, 1.0])
+def test_the_expert_picks_and_places_the_chosen_block(env, left_prob):
+    cfg = SO101ExpertConfig(left_prob=left_prob, careful_place=True)
+    side = "left" if left_prob else "right"
+    for seed in (11, 12):
+        r = run_so101_expert_episode(env, seed, cfg, noise=0.08)
+        assert r["success"], r["info"]
+        assert r["choice"]["block"] == side
+        assert r["info"]["reached"] == f"block_{side}" and r["info"]["placed"] == side
+
+
+def test_doing_nothing_fails(env):
+    env.reset(seed=3)
+    info = _hold(env, env._max_episode_steps)
+    assert not info["is_success"] and info["reached"] == ""
+
+
+def test_cameras_render_and_the_gym_ids_resolve():
+    cfg = FlowControlSO101EnvConfig(image_size=48)
+    e = gym.make(cfg.gym_id, **cfg.gym_kwargs)
+    obs, _ = e.reset(seed=0)
+    assert set(obs["pixels"]) == {"front", "wrist"}
+    assert obs["pixels"]["front"].shape == (48, 48, 3) and obs["pixels"]["front"].std() > 5
+    assert cfg.features["agent_pos"].shape == (6,)
+    assert cfg.features["environment_state"].shape == obs["environment_state"].shape
+    e.close()
+
+
+def test_bad_env_options_fail_clearly():
+    with pytest.raises(InvalidInputError, match="tasks two_block"):
+        FlowControlSO101Env("cup_stack")
+    with pytest.raises(InvalidInputError, match="unknown cameras"):
+        FlowControlSO101Env(cameras=("scene",))
+    with pytest.raises(InvalidInputError, match="30"):
+        FlowControlSO101EnvConfig(fps=15)
+
+
+def test_the_sim_robot_has_the_real_so101_followers_features_and_caps_steps():
+    from lerobot.robots.so_follower import SO101Follower, SO101FollowerConfig
+
+    from lerobot_flowcontrol.robots.config_flowcontrol_so101_sim import FlowControlSO101SimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_so101_sim import FlowControlSO101Sim
+
+    real = SO101Follower(SO101FollowerConfig(port="unused"))
+    robot = FlowControlSO101Sim(FlowControlSO101SimConfig(image_size=32, max_relative_target=2.0))
+    scalars = {k for k, v in robot.observation_features.items() if v is float}
+    assert scalars == {k for k, v in real.observation_features.items() if v is float}
+    assert robot.action_features.keys() == real.action_features.keys()
+    assert (
+        embodiment_for_robot(robot.observation_features, robot.action_features, "flowcontrol_so101_sim")
+        is SO101
+    )
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        goal = {k: obs[k] for k in robot.action_features}
+        goal["shoulder_pan.pos"] += 20.0
+        sent = robot.send_action(goal)
+        assert sent["shoulder_pan.pos"] == pytest.approx(
+            obs["shoulder_pan.pos"] + 2.0
+        )  # capped as the real arm
+        assert obs["front"].shape == (32, 32, 3)
+    finally:
+        robot.disconnect()
+    with pytest.raises(EmbodimentMismatchError, match="use_degrees"):
+        FlowControlSO101Sim(FlowControlSO101SimConfig(use_degrees=False)).connect()
