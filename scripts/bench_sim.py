@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmark the simulation: step rates (physics, env, env + 2 cameras) and expert success.
 
-LP_NUM_THREADS=1 python scripts/bench_sim.py --episodes 40
+LP_NUM_THREADS=1 python scripts/bench_sim.py --episodes 40 [--robot panda|so101|both]
 """
 
 import argparse
@@ -15,5 +15,10 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=int, default=40, help="expert episodes per task (default: 40)")
     p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--robot", choices=["panda", "so101", "both"], default="both", help="(default: both)")
     a = p.parse_args()
-    main(episodes=a.episodes, image_size=a.image_size)
+    main(
+        episodes=a.episodes,
+        image_size=a.image_size,
+        robots=("panda", "so101") if a.robot == "both" else (a.robot,),
+    )

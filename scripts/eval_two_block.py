@@ -7,7 +7,7 @@ first-chunk decision analysis, and writes JSON + plots to --out.
 
     python scripts/eval_two_block.py --episodes 60            # the shipped policy, full sweep
     python scripts/eval_two_block.py --policy PATH --episodes 10 --joint-taus --no-handover
-    python scripts/eval_two_block.py --robot so101 --episodes 60 --joint-taus   # the SO-101's
+    python scripts/eval_two_block.py --robot so101 --episodes 60   # the SO-101's
 
 On the SO-101 the keyboard press is held until the gripper is within 2 cm of the left block
 sideways (the Panda's 5 cm scaled to the arm) and the hand-over lasts 1 s (30 steps).
@@ -34,7 +34,14 @@ def main() -> None:
         "--seed", type=int, default=100000, help="first env seed (default: 100000, unseen in demos)"
     )
     p.add_argument("--keyboard-taus", type=int, nargs="*", default=[4, 8, 16])
-    p.add_argument("--joint-taus", type=int, nargs="*", default=[2, 4, 6, 8])
+    p.add_argument(
+        "--joint-taus",
+        type=int,
+        nargs="*",
+        default=None,
+        help="the paper's joint-1 protocol at these tau (default: 2 4 6 8 on the Panda; none on the SO-101, "
+        "whose policies act in joint positions, where +1 on joint 1 is an absolute target, not a turn)",
+    )
     p.add_argument("--joint-modes", nargs="*", default=["set", "add"], choices=["set", "add"])
     p.add_argument("--no-handover", action="store_true", help="skip the expert hand-over conditions")
     p.add_argument(
@@ -59,6 +66,13 @@ def main() -> None:
     path = a.policy or str(checkpoint_path("two_block" if a.robot == "panda" else "so101_two_block"))
     policy, pre, post = load_policy(path, device=a.device)
     env = sim_robot(a.robot).make_env("two_block", obs_images=False)
+    if a.joint_taus is None:
+        a.joint_taus = [2, 4, 6, 8] if a.robot == "panda" else []
+    elif a.joint_taus and a.robot != "panda":
+        p.error(
+            "--joint-taus: the joint-1 protocol turns the Panda's joint 1 by velocity; the SO-101 acts in positions"
+        )
+    stem = "two_block" if a.robot == "panda" else f"{a.robot}_two_block"
     conds = tb.conditions(a.keyboard_taus, a.joint_taus, a.joint_modes, handover=not a.no_handover)
     seeds = range(a.seed, a.seed + a.episodes)
     rows, episodes = tb.sweep(policy, pre, post, env, conds, seeds)
@@ -76,10 +90,10 @@ def main() -> None:
             f"\nfirst chunk at the start state: {100 * d['first_chunk_left_share']:.0f}% head left; "
             f"left-right gap per dim (normalised, first 8 steps): {gaps}"
         )
-    js = tb.save(rows, out, extra)
+    js = tb.save(rows, out, extra, stem=f"{stem}_sweep")
     figs = [
-        tb.plot(rows, out / "two_block_sweep.png"),
-        tb.alignment_plot(episodes, out / "two_block_alignment.png", env.control_hz),
+        tb.plot(rows, out / f"{stem}_sweep.png", title="" if a.robot == "panda" else f"{a.robot} "),
+        tb.alignment_plot(episodes, out / f"{stem}_alignment.png", env.control_hz),
     ]
     print(f"\nwrote {js}, " + ", ".join(str(f) for f in figs if f))
 

@@ -120,6 +120,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     robot = sim_robot(cfg.robot)
     if cfg.task not in robot.tasks:
         raise InvalidInputError(f"the simulated {cfg.robot} has the tasks {robot.tasks}; got {cfg.task!r}")
+    if cfg.robot != "panda" and cfg.gap_cm != DemoConfig.gap_cm:
+        raise InvalidInputError("--gap-cm is five_block's, a Panda task: leave it out with --robot so101")
     out = Path(cfg.out)
     repo_id = cfg.repo_id or f"local/flowcontrol_{cfg.task}"
     env_kwargs = {"image_size": cfg.image_size, "obs_images": cfg.images != "none"}

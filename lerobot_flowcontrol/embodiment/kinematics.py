@@ -154,8 +154,13 @@ class Kinematics:
                 f"IK got {q.size} joint values for the {self.n} joints {list(self.joints)}"
             )
         target = np.asarray(position, float).reshape(3)
-        if not (np.isfinite(q).all() and np.isfinite(target).all()):
+        finite = np.isfinite(q).all() and np.isfinite(target).all()
+        if rotation is not None:
+            rotation = np.asarray(rotation, float).reshape(3, 3)
+            finite = finite and np.isfinite(rotation).all()
+        if not finite:
             raise SteeringInputError("IK input has NaN/inf entries (joint state or target pose)")
+        start = q.copy()
         w = np.r_[np.ones(3), self.config.orientation_weight * np.ones(3)]
         lam2 = self.config.damping**2
         for _ in range(iterations):
@@ -167,7 +172,7 @@ class Kinematics:
                 J, err = J * w[:, None], np.r_[target - p, rotation_error(R, rotation)] * w
             dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(J.shape[0]), err)
             q = np.clip(q + dq, self.q_low, self.q_high)
-        return np.nan_to_num(q, nan=0.0)
+        return q if np.isfinite(q).all() else start  # never a jump: stay where it started
 
     def _limit(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         m = self.config.limit_margin

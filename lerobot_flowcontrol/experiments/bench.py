@@ -234,7 +234,9 @@ def main(repeats: int = 50, device: str = "cpu", presses: int = 20, eval_episode
         )
     print(f"IK solve (Pinocchio DLS, {EMBODIMENT.n_joints} joints): {ik_solve_time():.3f} ms median")
 
-    for label, r in step_rates().items():
+    rates = step_rates()
+    rates.pop("substeps")
+    for label, r in rates.items():
         print(
             f"Env step ({label}): {r['ms_per_control_step']:.2f} ms per {EMBODIMENT.control_hz} Hz step, {r['x_realtime']:.1f}x real time"
         )

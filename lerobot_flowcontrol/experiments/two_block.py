@@ -99,16 +99,17 @@ def sweep(
 
 
 @torch.no_grad()
-def decision_dims(policy, pre, env, seeds, samples: int = 200, steps: int = 8) -> dict:
+def decision_dims(policy, pre, env, seeds, samples: int = 200, window_s: float = 0.5) -> dict:
     """Which action dims carry the left/right decision in the first chunk.
 
     Samples ``samples`` first chunks at each seed's start state, calls a chunk "left" when its
-    first ``steps`` actions move the TCP > 1 cm toward +y (Jacobian at the start pose; joint
+    actions over the first ``window_s`` seconds (8 steps on the Panda) move the TCP > 1 cm toward +y (Jacobian at the start pose; joint
     velocities integrated, or joint targets less the start joints), and returns the share of left
     chunks and, per dim, the mean |left - right| gap in normalised units.
     """
     emb = env.embodiment
     kin = emb.kinematics()
+    steps = round(window_s * emb.control_hz)
     velocity = getattr(env, "action_mode", JOINT_VELOCITY) == JOINT_VELOCITY
     gaps, left_share = [], []
     for seed in seeds:

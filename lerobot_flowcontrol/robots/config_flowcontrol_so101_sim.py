@@ -4,6 +4,8 @@ from dataclasses import dataclass, field
 
 from lerobot.robots.config import RobotConfig
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 
 @RobotConfig.register_subclass("flowcontrol_so101_sim")
 @dataclass(kw_only=True)
@@ -26,3 +28,26 @@ class FlowControlSO101SimConfig(RobotConfig):
     hold_after_end_s: float | None = None
     use_degrees: bool = True
     max_relative_target: float | dict[str, float] | None = None
+
+    def __post_init__(self):
+        from lerobot_flowcontrol.embodiment import SO101
+        from lerobot_flowcontrol.sim.so101 import CAMERAS
+        from lerobot_flowcontrol.sim.tasks import SO101_TASKS
+
+        super().__post_init__()
+        SO101.check_robot_config(self.type, self)
+        if self.task not in SO101_TASKS:
+            raise InvalidInputError(
+                f"--robot.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}"
+            )
+        bad = [c for c in self.camera_names if c not in CAMERAS]
+        if bad:
+            raise InvalidInputError(f"--robot.camera_names: unknown {bad}; available {list(CAMERAS)}")
+        cap = self.max_relative_target
+        motors = {n.removesuffix(".pos") for n in SO101.state_names}
+        if isinstance(cap, int | float) and not isinstance(cap, bool):
+            self.max_relative_target = float(cap)  # LeRobot's clip takes a float or a dict, not an int
+        elif isinstance(cap, dict) and set(cap) != motors:
+            raise InvalidInputError(
+                f"--robot.max_relative_target as a dict needs exactly the motors {sorted(motors)}; got {sorted(cap)}"
+            )

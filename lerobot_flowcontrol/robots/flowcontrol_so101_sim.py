@@ -50,21 +50,19 @@ class FlowControlSO101Sim(SimulatedRobot):
     def action_features(self) -> dict:
         return dict.fromkeys(so101_follower_features(), float)
 
-    def connect(self, calibrate: bool = True) -> None:
-        self.embodiment.check_robot_config(self.name, self.config)
-        super().connect(calibrate)
-
     def make_env(self) -> FlowControlSO101Env:
         return FlowControlSO101Env(
             self.config.task, image_size=self.config.image_size, cameras=tuple(self.config.camera_names)
         )
 
     def env_action(self, action: dict) -> tuple[np.ndarray, dict]:
-        goal = {n: float(action[n]) for n in self.action_features}
+        # As SOFollower.send_action: motor names without ".pos", the goal clipped near the present
+        # position, and the goal actually sent returned.
+        goal = {n.removesuffix(".pos"): float(action[n]) for n in self.action_features}
         cap = self.config.max_relative_target
-        if cap is not None:  # as SOFollower.send_action: clip the goal near the present position
+        if cap is not None:
             from lerobot.robots.utils import ensure_safe_goal_position
 
-            present = dict(zip(self.state_names, self._obs["agent_pos"].astype(float), strict=True))
-            goal = ensure_safe_goal_position({n: (goal[n], present[n]) for n in goal}, cap)
-        return np.array([goal[n] for n in self.action_features]), goal
+            present = dict(zip(goal, self._obs["agent_pos"].astype(float), strict=True))
+            goal = ensure_safe_goal_position({m: (goal[m], present[m]) for m in goal}, cap)
+        return np.array(list(goal.values())), {f"{m}.pos": v for m, v in goal.items()}

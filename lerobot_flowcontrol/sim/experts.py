@@ -311,7 +311,7 @@ class ExecutionNoise:
         if not active:
             return action
         out = np.array(action, dtype=np.float32, copy=True)
-        out[:N_ARM] += self._x
+        out[: self.n_joints] += self._x
         return out
 
 

@@ -23,6 +23,15 @@ def env_state_dim(task: str, gap_cm: int = 4, robot: str = "panda") -> int:
     return 7 * len(layout.objects) + 2 * len(layout.fixtures)
 
 
+def _check_episode_length(steps: int | None, task, fps: int) -> None:
+    # gym.make takes max_episode_steps itself (a TimeLimit): it can shorten an episode, not lengthen it.
+    limit = int(task.max_seconds * fps)
+    if steps is not None and not 0 < steps <= limit:
+        raise InvalidInputError(
+            f"--env.episode_length must be 1..{limit} control steps (the task's {task.max_seconds:g} s limit); got {steps}"
+        )
+
+
 def _features(embodiment, task: str, gap_cm: int, robot: str, cameras, obs_images: bool, hw):
     a = embodiment.action_dim
     features = {
@@ -75,6 +84,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
             raise InvalidInputError(
                 f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
             )
+        _check_episode_length(self.episode_length, make_task(self.task, self.gap_cm), self.fps)
         hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
@@ -131,6 +141,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
         )
         if self.task not in SO101_TASKS:
             raise InvalidInputError(f"--env.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}")
+        _check_episode_length(self.episode_length, make_task(self.task, robot="so101"), self.fps)
         hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in SO101_CAMERAS]
         if bad:

@@ -32,9 +32,12 @@ from lerobot_flowcontrol.teleop.keymaps import DEFAULT_KEYMAP, KeyState
 from lerobot_flowcontrol.teleop.keys import ScriptedKeySource, register_key_source
 
 from .panda import EMBODIMENT
+from .robots import sim_robot_of
 
+# On the Panda; scaled by the simulated robot's operator_scale.
 LIFTED_Z = 0.04
 GRASP_ZONE_Z = 0.13  # below this, a descending TCP is going for whatever is under it
+HELD_RADIUS = 0.05  # an object lifted this close to the TCP (xy) is in hand
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,7 @@ class SimulatedOperator:
     ) -> None:
         self.skill = SKILLS[skill] if isinstance(skill, str) else skill
         self.hz = embodiment.control_hz
+        self.scale = 1.0
         self.goal = goal
         self.seed = seed
         self.episode = -1
@@ -87,7 +91,7 @@ class SimulatedOperator:
     def reset(self) -> None:
         self.episode += 1
         self.rng = np.random.default_rng(self.seed + 1009 * self.episode)
-        self.aim = self.rng.normal(0.0, self.skill.aim_noise_m, 2)
+        self.aim = self.rng.normal(0.0, self.skill.aim_noise_m * self.scale, 2)
         n = max(1, int(round(self.skill.reaction_s * self.hz)))
         self.seen: deque = deque(maxlen=n + 6)  # delayed snapshots; 5 steps for the heading
         self.pressing: frozenset = frozenset()
@@ -117,7 +121,12 @@ class SimulatedOperator:
     def _goal_xy(self, env, snap: dict) -> tuple[np.ndarray | None, bool]:
         """The goal's xy as the operator sees it, and whether a wrong object is in hand."""
         objs, tcp = snap["objects"], snap["tcp"]
-        held = [n for n, p in objs.items() if p[2] > LIFTED_Z and np.linalg.norm(p[:2] - tcp[:2]) < 0.05]
+        s = self.scale
+        held = [
+            n
+            for n, p in objs.items()
+            if p[2] > LIFTED_Z * s and np.linalg.norm(p[:2] - tcp[:2]) < HELD_RADIUS * s
+        ]
         target = self._target_object(env)
         if env.task_name == "cup_stack":
             if not held:
@@ -136,7 +145,9 @@ class SimulatedOperator:
     # -- one step -------------------------------------------------------------------------------
     def __call__(self, env, step: int) -> KeyState:
         if step == 0:
-            self.hz = env.embodiment.control_hz  # reaction times are in seconds, of the env's robot
+            # Reaction times are in seconds and distances the arm's: read the env's robot.
+            self.hz = env.embodiment.control_hz
+            self.scale = sim_robot_of(env).operator_scale
             self.reset()
         self.seen.append(self._snapshot(env))
         n = max(1, int(round(self.skill.reaction_s * self.hz)))
@@ -174,17 +185,15 @@ class SimulatedOperator:
         v = (snap["tcp"] - past["tcp"]) / dt
         d = goal - snap["tcp"][:2]
         dist = float(np.linalg.norm(d))
-        if dist < self.skill.release_radius_m:
+        s = self.scale
+        release, min_speed = self.skill.release_radius_m * s, self.skill.min_speed * s
+        if dist < release:
             return frozenset()
         speed = float(np.linalg.norm(v[:2]))
         # Going down for a grasp (low already) away from the goal: about to pick the wrong thing.
-        descending_off_goal = (
-            v[2] < -self.skill.min_speed
-            and snap["tcp"][2] < GRASP_ZONE_Z
-            and dist > 2 * self.skill.release_radius_m
-        )
-        if speed < self.skill.min_speed:
-            wrong = descending_off_goal or (self.pressing and dist > self.skill.release_radius_m)
+        descending_off_goal = v[2] < -min_speed and snap["tcp"][2] < GRASP_ZONE_Z * s and dist > 2 * release
+        if speed < min_speed:
+            wrong = descending_off_goal or (self.pressing and dist > release)
         else:
             cos = float(v[:2] @ d) / (speed * dist)
             limit = self.skill.wrong_angle_deg if not self.pressing else self.skill.wrong_angle_deg / 2

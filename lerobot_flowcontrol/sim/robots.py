@@ -24,6 +24,9 @@ class SimRobot:
     # two_block's keyboard protocol: hold "left" until the gripper is this close (m, sideways) to the
     # left block; the Panda's 5 cm scaled to the arm.
     key_release_margin: float
+    # The simulated operators' distances and speeds (heights, radii, the slowest judged motion) are
+    # the Panda's times this: the arm's size.
+    operator_scale: float = 1.0
     handover_s: float = 1.0  # expert hand-overs: the expert drives this long, then the policy
 
     def make_env(self, task: str = "two_block", **kwargs):
@@ -61,13 +64,20 @@ def sim_robot(name: str) -> SimRobot:
             SO101_TASKS,
             "so101_sim",
             key_release_margin=0.02,
+            operator_scale=0.5,
         )
     raise InvalidInputError(f"unknown simulated robot {name!r}; choose panda or so101")
 
 
 def sim_robot_of(env) -> SimRobot:
-    """The simulated robot an env instance belongs to."""
-    return sim_robot(getattr(env, "robot", "panda"))
+    """The simulated robot an env instance belongs to (its ``robot`` attribute)."""
+    name = getattr(env, "robot", None)
+    if name is None:
+        raise InvalidInputError(
+            f"{type(env).__name__} is not one of the plugin's simulated envs (it has no `robot`): "
+            "pass the env itself, not a wrapper (env.unwrapped)"
+        )
+    return sim_robot(name)
 
 
 SIM_ROBOTS = ("panda", "so101")

@@ -150,7 +150,12 @@ class FlowControlSO101Env(gym.Env):
             self.data.qpos[a + 3 : a + 7] = [np.cos(pose.yaw / 2), 0, 0, np.sin(pose.yaw / 2)]
         q0 = np.asarray(START_Q_DEG, dtype=float)
         if options and "q0" in options:
-            q0 = np.asarray(options["q0"], dtype=float)
+            q0 = np.asarray(options["q0"], dtype=float).reshape(-1)
+            if q0.shape != (N_ARM,) or not np.isfinite(q0).all():
+                raise InvalidInputError(
+                    f"options['q0'] must be {N_ARM} finite joint angles in degrees, got {q0}"
+                )
+            q0 = np.clip(q0, self.q_low, self.q_high)
         jaw = float(so101.gripper_to_jaw(START_GRIPPER))
         self.data.qpos[self._arm_qadr] = EMBODIMENT.joints_to_rad(q0)
         self.data.qpos[self._jaw_qadr] = jaw

@@ -41,7 +41,10 @@ class SO101ExpertConfig(ExpertConfig):
 
 def so101_push(prob: float, rng: np.random.Generator, kin) -> SidewaysPush:
     """A keyboard-like sideways push at the SO-101's key speed and control rate."""
-    return SidewaysPush(prob=prob, speed=(0.06, 0.14), duration=(10, 30), start=(0, 15), rng=rng, kin=kin)
+    # 0.33-1 s long, starting in the first half second: while the block choice is made.
+    return SidewaysPush(
+        prob=prob, speed=(0.06, 0.14), duration=(HZ // 3, HZ), start=(0, HZ // 2), rng=rng, kin=kin
+    )
 
 
 class SO101Expert:
@@ -178,10 +181,11 @@ def run_so101_expert_episode(
     config: ExpertConfig | None = None,
     noise: float = 0.0,
     on_step=None,
-    settle_steps: int = 30,
+    settle_steps: int = HZ,
     push_prob: float = 0.0,
 ) -> dict:
-    """:func:`~lerobot_flowcontrol.sim.experts.run_expert_episode` for the SO-101."""
+    """:func:`~lerobot_flowcontrol.sim.experts.run_expert_episode` for the SO-101 (``settle_steps``:
+    one second after the plan runs out)."""
     obs, info = env.reset(seed=seed)
     expert = SO101Expert(env, config, seed=seed + 7919)
     expert.reset()

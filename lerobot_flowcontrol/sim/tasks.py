@@ -27,6 +27,7 @@ import numpy as np
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
 from .scene import BLOCK_HALF, CUP_HEIGHT, TABLE_CENTER_X, TABLE_SIZE, Fixture, FreeObject, SceneLayout
+from .so101 import TABLE_CENTER_X as SO101_TABLE_CENTER_X, TABLE_HALF as SO101_TABLE_HALF
 
 TASKS = ("two_block", "five_block", "marker_bowl", "cup_stack")
 FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
@@ -247,8 +248,8 @@ class SO101TwoBlock(TwoBlock):
 
     hole_x = 0.20
     block_dy = 0.08
-    table_center_x = 0.20
-    table_half = (0.25, 0.30)
+    table_center_x = SO101_TABLE_CENTER_X
+    table_half = SO101_TABLE_HALF[:2]
 
 
 _REGISTRY = {cls.name: cls for cls in (TwoBlock, FiveBlock, MarkerBowl, CupStack)}
@@ -258,6 +259,8 @@ _SO101_REGISTRY = {"two_block": SO101TwoBlock}
 
 def make_task(name: str, gap_cm: int = 4, robot: str = "panda") -> Task:
     """The task ``name`` as laid out for ``robot`` (``panda`` or ``so101``)."""
+    if robot not in ("panda", "so101"):
+        raise InvalidInputError(f"unknown simulated robot {robot!r}; choose panda or so101")
     if robot == "so101":
         if name not in _SO101_REGISTRY:
             raise InvalidInputError(

@@ -197,6 +197,14 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 'or wrap your robot: --robot.type=flowcontrol_tap --robot.inner=\'{"type": "<your robot>", ...}\''
             )
         obs = pub.observation
+        robot_emb = pub.extras.get("embodiment")
+        if robot_emb is not None and robot_emb != self.embodiment.name:
+            # Before the first action: nothing moves for a policy trained on another robot.
+            raise EmbodimentMismatchError(
+                f"{self.config.policy_path} acts for the {self.embodiment.name} embodiment "
+                f"({self.embodiment.action_names(self.action_space)}), but the robot is the {robot_emb}: "
+                "use a policy trained on this robot"
+            )
         if self._phases.episode_starts > self._seen_starts:
             # A new lerobot-record episode: scripted keys restart, the policy's queue is dropped.
             self._seen_starts = self._phases.episode_starts

@@ -121,8 +121,12 @@ def test_bad_env_options_fail_clearly():
         FlowControlSO101Env("cup_stack")
     with pytest.raises(InvalidInputError, match="unknown cameras"):
         FlowControlSO101Env(cameras=("scene",))
-    with pytest.raises(InvalidInputError, match="30"):
+    with pytest.raises(InvalidInputError, match=r"--env.fps.*30"):
         FlowControlSO101EnvConfig(fps=15)
+    with pytest.raises(InvalidInputError, match="episode_length must be 1..600"):
+        FlowControlSO101EnvConfig(episode_length=601)
+    with pytest.raises(InvalidInputError, match="q0"):
+        FlowControlSO101Env(obs_images=False).reset(seed=0, options={"q0": [0.0, 1.0]})
 
 
 def test_the_sim_robot_has_the_real_so101_followers_features_and_caps_steps():
@@ -152,5 +156,90 @@ def test_the_sim_robot_has_the_real_so101_followers_features_and_caps_steps():
         assert obs["front"].shape == (32, 32, 3)
     finally:
         robot.disconnect()
+    # A per-motor cap as so101_follower takes it (motor names, no ".pos").
+    caps = {
+        "shoulder_pan": 1.0,
+        "shoulder_lift": 5.0,
+        "elbow_flex": 5.0,
+        "wrist_flex": 5.0,
+        "wrist_roll": 5.0,
+        "gripper": 5.0,
+    }
+    robot = FlowControlSO101Sim(
+        FlowControlSO101SimConfig(image_size=32, camera_names=[], max_relative_target=caps)
+    )
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        goal = {k: obs[k] + 20.0 for k in robot.action_features}
+        sent = robot.send_action(goal)
+        assert sent["shoulder_pan.pos"] == pytest.approx(obs["shoulder_pan.pos"] + 1.0)
+        assert sent["elbow_flex.pos"] == pytest.approx(obs["elbow_flex.pos"] + 5.0)
+    finally:
+        robot.disconnect()
+    assert FlowControlSO101SimConfig(max_relative_target=3).max_relative_target == 3.0
+    with pytest.raises(InvalidInputError, match="exactly the motors"):
+        FlowControlSO101SimConfig(max_relative_target={"shoulder_pan.pos": 1.0})
     with pytest.raises(EmbodimentMismatchError, match="use_degrees"):
-        FlowControlSO101Sim(FlowControlSO101SimConfig(use_degrees=False)).connect()
+        FlowControlSO101SimConfig(use_degrees=False)
+    with pytest.raises(InvalidInputError, match="camera_names"):
+        FlowControlSO101SimConfig(camera_names=["scene"])
+
+
+def _so101_robot_and_teleop(policy_path, key_source="scripted:"):
+    from lerobot_flowcontrol.robots.config_flowcontrol_so101_sim import FlowControlSO101SimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_so101_sim import FlowControlSO101Sim
+    from lerobot_flowcontrol.teleoperators.config_flowcontrol_keyboard import FlowControlKeyboardConfig
+    from lerobot_flowcontrol.teleoperators.flowcontrol_keyboard import FlowControlKeyboard
+
+    robot = FlowControlSO101Sim(FlowControlSO101SimConfig(image_size=32, camera_names=[]))
+    teleop = FlowControlKeyboard(
+        FlowControlKeyboardConfig(policy_path=str(policy_path), key_source=key_source)
+    )
+    robot.connect()
+    return robot, teleop
+
+
+def test_a_panda_policy_on_the_so101_is_refused_before_anything_moves():
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.teleop.bus import BUS
+
+    robot, teleop = _so101_robot_and_teleop(checkpoint_path("two_block"))
+    try:
+        # The Panda's policy runs at 15 Hz: its rate check speaks first when the runner is at 30.
+        teleop.connect()
+        robot.get_observation()
+        q_cmd = robot.env.q_cmd.copy()
+        with pytest.raises(EmbodimentMismatchError, match="panda embodiment.*robot is the so101"):
+            teleop.get_action()
+        np.testing.assert_array_equal(robot.env.q_cmd, q_cmd)  # no target was sent
+        assert robot._steps_in_trial == 0
+    finally:
+        robot.disconnect()
+        teleop.disconnect()
+        BUS.clear()
+
+
+@pytest.mark.parametrize("keys", ["scripted:", "scripted:left_arrow@0-1.2"])
+def test_the_shipped_so101_policy_steers_left_through_the_teleop(keys):
+    """Same seed, same torch seed: without keys the policy heads right (its preferred block); with
+    "left" held for 1.2 s the gripper ends up toward the left block."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.teleop.bus import BUS
+
+    robot, teleop = _so101_robot_and_teleop(checkpoint_path("so101_two_block"), keys)
+    try:
+        teleop.connect()
+        y0 = robot.env.tcp_pos[1]
+        for _ in range(36):
+            robot.get_observation()
+            robot.send_action(teleop.get_action())
+        dy = robot.env.tcp_pos[1] - y0
+        if keys == "scripted:":
+            assert not any(e["active"] for e in teleop.log.entries) and dy < -0.03, dy
+        else:
+            assert any(e["active"] for e in teleop.log.entries) and dy > 0.03, dy
+    finally:
+        robot.disconnect()
+        teleop.disconnect()
+        BUS.clear()
