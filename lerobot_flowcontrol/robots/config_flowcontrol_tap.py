@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import ast
+import contextlib
 import json
 from dataclasses import dataclass
 
@@ -29,19 +31,28 @@ class FlowControlTapConfig(RobotConfig):
     @property
     def inner_type(self) -> str:
         """The inner robot's type as given (LeRobot's config classes may serve several type names)."""
-        return json.loads(self.inner)["type"]
+        return self.inner_spec()["type"]
 
-    def inner_config(self) -> RobotConfig:
-        import draccus
-
+    def inner_spec(self) -> dict:
+        """``inner`` as a dict. On the command line draccus reads the JSON as YAML and hands over the
+        resulting dict's Python repr, so both forms are accepted."""
+        spec = None
         try:
             spec = json.loads(self.inner)
-        except json.JSONDecodeError as e:
+        except json.JSONDecodeError:
+            with contextlib.suppress(ValueError, SyntaxError):
+                spec = ast.literal_eval(self.inner)
+        if spec is None:
             raise InvalidInputError(
                 f"--robot.inner must be the JSON of a robot config with a 'type'; got {self.inner!r}"
-            ) from e
+            )
         if not isinstance(spec, dict) or "type" not in spec:
             raise InvalidInputError(
                 '--robot.inner needs a "type", e.g. \'{"type": "flowcontrol_panda_sim"}\''
             )
-        return draccus.decode(RobotConfig, spec)
+        return spec
+
+    def inner_config(self) -> RobotConfig:
+        import draccus
+
+        return draccus.decode(RobotConfig, self.inner_spec())

@@ -17,6 +17,7 @@ import functools
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment import SO101
 
 EMBODIMENT = SO101
@@ -94,6 +95,45 @@ def _pad_pose_in_jaw(spec_model, center) -> tuple[np.ndarray, np.ndarray]:
 
 
 MOVING_JAW_BODY = "moving_jaw_so101_v1_link"
+# The URDF's meshes have 320 k triangles (the Panda's 2 k): drawn as they are, two 224 px cameras
+# run below real time on a CPU renderer. Vertex clustering on this grid (m) keeps the arm's look.
+MESH_CELL = 0.003
+
+
+def read_stl(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) and triangles (m, 3) of a binary STL file, duplicate vertices merged."""
+    raw = np.fromfile(path, dtype=np.uint8)
+    n = int(np.frombuffer(raw[80:84].tobytes(), dtype="<u4")[0])
+    if raw.size != 84 + 50 * n:
+        raise InvalidInputError(
+            f"{path} is not a binary STL file (the SO-101 meshes of example-robot-data are)"
+        )
+    rec = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+    tris = np.frombuffer(raw[84:].tobytes(), dtype=rec, count=n)["v"].reshape(-1, 3).astype(float)
+    verts, inverse = np.unique(tris, axis=0, return_inverse=True)
+    return verts, inverse.reshape(-1, 3)
+
+
+def decimate(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex clustering: vertices in one grid cell become their mean; collapsed triangles go."""
+    keys = np.floor(verts / cell).astype(np.int64)
+    _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    cluster = cluster.reshape(-1)
+    merged = np.zeros((counts.size, 3))
+    np.add.at(merged, cluster, verts)
+    merged /= counts[:, None]
+    tri = cluster[faces]
+    tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)  # one of each duplicate
+    return merged, tri[np.sort(first)]
+
+
+def _lighten_meshes(spec) -> None:
+    for mesh in spec.meshes:
+        verts, faces = decimate(*read_stl(mesh.file), MESH_CELL)
+        mesh.file = ""
+        mesh.uservert = verts.reshape(-1).tolist()
+        mesh.userface = faces.reshape(-1).tolist()
 
 
 def robot_spec(colors: dict):
@@ -103,6 +143,7 @@ def robot_spec(colors: dict):
     text = urdf_text()
     spec = mujoco.MjSpec.from_string(text)
     spec.compiler.fusestatic = False  # keep gripper_frame_link and grasp, the frames Pinocchio uses
+    spec.compiler.discardvisual = False  # the non-colliding meshes below are still drawn
     spec.option.timestep = 0.002
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -111,6 +152,7 @@ def robot_spec(colors: dict):
     bare = mujoco.MjSpec.from_string(text)
     bare.compiler.fusestatic = False
     jaw_pos, jaw_quat = _pad_pose_in_jaw(bare.compile(), MOVING_PAD_CENTER)
+    _lighten_meshes(spec)
     for body in spec.bodies:
         if body.name and body.name != "world":
             body.gravcomp = 1.0

@@ -95,3 +95,32 @@ def test_lerobot_eval_runs_the_shipped_so101_policy_on_the_env(cli_env, tmp_path
     assert r.returncode == 0, r.stderr[-3000:]
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]
     assert info["n_episodes"] == 2 and info["pc_success"] > 0  # a trained policy, not a random one
+
+
+def test_make_demos_for_the_so101_writes_the_arms_schema(cli_env, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = tmp_path / "demos"
+    cmd = [str(BIN / "lerobot-flowcontrol"), "make-demos", "--robot", "so101", "--task", "two_block"]
+    r = subprocess.run(
+        [*cmd, "--episodes", "2", "--out", str(out), "--images", "none", "--push-prob", "1.0"],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    ds = LeRobotDataset("local/flowcontrol_two_block", root=out)
+    assert ds.meta.fps == 30 and ds.meta.robot_type == "so101_sim" and ds.num_episodes == 2
+    assert ds.features["action"]["names"][0] == "shoulder_pan.pos"
+    # Absolute joint targets in degrees, next to the measured joints; the gripper in 0-100.
+    f = ds[ds.num_frames // 2]
+    assert (f["action"][:5] - f["observation.state"][:5]).abs().max() < 10 and 0 <= f["action"][5] <= 100
+    r = subprocess.run(
+        [*cmd, "--episodes", "1", "--out", str(tmp_path / "x"), "--gap-cm", "0"],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=tmp_path,
+    )
+    assert r.returncode != 0 and "--gap-cm is five_block's" in r.stderr

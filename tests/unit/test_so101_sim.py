@@ -186,7 +186,7 @@ def test_the_sim_robot_has_the_real_so101_followers_features_and_caps_steps():
         FlowControlSO101SimConfig(camera_names=["scene"])
 
 
-def _so101_robot_and_teleop(policy_path, key_source="scripted:"):
+def _so101_robot_and_teleop(policy_path, key_source="scripted:", seed=0):
     from lerobot_flowcontrol.robots.config_flowcontrol_so101_sim import FlowControlSO101SimConfig
     from lerobot_flowcontrol.robots.flowcontrol_so101_sim import FlowControlSO101Sim
     from lerobot_flowcontrol.teleoperators.config_flowcontrol_keyboard import FlowControlKeyboardConfig
@@ -194,7 +194,7 @@ def _so101_robot_and_teleop(policy_path, key_source="scripted:"):
 
     robot = FlowControlSO101Sim(FlowControlSO101SimConfig(image_size=32, camera_names=[]))
     teleop = FlowControlKeyboard(
-        FlowControlKeyboardConfig(policy_path=str(policy_path), key_source=key_source)
+        FlowControlKeyboardConfig(policy_path=str(policy_path), key_source=key_source, seed=seed)
     )
     robot.connect()
     return robot, teleop
@@ -223,15 +223,16 @@ def test_a_panda_policy_on_the_so101_is_refused_before_anything_moves():
 @pytest.mark.parametrize("keys", ["scripted:", "scripted:left_arrow@0-1.2"])
 def test_the_shipped_so101_policy_steers_left_through_the_teleop(keys):
     """Same seed, same torch seed: without keys the policy heads right (its preferred block); with
-    "left" held for 1.2 s the gripper ends up toward the left block."""
+    "left" held for 1.2 s the gripper ends up toward the left block (after 1.5 s)."""
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.teleop.bus import BUS
 
-    robot, teleop = _so101_robot_and_teleop(checkpoint_path("so101_two_block"), keys)
+    # Torch seed 1: a first chunk of the policy's preferred (right) mode; seed 6 would go left alone.
+    robot, teleop = _so101_robot_and_teleop(checkpoint_path("so101_two_block"), keys, seed=1)
     try:
         teleop.connect()
         y0 = robot.env.tcp_pos[1]
-        for _ in range(36):
+        for _ in range(45):
             robot.get_observation()
             robot.send_action(teleop.get_action())
         dy = robot.env.tcp_pos[1] - y0
@@ -243,3 +244,57 @@ def test_the_shipped_so101_policy_steers_left_through_the_teleop(keys):
         robot.disconnect()
         teleop.disconnect()
         BUS.clear()
+
+
+def test_the_shipped_so101_checkpoint_succeeds_and_a_left_press_takes_it_left():
+    """Seeded closed loop on the env: the autonomous policy places a block; "left" held (the
+    checkpoint's tau 16) until the gripper is 2 cm from the left block sideways takes it left."""
+    import torch
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import (
+        load_policy,
+        press_left_until_near_left_block,
+        run_episode,
+    )
+
+    torch.set_num_threads(1)
+    policy, pre, post = load_policy(str(checkpoint_path("so101_two_block")))
+    assert policy.config.embodiment == "so101" and policy.config.steering.tau == 16
+    env = FlowControlSO101Env("two_block", obs_images=False)
+    seeds = range(500100, 500106)
+    auto = [run_episode(policy, pre, post, env, s) for s in seeds]
+    left = [
+        run_episode(policy, pre, post, env, s, operator=press_left_until_near_left_block()) for s in seeds
+    ]
+    assert sum(r.success for r in auto) >= 5, [(r.seed, r.reached) for r in auto]
+    n_auto = sum(r.reached == "block_left" for r in auto)
+    assert sum(r.placed == "left" for r in left) == 6 > n_auto, [(r.seed, r.reached, r.placed) for r in left]
+
+
+def test_the_taps_inner_config_reads_json_and_what_draccus_makes_of_it():
+    from lerobot_flowcontrol.robots.config_flowcontrol_tap import FlowControlTapConfig
+
+    as_json = FlowControlTapConfig(inner='{"type": "flowcontrol_so101_sim", "image_size": 32}')
+    # lerobot-record's draccus reads --robot.inner='{...}' as YAML and passes the dict's repr on.
+    as_repr = FlowControlTapConfig(inner="{'type': 'flowcontrol_so101_sim', 'image_size': 32}")
+    for cfg in (as_json, as_repr):
+        assert cfg.inner_type == "flowcontrol_so101_sim" and cfg.inner_config().image_size == 32
+    with pytest.raises(InvalidInputError, match="the JSON of a robot config"):
+        FlowControlTapConfig(inner="so101_follower").inner_config()
+    with pytest.raises(InvalidInputError, match='needs a "type"'):
+        FlowControlTapConfig(inner='{"port": "/dev/ttyACM0"}').inner_config()
+
+
+def test_the_drawn_meshes_are_the_urdfs_lightened_not_moved():
+    """Vertex clustering keeps each mesh's extent (within a grid cell) and cuts its triangles."""
+    spec = mujoco.MjSpec.from_string(so101.urdf_text())
+    path = spec.meshes[0].file
+    verts, faces = so101.read_stl(path)
+    light_v, light_f = so101.decimate(verts, faces, so101.MESH_CELL)
+    assert len(light_f) < len(faces) / 3 and light_f.max() < len(light_v)
+    np.testing.assert_allclose(light_v.min(0), verts.min(0), atol=so101.MESH_CELL)
+    np.testing.assert_allclose(light_v.max(0), verts.max(0), atol=so101.MESH_CELL)
+    env = FlowControlSO101Env("two_block", obs_images=False)
+    assert env.model.nmesh == len(spec.meshes) and env.model.mesh_facenum.sum() < 30_000
+    assert (env.model.geom_contype[env.model.geom_type == mujoco.mjtGeom.mjGEOM_MESH] == 0).all()
