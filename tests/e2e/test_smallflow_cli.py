@@ -102,7 +102,7 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
     assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
 
 
-@pytest.mark.parametrize("name", ["two_block", "marker_bowl", "five_block"])
+@pytest.mark.parametrize("name", ["two_block", "marker_bowl", "five_block", "so101_two_block"])
 def test_shipped_checkpoint_path_and_size(name):
     r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", name], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
