@@ -4,7 +4,8 @@
 CLIs import by the distribution's name) and ``lerobot-flowcontrol`` call. Importing this module
 defines LeRobot's config types of the plugin (``@register_subclass``, LeRobot's convention):
 policies ``pi05_fc``, ``pi0_fc``, ``smallflow_fc``; robots ``flowcontrol_panda_sim``,
-``flowcontrol_tap``; teleoperator ``flowcontrol_keyboard``; env ``flowcontrol_panda``.
+``flowcontrol_so101_sim``, ``flowcontrol_tap``; teleoperator ``flowcontrol_keyboard``; envs
+``flowcontrol_panda``, ``flowcontrol_so101``.
 :func:`register` then fills the package's own registries (key sources for ``--policy.key_source``,
 the simulated operator key source, the gymnasium ids) and, when ``FLOWCONTROL_TINY_PI`` is set,
 shrinks LeRobot's pi0 / pi0.5 to the tests' tiny size.

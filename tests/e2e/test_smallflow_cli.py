@@ -141,10 +141,20 @@ def test_shipped_checkpoint_acts_through_lerobot_eval(tmp_path):
 
 
 @pytest.mark.slow
-def test_demo_job_writes_table_plot_and_strip(tmp_path):
+@pytest.mark.parametrize("robot", ["panda", "so101"])
+def test_demo_job_writes_table_plot_and_strip(tmp_path, robot):
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
     r = subprocess.run(
-        [str(BIN / "lerobot-flowcontrol"), "demo", "--episodes", "2", "--out", str(tmp_path / "demo")],
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "demo",
+            "--robot",
+            robot,
+            "--episodes",
+            "2",
+            "--out",
+            str(tmp_path / "demo"),
+        ],
         capture_output=True,
         text=True,
         env=env,
@@ -153,5 +163,6 @@ def test_demo_job_writes_table_plot_and_strip(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "| autonomous | 2 |" in r.stdout and "keyboard left tau=16" in r.stdout
+    prefix = "" if robot == "panda" else f"{robot}_"
     for f in ("two_block_sweep.json", "two_block_sweep.png", "two_block_strip.png"):
-        assert (tmp_path / "demo" / f).stat().st_size > 1000, f
+        assert (tmp_path / "demo" / f"{prefix}{f}").stat().st_size > 1000, f
