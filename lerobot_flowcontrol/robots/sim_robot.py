@@ -5,6 +5,7 @@ number, object state) for the flow-control teleop and the simulated operators.
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -70,7 +71,19 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self._seen_starts = self._phases.episode_starts
         self._new_trial()
 
+    def _log_trial(self) -> None:
+        """One line per finished trial: how an unattended run (``lerobot-rollout``) went."""
+        if self.trial < 0 or not getattr(self, "_steps_in_trial", 0):
+            return
+        info = self._info
+        logging.info(
+            f"{self.name}: trial {self.trial} (seed {self.config.seed + self.trial}): "
+            f"{self._steps_in_trial} steps, reached {info.get('reached') or '-'}, "
+            f"placed {info.get('placed') or '-'}, success {bool(info.get('is_success'))}"
+        )
+
     def _new_trial(self) -> None:
+        self._log_trial()
         self.trial += 1
         self._obs, self._info = self.env.reset(seed=self.config.seed + self.trial)
         self._ended_at = None
@@ -117,6 +130,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         return sent
 
     def disconnect(self) -> None:
+        self._log_trial()
         if self.env is not None:
             self.env.close()
             self.env = None

@@ -9,7 +9,9 @@
 """
 
 from lerobot_flowcontrol.policies.key_sources import register_steering_source
+from lerobot_flowcontrol.policies.observation_sources import OBS_ENV_STATE, register_observation_source
 
+from .bus import BUS
 from .keymaps import COMMANDS, DEFAULT_KEYMAP, KEYMAPS, KeyState, get_keymap
 from .keys import (
     DesktopKeySource,
@@ -45,5 +47,12 @@ __all__ = [
 
 
 def register() -> None:
-    """Let ``--policy.key_source`` build keyboard sources (called by the plugin entry module)."""
+    """Let ``--policy.key_source`` build keyboard sources, and policies read the object poses the
+    simulated robots publish on the observation bus (called by the plugin entry module)."""
     register_steering_source("keys", KeyboardPolicySource.from_policy_config)
+    register_observation_source(OBS_ENV_STATE, _published_environment_state)
+
+
+def _published_environment_state():
+    pub = BUS.latest()
+    return None if pub is None else pub.extras.get("environment_state")

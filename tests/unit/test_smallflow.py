@@ -428,3 +428,30 @@ def test_observers_and_unsteered_samples_leave_the_rng_and_the_state_alone():
     assert fc.last_steering_diagnostics is None  # the last chunk was unsteered
     fc.predict_action_chunk(b)
     assert len(seen) == 2  # the observer is gone after the block
+
+
+def test_object_poses_come_from_the_simulated_robot_when_a_runner_does_not_pass_them():
+    """lerobot-rollout passes the robot's scalars and images only: the preprocessor's step takes the
+    object poses the simulated robot published; with none published it is a clear error."""
+    from lerobot_flowcontrol.core.errors import MissingInputError
+    from lerobot_flowcontrol.policies.observation_sources import EnvironmentStateProcessorStep
+    from lerobot_flowcontrol.robots.config_flowcontrol_panda_sim import FlowControlPandaSimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
+    from lerobot_flowcontrol.teleop.bus import BUS
+
+    step = EnvironmentStateProcessorStep()
+    BUS.clear()
+    with pytest.raises(MissingInputError, match="flowcontrol_panda_sim or flowcontrol_so101_sim"):
+        step.observation({"observation.state": torch.zeros(1, 8)})
+    given = {"observation.state": torch.zeros(1, 8), "observation.environment_state": torch.ones(1, 16)}
+    assert step.observation(given) is given  # a runner that passes it wins
+    robot = FlowControlPandaSim(FlowControlPandaSimConfig(image_size=32, camera_names=[]))
+    robot.connect()
+    try:
+        robot.get_observation()
+        out = step.observation({"observation.state": torch.zeros(1, 8)})
+        want = torch.from_numpy(robot.env._obs()["environment_state"])[None]
+        torch.testing.assert_close(out["observation.environment_state"], want)
+    finally:
+        robot.disconnect()
+        BUS.clear()

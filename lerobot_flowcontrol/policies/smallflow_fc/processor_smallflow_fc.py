@@ -1,5 +1,7 @@
 """Processors of ``smallflow_fc``: LeRobot's default policy steps (normalise in, unnormalise out),
-plus, with ``tcp_features``, the TCP position computed from the joints before normalisation."""
+plus the object poses from the simulated robot where a runner does not pass them
+(``lerobot-rollout``; :mod:`lerobot_flowcontrol.policies.observation_sources`) and, with
+``tcp_features``, the TCP position computed from the joints before normalisation."""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from lerobot.processor import (
 
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
+from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
 from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
 
 # Metres -> about unit scale over a table workspace, so 1 cm is 0.1 of an input unit.
@@ -65,7 +68,15 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
     tcp = [TCPPositionProcessorStep(embodiment=config.embodiment)] if config.tcp_features else []
+    env = [EnvironmentStateProcessorStep()] if OBS_ENV_STATE in config.input_features else []
     return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, steps.add_batch_dim, *tcp, steps.normalize, steps.to_device],
+        input_steps=[
+            steps.rename_observations,
+            steps.add_batch_dim,
+            *env,
+            *tcp,
+            steps.normalize,
+            steps.to_device,
+        ],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )
