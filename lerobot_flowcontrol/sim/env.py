@@ -14,9 +14,6 @@ task's object order) followed by the fixtures' xy.
 
 from __future__ import annotations
 
-from typing import Any
-
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
@@ -25,6 +22,7 @@ from lerobot_flowcontrol.core.errors import InvalidInputError
 from .mujoco_gl import mujoco
 from .panda import ARM_JOINTS, EMBODIMENT, FINGER_JOINTS, FINGER_OPEN, HOME_Q
 from .scene import build_model
+from .tabletop import TabletopEnv
 from .tasks import Task, make_task
 
 CONTROL_HZ = EMBODIMENT.control_hz
@@ -35,7 +33,6 @@ CAMERAS = ("scene", "wrist")
 ACTION_MODES = ("joint_velocity", "joint_position")
 MAX_JOINT_VEL = 1.0
 RESYNC_RAD = 0.2
-REACH_HEIGHT = 0.06  # TCP below this (m) over an object counts as "reached" it
 
 
 def _image_hw(image_size) -> tuple[int, int]:
@@ -45,7 +42,7 @@ def _image_hw(image_size) -> tuple[int, int]:
     return hw
 
 
-class FlowControlPandaEnv(gym.Env):
+class FlowControlPandaEnv(TabletopEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
     embodiment = EMBODIMENT
     control_hz = CONTROL_HZ
@@ -132,17 +129,6 @@ class FlowControlPandaEnv(gym.Env):
     def tcp_rot(self) -> np.ndarray:
         return self.data.site_xmat[self._tcp_site].reshape(3, 3).copy()
 
-    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        a = self._obj_qadr[name]
-        return self.data.qpos[a : a + 3].copy(), self.data.qpos[a + 3 : a + 7].copy()
-
-    def objects(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        return {n: self.object_pose(n) for n in self._obj_names}
-
-    @property
-    def fixtures(self) -> dict[str, np.ndarray]:
-        return dict(self._fixture_xy)
-
     # -- gym API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -200,55 +186,3 @@ class FlowControlPandaEnv(gym.Env):
         terminated = bool(info["is_success"] or info["failed"])
         truncated = self._steps >= self._max_episode_steps
         return self._obs(), float(info["is_success"]), terminated, truncated, info
-
-    def _update_reached(self) -> None:
-        if self._reached:
-            return
-        tcp = self.tcp_pos
-        if tcp[2] > REACH_HEIGHT:
-            return
-        best, best_d = "", 0.035
-        for n in self._obj_names:
-            d = np.linalg.norm(self.object_pose(n)[0][:2] - tcp[:2])
-            if d < best_d:
-                best, best_d = n, d
-        self._reached = best
-
-    def evaluate(self) -> dict[str, Any]:
-        """The task's verdict on the current state (what ``step`` returns as ``info``)."""
-        return self._info()
-
-    def _info(self) -> dict[str, Any]:
-        res = self.task.evaluate(self.objects(), self._fixture_xy, self.facts)
-        res["reached"] = self._reached
-        res["task"] = self.task_name
-        for k, v in self.facts.items():
-            if isinstance(v, str):
-                res[k] = v
-        return res
-
-    def _obs(self) -> dict[str, Any]:
-        obs: dict[str, Any] = {}
-        if self.cameras:
-            obs["pixels"] = {c: self.render_camera(c) for c in self.cameras}
-        obs["agent_pos"] = np.r_[self.q, self.gripper].astype(np.float32)
-        env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
-        env += [self._fixture_xy[f] for f in self._fixture_names]
-        obs["environment_state"] = np.concatenate(env).astype(np.float32)
-        return obs
-
-    # -- rendering ---------------------------------------------------------------------------
-    def render_camera(self, camera: str) -> np.ndarray:
-        if self._renderer is None:
-            h, w = self.image_hw
-            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
-        self._renderer.update_scene(self.data, camera=camera)
-        return self._renderer.render().copy()
-
-    def render(self):
-        return self.render_camera("scene")
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

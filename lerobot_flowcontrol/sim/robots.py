@@ -6,6 +6,7 @@ two_block). Code that works with either (demos, rollouts, experiments) asks here
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -33,6 +34,7 @@ class SimRobot:
         return self.env_class(task, **kwargs)
 
 
+@functools.cache  # asked once per control step by the keyboard protocol
 def sim_robot(name: str) -> SimRobot:
     """``panda`` or ``so101``."""
     if name == "panda":

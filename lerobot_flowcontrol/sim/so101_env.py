@@ -17,9 +17,6 @@ Task: ``two_block`` (:class:`~lerobot_flowcontrol.sim.tasks.SO101TwoBlock`).
 
 from __future__ import annotations
 
-from typing import Any
-
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
@@ -28,6 +25,7 @@ from lerobot_flowcontrol.core.errors import InvalidInputError
 from . import so101
 from .env import _image_hw
 from .mujoco_gl import mujoco
+from .tabletop import TabletopEnv
 from .tasks import Task, make_task
 
 EMBODIMENT = so101.EMBODIMENT
@@ -43,11 +41,14 @@ REACH_HEIGHT = 0.04
 REACH_RADIUS = 0.025
 
 
-class FlowControlSO101Env(gym.Env):
+class FlowControlSO101Env(TabletopEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
     embodiment = EMBODIMENT
     control_hz = CONTROL_HZ
     robot = "so101"
+    reach_height = REACH_HEIGHT
+    reach_radius = REACH_RADIUS
+    scene_camera = "front"
 
     def __init__(
         self,
@@ -125,17 +126,6 @@ class FlowControlSO101Env(gym.Env):
     def tcp_rot(self) -> np.ndarray:
         return self.data.site_xmat[self._grasp_site].reshape(3, 3).copy()
 
-    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        a = self._obj_qadr[name]
-        return self.data.qpos[a : a + 3].copy(), self.data.qpos[a + 3 : a + 7].copy()
-
-    def objects(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        return {n: self.object_pose(n) for n in self._obj_names}
-
-    @property
-    def fixtures(self) -> dict[str, np.ndarray]:
-        return dict(self._fixture_xy)
-
     # -- gym API ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -189,51 +179,3 @@ class FlowControlSO101Env(gym.Env):
         terminated = bool(info["is_success"] or info["failed"])
         truncated = self._steps >= self._max_episode_steps
         return self._obs(), float(info["is_success"]), terminated, truncated, info
-
-    def _update_reached(self) -> None:
-        if self._reached:
-            return
-        tcp = self.tcp_pos
-        if tcp[2] > REACH_HEIGHT:
-            return
-        best, best_d = "", REACH_RADIUS
-        for n in self._obj_names:
-            d = np.linalg.norm(self.object_pose(n)[0][:2] - tcp[:2])
-            if d < best_d:
-                best, best_d = n, d
-        self._reached = best
-
-    def evaluate(self) -> dict[str, Any]:
-        return self._info()
-
-    def _info(self) -> dict[str, Any]:
-        res = self.task.evaluate(self.objects(), self._fixture_xy, self.facts)
-        res["reached"] = self._reached
-        res["task"] = self.task_name
-        return res
-
-    def _obs(self) -> dict[str, Any]:
-        obs: dict[str, Any] = {}
-        if self.cameras:
-            obs["pixels"] = {c: self.render_camera(c) for c in self.cameras}
-        obs["agent_pos"] = np.r_[self.q, self.gripper].astype(np.float32)
-        env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
-        env += [self._fixture_xy[f] for f in self._fixture_names]
-        obs["environment_state"] = np.concatenate(env).astype(np.float32)
-        return obs
-
-    # -- rendering -------------------------------------------------------------------------------
-    def render_camera(self, camera: str) -> np.ndarray:
-        if self._renderer is None:
-            h, w = self.image_hw
-            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
-        self._renderer.update_scene(self.data, camera=camera)
-        return self._renderer.render().copy()
-
-    def render(self):
-        return self.render_camera("front")
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

@@ -1,0 +1,85 @@
+"""What the simulated envs share: free objects and fixtures read back, the "reached" test, the
+observation dict, the success verdict and the cameras. A subclass builds ``model`` / ``data`` and
+the address tables (``_obj_names``, ``_obj_qadr``, ``_fixture_names``), and gives ``q``,
+``gripper`` and ``tcp_pos`` in its robot's units.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .mujoco_gl import mujoco
+
+
+class TabletopEnv(gym.Env):
+    reach_height: float = 0.06  # TCP below this (m) over an object counts as "reached" it
+    reach_radius: float = 0.035  # ... within this distance (xy) of the object's centre
+    scene_camera: str = "scene"  # what ``render()`` shows
+
+    # -- state access ------------------------------------------------------------------------
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        a = self._obj_qadr[name]
+        return self.data.qpos[a : a + 3].copy(), self.data.qpos[a + 3 : a + 7].copy()
+
+    def objects(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return {n: self.object_pose(n) for n in self._obj_names}
+
+    @property
+    def fixtures(self) -> dict[str, np.ndarray]:
+        return dict(self._fixture_xy)
+
+    # -- verdicts ----------------------------------------------------------------------------
+    def _update_reached(self) -> None:
+        if self._reached:
+            return
+        tcp = self.tcp_pos
+        if tcp[2] > self.reach_height:
+            return
+        best, best_d = "", self.reach_radius
+        for n in self._obj_names:
+            d = np.linalg.norm(self.object_pose(n)[0][:2] - tcp[:2])
+            if d < best_d:
+                best, best_d = n, d
+        self._reached = best
+
+    def evaluate(self) -> dict[str, Any]:
+        """The task's verdict on the current state (what ``step`` returns as ``info``)."""
+        return self._info()
+
+    def _info(self) -> dict[str, Any]:
+        res = self.task.evaluate(self.objects(), self._fixture_xy, self.facts)
+        res["reached"] = self._reached
+        res["task"] = self.task_name
+        for k, v in self.facts.items():
+            if isinstance(v, str):
+                res[k] = v
+        return res
+
+    def _obs(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {}
+        if self.cameras:
+            obs["pixels"] = {c: self.render_camera(c) for c in self.cameras}
+        obs["agent_pos"] = np.r_[self.q, self.gripper].astype(np.float32)
+        env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
+        env += [self._fixture_xy[f] for f in self._fixture_names]
+        obs["environment_state"] = np.concatenate(env).astype(np.float32)
+        return obs
+
+    # -- rendering ---------------------------------------------------------------------------
+    def render_camera(self, camera: str) -> np.ndarray:
+        if self._renderer is None:
+            h, w = self.image_hw
+            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render().copy()
+
+    def render(self):
+        return self.render_camera(self.scene_camera)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
