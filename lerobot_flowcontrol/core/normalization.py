@@ -19,12 +19,16 @@ from torch import Tensor
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
 ACTION_KEY = "action"
+STATE_KEY = "observation.state"
+# The LeRobot feature type whose norm_map entry normalises each key.
+_FEATURE_TYPES = {ACTION_KEY: "ACTION", STATE_KEY: "STATE"}
 _EPS = 1e-8
 
 
 @dataclass
 class ActionNormalizer:
-    """Affine map from raw action units to the policy's normalised action space (and back).
+    """Affine map from raw action units to the policy's normalised action space (and back); the
+    same map serves ``observation.state`` (read with ``feature="observation.state"``).
 
     ``mode`` is a LeRobot ``NormalizationMode`` value: ``QUANTILES`` (pi0.5:
     ``2 (x - q01) / (q99 - q01) - 1``), ``QUANTILE10``, ``MEAN_STD``, ``MIN_MAX`` or ``IDENTITY``.
@@ -90,9 +94,13 @@ class ActionNormalizer:
 
     @classmethod
     def from_pretrained_dir(
-        cls, path: str | Path, config_filename: str = "policy_preprocessor.json"
+        cls,
+        path: str | Path,
+        config_filename: str = "policy_preprocessor.json",
+        feature: str = ACTION_KEY,
     ) -> ActionNormalizer | None:
-        """Read the action stats from a saved preprocessor; None if the checkpoint has none."""
+        """Read ``feature``'s stats (the action's, or ``observation.state``'s) from a saved
+        preprocessor; None if the checkpoint has none."""
         from safetensors.torch import load_file
 
         path = Path(path)
@@ -104,9 +112,10 @@ class ActionNormalizer:
             if step.get("registry_name") != "normalizer_processor" or "state_file" not in step:
                 continue
             norm_map = step.get("config", {}).get("norm_map", {})
-            mode = norm_map.get("ACTION", "IDENTITY")
+            mode = norm_map.get(_FEATURE_TYPES.get(feature, "ACTION"), "IDENTITY")
             flat = load_file(str(path / step["state_file"]))
-            stats = {k.split(".", 1)[1]: v for k, v in flat.items() if k.startswith(ACTION_KEY + ".")}
+            stats = {k.removeprefix(feature + "."): v for k, v in flat.items() if k.startswith(feature + ".")}
+            stats = {k: v for k, v in stats.items() if "." not in k}
             if not stats and mode != "IDENTITY":
                 return None
             return cls(mode=mode, stats=stats)

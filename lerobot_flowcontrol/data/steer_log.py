@@ -1,8 +1,9 @@
-"""Steering features and success labels for datasets recorded with ``lerobot-record``.
+"""Steering features and success labels for datasets recorded with ``lerobot-record`` and
+``lerobot-rollout`` (its ``episodic``, ``sentry`` and ``highlight`` strategies).
 
-``lerobot-record`` builds its dataset from the robot's features only, so the teleop cannot add
-frame features while recording. It logs every tick instead (the observed state, the keys, the
-Cartesian command, the user action, the sim's success flag), and afterwards the log is attached
+Both runners build their dataset from the robot's features only, so nobody can add frame features
+while recording. A :class:`SteerRecorder` logs every tick instead (the observed state, the keys,
+the Cartesian command, the user action, the sim's success flag), and afterwards the log is attached
 to the dataset with LeRobot's own ``dataset_tools.modify_features``:
 
 - ``steer.active`` (bool), ``steer.keys`` (int bitmask over ``teleop.keymaps.COMMANDS``),
@@ -13,11 +14,18 @@ to the dataset with LeRobot's own ``dataset_tools.modify_features``:
 
 Recorded frames are a subsequence of the logged ticks (reset periods are not recorded); they are
 matched in order on the observed state, which the frame and its tick share exactly.
+
+Who logs: the ``flowcontrol_keyboard`` teleop when it runs (it sees the keys it acted on), else the
+plugin's robot (the simulated robots, ``flowcontrol_tap``), which pairs each observation with the
+reading the policy's key source published on the bus in the same tick. One dataset gets one log:
+recorders claim it, and only the strongest claim (the teleop's, else the first robot made: the
+outer one of a tap) attaches.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,6 +89,76 @@ class SteerLog:
                 "trial": int(trial),
             }
         )
+
+
+def state_names(observation: dict) -> list[str]:
+    """The robot's scalar observation entries, in order (what LeRobot packs into observation.state)."""
+    return [k for k, v in observation.items() if not isinstance(v, np.ndarray) or v.ndim == 0]
+
+
+# dataset root -> (priority, recorder) of the recorder that attaches its log there.
+_CLAIMS: dict[str, tuple[int, object]] = {}
+
+TELEOP, ROBOT = 1, 0  # claim priorities
+
+
+class SteerRecorder:
+    """Logs ticks for one dataset and attaches them when the runner is done (see module doc).
+
+    ``root`` is the dataset ``--dataset.root`` (or ``--dataset.repo_id``) names, read from the
+    runner's arguments when not given; with none there is nothing to attach to and nothing is kept.
+    ``action_dim`` (the width of ``steer.user_action``) may be set on ``log`` before the first tick.
+    """
+
+    def __init__(self, action_dim: int, root: str | None = None, priority: int = ROBOT) -> None:
+        self.log = SteerLog(action_dim=action_dim)
+        self.root = root or dataset_root_from_argv()
+        self.priority = priority
+        self.last_seq = -1  # the bus publication last logged (robots log one tick per observation)
+        if self.root:
+            key = str(Path(self.root).resolve())
+            held = _CLAIMS.get(key)
+            if held is None or priority > held[0]:
+                _CLAIMS[key] = (priority, self)
+            # A resumed dataset is checked against the robot's features before anything connects:
+            # take our added features off now; they are re-attached from the log on exit.
+            strip_steering_features(self.root)
+
+    @property
+    def attaches(self) -> bool:
+        if not self.root:
+            return False
+        held = _CLAIMS.get(str(Path(self.root).resolve()))
+        return held is not None and held[1] is self
+
+    def tick(self, observation: dict, extras: dict, keys=None, steering_input=None) -> None:
+        """One control tick: the observation acted on, the robot's facts, and the steering read."""
+        if not self.attaches:
+            return
+        from lerobot_flowcontrol.teleop.keymaps import KeyState
+
+        self.log.append(
+            state=np.array([float(observation[k]) for k in state_names(observation)], dtype=np.float32),
+            keys=keys if keys is not None else KeyState(),
+            cartesian=None if steering_input is None else steering_input.cartesian,
+            user_action=None if steering_input is None else steering_input.action[0],
+            is_success=bool(extras.get("is_success", False)),
+            trial=int(extras.get("trial", -1)),
+            environment_state=extras.get("environment_state"),
+        )
+
+    def finish(self, who: str = "flowcontrol") -> dict | None:
+        """Attach the log to the dataset (after the runner finalised it); None when not ours to attach."""
+        if not self.attaches:
+            return None
+        _CLAIMS.pop(str(Path(self.root).resolve()), None)
+        try:
+            report = attach_steering_log(self.root, self.log)
+        except InputNotFoundError:
+            logging.warning(f"{who}: no dataset at {self.root}; steering log not attached")
+            return None
+        print(f"{who}: steering features and success labels attached to {self.root} ({report})")
+        return report
 
 
 def dataset_root_from_argv(argv: list[str] | None = None) -> str | None:

@@ -178,6 +178,18 @@ class Embodiment:
         q = np.array([float(observation[f"{j}.pos"]) for j in self.joints])
         return q, float(observation[f"{self.gripper}.pos"])
 
+    def joint_state_from_vector(self, state) -> tuple[np.ndarray, float]:
+        """Arm joints and gripper of an ``observation.state`` vector: LeRobot stacks a robot's
+        ``.pos`` features in order, which for this layout is :attr:`state_names`."""
+        state = np.asarray(state, dtype=float).reshape(-1)
+        if state.shape[0] != self.action_dim:
+            raise EmbodimentMismatchError(
+                f"observation.state has {state.shape[0]} entries, but the {self.name} embodiment's joint "
+                f"state has {self.action_dim} ({self.state_names}): steer a policy whose state is the "
+                "robot's joints and gripper, or give the key source the robot's observation"
+            )
+        return state[: self.n_joints].copy(), float(state[self.n_joints])
+
 
 def match_embodiment(
     embodiments: Sequence[Embodiment],

@@ -22,9 +22,12 @@ installs the hook as an instance attribute of the flow module for the duration o
 
 A steering input reaches the policy in one of three ways, the first that is set wins:
 ``predict_action_chunk(batch, steer_action=u)``; ``policy.set_steering(u)`` (held until
-``clear_steering()``); or ``policy.steering_source``, a callable polled once per chunk that returns
-the current raw action or None (``--policy.key_source`` builds one through
-:mod:`lerobot_flowcontrol.policies.key_sources`).
+``clear_steering()``); or ``policy.steering_source``, a callable polled once per control tick
+with the observation the policy receives, in robot units (``{"observation.state": ...}``,
+un-normalised with the policy's own statistics; empty when it has none), that returns the current
+raw action or None (``--policy.key_source`` builds one through
+:mod:`lerobot_flowcontrol.policies.key_sources`). ``reset()`` restarts a source that has ``restart``
+(a scripted schedule starts again with each episode).
 
 Experiments read what they need through public seams: :attr:`FlowSteeringMixin.steering_state`,
 :attr:`~FlowSteeringMixin.last_steering_diagnostics`, :meth:`~FlowSteeringMixin.observe_chunks` (a
@@ -51,7 +54,7 @@ from lerobot_flowcontrol.core.initial_condition import (
     resolve_dims,
     steer_mask,
 )
-from lerobot_flowcontrol.core.normalization import ActionNormalizer
+from lerobot_flowcontrol.core.normalization import STATE_KEY, ActionNormalizer
 from lerobot_flowcontrol.core.strategy import FlowControl, SteeringStrategy, VelocityHook
 from lerobot_flowcontrol.core.velocity import SteeringDiagnostics
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, Embodiment, get_embodiment
@@ -92,6 +95,8 @@ class SteeringState:
     held: HeldInput | None = None
     source: Callable[[], Any] | None = None
     normalizer: ActionNormalizer | None = None
+    state_normalizer: ActionNormalizer | None = None  # observation.state's, for the steering source
+    tick_batch: dict | None = None  # the observation select_action was given, while it runs
     # The last chunk's diagnostics, or a callable that computes them when first read.
     diagnostics: SteeringDiagnostics | Callable[[], SteeringDiagnostics] | None = None
     # What the queued chunk was made with (signature or values); re-planning compares to it.
@@ -256,7 +261,9 @@ class FlowSteeringMixin:
     def _uses_source(self) -> bool:
         return self.steering_state.source is not None or bool(getattr(self.config, "key_source", None))
 
-    def _current_input(self, explicit: Tensor | None, explicit_normalized: bool) -> HeldInput | None:
+    def _current_input(
+        self, explicit: Tensor | None, explicit_normalized: bool, batch: dict | None = None
+    ) -> HeldInput | None:
         """The steering input for this chunk, or None."""
         st = self.steering_state
         if explicit is not None:
@@ -264,15 +271,24 @@ class FlowSteeringMixin:
         if st.held is not None:
             return st.held
         if self._uses_source():
-            return self._poll_source()
+            return self._poll_source(batch)
         return None
 
-    def _poll_source(self) -> HeldInput | None:
+    def source_observation(self, batch: dict | None) -> dict[str, Tensor]:
+        """What a steering source sees of the policy's observation: ``observation.state`` in robot
+        units (the batch holds it normalised), or nothing without the policy's state statistics."""
+        state = None if batch is None else batch.get(STATE_KEY)
+        norm = self.steering_state.state_normalizer
+        if not isinstance(state, Tensor) or norm is None:
+            return {}
+        return {STATE_KEY: norm.unnormalize(state.float())}
+
+    def _poll_source(self, batch: dict | None = None) -> HeldInput | None:
         """Read the steering source once."""
         st = self.steering_state
         if st.source is None:
             st.source = build_steering_source(self.config)
-        u = st.source()
+        u = st.source(self.source_observation(st.tick_batch if st.tick_batch is not None else batch))
         if u is None:
             return None
         # A source may return a plain action or an object with .action / .dims / .signature (keyboard).
@@ -313,7 +329,7 @@ class FlowSteeringMixin:
         steer_dims = kwargs.pop("steer_dims", None)
         cfg = self.steering_config
         st = self.steering_state
-        inp = self._current_input(steer_action, steer_normalized)
+        inp = self._current_input(steer_action, steer_normalized, batch)
         u, dims = (None, None) if inp is None else (inp.action, inp.dims)
         if steer_dims is not None:
             dims = list(steer_dims)
@@ -388,14 +404,24 @@ class FlowSteeringMixin:
         made with, the queue is dropped so the next action comes from a fresh steered chunk.
         """
         st = self.steering_state
+        # The source sees this observation, not what the parent passes on to predict_action_chunk
+        # (e.g. stacked with its history).
+        st.tick_batch = batch
+        try:
+            return self._select_action(batch, **kwargs)
+        finally:
+            st.tick_batch = None
+
+    def _select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        st = self.steering_state
         if getattr(self.config, "replan_on_steering_change", True) and len(self._action_queue) > 0:
             held_from_source = st.held is None and self._uses_source()
             if held_from_source:
                 # The source is polled once per tick; hold this reading for predict_action_chunk.
-                current = self._poll_source()
+                current = self._poll_source(batch)
                 st.held = current
             else:
-                current = self._current_input(None, False)
+                current = self._current_input(None, False, batch)
             if not self._same(self._signature(current), st.last_input):
                 self._action_queue.clear()
             try:
@@ -404,6 +430,13 @@ class FlowSteeringMixin:
                 if held_from_source:
                     self.clear_steering()
         return super().select_action(batch, **kwargs)
+
+    def reset(self):
+        """The parent's reset (a new episode), and the steering source's schedule restarts."""
+        super().reset()
+        restart = getattr(self.steering_state.source, "restart", None)
+        if restart is not None:
+            restart()
 
     # -- loading ----------------------------------------------------------------------------------
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
@@ -446,6 +479,9 @@ class FlowSteeringMixin:
         path = _local_dir(pretrained_name_or_path, kwargs)
         if path is not None:
             policy.set_action_normalizer(ActionNormalizer.from_pretrained_dir(path))
+            policy.steering_state.state_normalizer = ActionNormalizer.from_pretrained_dir(
+                path, feature=STATE_KEY
+            )
         return policy
 
 

@@ -1,4 +1,5 @@
-"""A transparent wrapper robot that publishes observations for the flow-control teleop.
+"""A transparent wrapper robot that publishes observations for the flow-control teleop and the
+policy's key source, and logs the steering of the runner's dataset (as the simulated robots do).
 
 At connect it checks that the inner robot carries an embodiment's joints and actions (by
 feature name), so a robot that flow control cannot steer is refused before anything moves.
@@ -9,10 +10,12 @@ from __future__ import annotations
 from lerobot.robots.robot import Robot
 from lerobot.robots.utils import make_robot_from_config
 
+from lerobot_flowcontrol.data.steer_log import SteerRecorder
 from lerobot_flowcontrol.embodiment import embodiment_for_robot
 from lerobot_flowcontrol.teleop.bus import BUS
 
 from .config_flowcontrol_tap import FlowControlTapConfig
+from .sim_robot import log_tick
 
 
 class FlowControlTap(Robot):
@@ -22,6 +25,9 @@ class FlowControlTap(Robot):
     def __init__(self, config: FlowControlTapConfig):  # noqa: D107
         super().__init__(config)
         self.config = config
+        # Made before the inner robot, so the tap's claim on the dataset's log comes first; its
+        # width is the embodiment's, known at connect.
+        self.recorder = SteerRecorder(action_dim=0)
         self.inner = make_robot_from_config(config.inner_config())
         self.robot_type = self.inner.name
         self.cameras = getattr(self.inner, "cameras", {})
@@ -48,6 +54,7 @@ class FlowControlTap(Robot):
             getattr(self.inner, "config", None),
             name=self.config.embodiment,
         )
+        self.recorder.log.action_dim = self.embodiment.action_dim
         self.inner.connect(calibrate)
 
     @property
@@ -77,7 +84,9 @@ class FlowControlTap(Robot):
         return obs
 
     def send_action(self, action):
+        log_tick(self.recorder)
         return self.inner.send_action(action)
 
     def disconnect(self) -> None:
         self.inner.disconnect()
+        self.recorder.finish(self.name)

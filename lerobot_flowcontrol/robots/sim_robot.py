@@ -1,6 +1,8 @@
-"""What the plugin's simulated robots share: trials that follow ``lerobot-record``'s episodes, and
-each observation published on the observation bus with the sim's facts (success test, trial
-number, object state) for the flow-control teleop and the simulated operators.
+"""What the plugin's simulated robots share: trials that follow ``lerobot-record``'s (and
+``lerobot-rollout``'s episodic) episodes, each observation published on the observation bus with the
+sim's facts (success test, trial number, object state) for the flow-control teleop and the
+simulated operators, and the steering log of the runner's dataset
+(:class:`~lerobot_flowcontrol.data.steer_log.SteerRecorder`).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import time
 import numpy as np
 from lerobot.robots.robot import Robot
 
+from lerobot_flowcontrol.data.steer_log import SteerRecorder
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.control_rate import check_control_rate
 from lerobot_flowcontrol.teleop.no_calibration import NeedsNoCalibration
@@ -38,6 +41,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self._obs: dict | None = None
         self._phases = watch_record_phases()
         self._seen_starts = 0
+        self.recorder = SteerRecorder(self.embodiment.action_dim)
 
     # -- subclass seams -------------------------------------------------------------------------
     def make_env(self):
@@ -122,6 +126,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         return obs
 
     def send_action(self, action: dict) -> dict:
+        log_tick(self.recorder)
         a, sent = self.env_action(action)
         self._obs, _, terminated, truncated, self._info = self.env.step(a)
         self._steps_in_trial += 1
@@ -134,3 +139,22 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         if self.env is not None:
             self.env.close()
             self.env = None
+        self.recorder.finish(self.name)
+
+
+def log_tick(recorder: SteerRecorder) -> None:
+    """Log the tick ``send_action`` ends: the observation published last, with the key source's
+    reading when the policy polled it after that observation (no key source: an unsteered tick)."""
+    pub = BUS.latest()
+    # An observation is one tick, however many actions follow it (a return to the start pose).
+    if pub is None or not recorder.attaches or pub.seq == recorder.last_seq:
+        return
+    recorder.last_seq = pub.seq
+    reading = BUS.latest_steering()
+    fresh = reading is not None and reading.stamp >= pub.stamp
+    recorder.tick(
+        pub.observation,
+        pub.extras,
+        reading.keys if fresh else None,
+        reading.input if fresh else None,
+    )

@@ -10,6 +10,9 @@ Observation (gymnasium Dict, LeRobot's env convention):
 ``pixels`` = {``scene``, ``wrist``} uint8 HWC images; ``agent_pos`` = 7 joints + gripper
 (``observation.state``); ``environment_state`` = object poses (pos xyz + quat wxyz each, in the
 task's object order) followed by the fixtures' xy.
+
+``target`` (``two_block``): ``any``, ``left`` or ``right``, which placed block counts as success.
+``publish_to_bus``: publish each observation for a simulated operator (see :class:`TabletopEnv`).
 """
 
 from __future__ import annotations
@@ -58,14 +61,17 @@ class FlowControlPandaEnv(TabletopEnv):
         max_episode_steps: int | None = None,
         render_mode: str | None = "rgb_array",
         obs_images: bool = True,
+        target: str = "any",
+        publish_to_bus: bool = False,
     ) -> None:
         super().__init__()
+        self.publish_to_bus = publish_to_bus
         if action_mode not in ACTION_MODES:
             raise InvalidInputError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:
             raise InvalidInputError(f"unknown cameras {unknown}; available: {CAMERAS}")
-        self.task: Task = make_task(task, gap_cm=gap_cm)
+        self.task: Task = make_task(task, gap_cm=gap_cm, target=target)
         self.task_name = task
         self.task_description = self.task.instruction
         self.image_hw = _image_hw(image_size)
@@ -157,7 +163,7 @@ class FlowControlPandaEnv(TabletopEnv):
             mujoco.mj_step(self.model, self.data)
         self._steps = 0
         self._reached = ""
-        return self._obs(), self._info()
+        return self._observe(), self._info()
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -185,4 +191,4 @@ class FlowControlPandaEnv(TabletopEnv):
         info = self._info()
         terminated = bool(info["is_success"] or info["failed"])
         truncated = self._steps >= self._max_episode_steps
-        return self._obs(), float(info["is_success"]), terminated, truncated, info
+        return self._observe(), float(info["is_success"]), terminated, truncated, info

@@ -15,7 +15,7 @@ from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
 from .env import ACTION_MODES, CAMERAS, _image_hw
 from .panda import EMBODIMENT
 from .so101 import CAMERAS as SO101_CAMERAS, EMBODIMENT as SO101_EMBODIMENT
-from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TASKS, make_task
+from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TARGETS, TASKS, make_task
 
 
 def env_state_dim(task: str, gap_cm: int = 4, robot: str = "panda") -> int:
@@ -30,6 +30,15 @@ def _check_episode_length(steps: int | None, task, fps: int) -> None:
         raise InvalidInputError(
             f"--env.episode_length must be 1..{limit} control steps (the task's {task.max_seconds:g} s limit); got {steps}"
         )
+
+
+def _task(task: str, gap_cm: int, robot: str, target: str):
+    if target not in TARGETS:
+        raise InvalidInputError(f"--env.target must be one of {', '.join(TARGETS)}; got {target!r}")
+    try:
+        return make_task(task, gap_cm, robot=robot, target=target)
+    except InvalidInputError as e:
+        raise InvalidInputError(f"--env.target={target}: {e}") from None
 
 
 def _features(embodiment, task: str, gap_cm: int, robot: str, cameras, obs_images: bool, hw):
@@ -58,9 +67,15 @@ class FlowControlPandaEnvConfig(EnvConfig):
     """The simulated DROID-like Panda. ``task``: two_block | five_block | marker_bowl | cup_stack.
 
     ``image_size`` is the camera height = width (0 is rejected; set ``obs_images=false`` for a
-    state-only run without rendering). ``gap_cm`` (five_block): 0, 2 or 4. ``episode_length``:
-    control steps, default the task's time limit. ``fps`` is the Panda embodiment's control rate
-    (another value is refused).
+    state-only run without rendering). ``gap_cm`` (five_block): 0, 2 or 4. ``target`` (two_block):
+    ``any``, ``left`` or ``right``, the block whose placing counts as success (``pc_success`` then
+    measures intent-following). ``episode_length``: control steps, default the task's time limit.
+    ``fps`` is the Panda embodiment's control rate (another value is refused).
+
+    Each env publishes its observations on the observation bus, so ``--policy.key_source=operator:...``
+    (a simulated person) can watch the scene: that needs the env in ``lerobot-eval``'s own process,
+    which ``--eval.batch_size=1`` gives (a steered run refuses larger batches: one key source
+    steers one robot).
     """
 
     task: str | None = "two_block"
@@ -70,6 +85,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
     obs_images: bool = True
     action_mode: str = "joint_velocity"
     gap_cm: int = 4
+    target: str = "any"
     episode_length: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
@@ -84,7 +100,9 @@ class FlowControlPandaEnvConfig(EnvConfig):
             raise InvalidInputError(
                 f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
             )
-        _check_episode_length(self.episode_length, make_task(self.task, self.gap_cm), self.fps)
+        _check_episode_length(
+            self.episode_length, _task(self.task, self.gap_cm, "panda", self.target), self.fps
+        )
         hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
@@ -111,7 +129,9 @@ class FlowControlPandaEnvConfig(EnvConfig):
             "obs_images": self.obs_images,
             "action_mode": self.action_mode,
             "gap_cm": self.gap_cm,
+            "target": self.target,
             "max_episode_steps": self.episode_length,
+            "publish_to_bus": True,
         }
 
 
@@ -121,9 +141,10 @@ class FlowControlSO101EnvConfig(EnvConfig):
     """The simulated SO-101 arm, in ``so101_follower``'s units (degrees, gripper 0-100).
 
     ``task``: two_block. ``cameras``: front, wrist; ``image_size`` their height = width
-    (``obs_images=false`` for a state-only run without rendering). ``episode_length``: control
-    steps, default the task's time limit. ``fps`` is the SO-101 embodiment's control rate (another
-    value is refused).
+    (``obs_images=false`` for a state-only run without rendering). ``target``: ``any``, ``left`` or
+    ``right`` (as for the Panda). ``episode_length``: control steps, default the task's time limit.
+    ``fps`` is the SO-101 embodiment's control rate (another value is refused). Observations are
+    published for simulated operators as for the Panda.
     """
 
     task: str | None = "two_block"
@@ -131,6 +152,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
     image_size: int = 224
     cameras: list[str] = field(default_factory=lambda: list(SO101_CAMERAS))
     obs_images: bool = True
+    target: str = "any"
     episode_length: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
@@ -141,7 +163,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
         )
         if self.task not in SO101_TASKS:
             raise InvalidInputError(f"--env.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}")
-        _check_episode_length(self.episode_length, make_task(self.task, robot="so101"), self.fps)
+        _check_episode_length(self.episode_length, _task(self.task, 4, "so101", self.target), self.fps)
         hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in SO101_CAMERAS]
         if bad:
@@ -162,5 +184,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
             "image_size": self.image_size,
             "cameras": tuple(self.cameras),
             "obs_images": self.obs_images,
+            "target": self.target,
             "max_episode_steps": self.episode_length,
+            "publish_to_bus": True,
         }

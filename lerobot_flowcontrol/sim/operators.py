@@ -6,7 +6,8 @@ heading from its recent motion, and holds the arrow key(s) toward the goal while
 wrong (or the arm stalls far from it), for at least ``min_press_s`` like a person would, then lets
 go. Once it sees the task done it presses ``y`` (mark success). Its goal per task:
 
-- ``two_block``: the ``goal`` block (default ``left``, the minority mode), then the hole;
+- ``two_block``: the ``target`` block (``left``, the minority mode, unless the env's own ``target``
+  says otherwise; the same word as ``--env.target``), then the hole;
 - ``five_block``: the drawn colour, then the hole;
 - ``marker_bowl``: the red marker, then the bowl (a wrong marker in hand: it opens the gripper);
 - ``cup_stack``: while a cup is held, the stack; otherwise any cup is fine.
@@ -14,8 +15,9 @@ go. Once it sees the task done it presses ``y`` (mark success). Its goal per tas
 The same object drives both paths: :func:`lerobot_flowcontrol.experiments.rollouts.run_episode`
 calls it with the env, and inside ``lerobot-record`` it presses keys of a
 :class:`~lerobot_flowcontrol.teleop.keys.ScriptedKeySource` live
-(``--teleop.key_source=operator:<skill>[,goal=...][,seed=N]``), reading the sim that
-``flowcontrol_panda_sim`` publishes on the observation bus.
+(``--teleop.key_source=operator:<skill>[,target=...][,seed=N]``, or ``--policy.key_source=`` under
+``lerobot-rollout`` and ``lerobot-eval``), reading the sim that the simulated robot, or under
+``lerobot-eval`` the env itself, publishes on the observation bus.
 """
 
 from __future__ import annotations
@@ -76,14 +78,14 @@ class SimulatedOperator:
     def __init__(
         self,
         skill: OperatorSkill | str = "average",
-        goal: str | None = None,
+        target: str | None = None,
         seed: int = 0,
         embodiment: Embodiment = EMBODIMENT,
     ) -> None:
         self.skill = SKILLS[skill] if isinstance(skill, str) else skill
         self.hz = embodiment.control_hz
         self.scale = 1.0
-        self.goal = goal
+        self.target = target
         self.seed = seed
         self.episode = -1
         self.reset()
@@ -103,11 +105,12 @@ class SimulatedOperator:
     def _target_object(self, env) -> str | None:
         task = env.task_name
         if task == "two_block":
-            return f"block_{self.goal or 'left'}"
+            env_target = getattr(env.task, "target", "any")
+            return f"block_{self.target or (env_target if env_target != 'any' else 'left')}"
         if task == "five_block":
-            return f"block_{self.goal or env.facts['correct_color']}"
+            return f"block_{self.target or env.facts['correct_color']}"
         if task == "marker_bowl":
-            return f"marker_{self.goal or 'red'}"
+            return f"marker_{self.target or 'red'}"
         return None
 
     def _snapshot(self, env) -> dict:
@@ -210,7 +213,7 @@ class SimulatedOperator:
 
 
 def parse_operator_spec(spec: str) -> tuple[str, dict]:
-    """``operator:average,goal=left,seed=3`` -> ("average", {"goal": "left", "seed": 3})."""
+    """``operator:average,target=left,seed=3`` -> ("average", {"target": "left", "seed": 3})."""
     body = spec.partition(":")[2]
     parts = [p.strip() for p in body.split(",") if p.strip()]
     skill = "average"
@@ -218,9 +221,13 @@ def parse_operator_spec(spec: str) -> tuple[str, dict]:
     for p in parts:
         if "=" in p:
             k, v = p.split("=", 1)
-            if k not in ("goal", "seed"):
+            if k == "goal":
                 raise InvalidInputError(
-                    f"unknown operator option {k!r} in {spec!r}; options: goal=..., seed=N"
+                    f"{spec!r}: the operator's goal option is now target=... (as --env.target)"
+                )
+            if k not in ("target", "seed"):
+                raise InvalidInputError(
+                    f"unknown operator option {k!r} in {spec!r}; options: target=..., seed=N"
                 )
             kw[k] = int(v) if k == "seed" else v
         else:
@@ -236,7 +243,8 @@ class OperatorNeedsSimError(FlowControlError, RuntimeError):
 
 class OperatorKeySource(ScriptedKeySource):
     """A scripted key source whose keys a :class:`SimulatedOperator` presses live, from the sim
-    published on the observation bus (``--robot.type=flowcontrol_panda_sim`` or ``flowcontrol_so101_sim``)."""
+    published on the observation bus (``--robot.type=flowcontrol_panda_sim`` or ``flowcontrol_so101_sim``,
+    or the ``flowcontrol_panda`` / ``flowcontrol_so101`` envs of ``lerobot-eval``)."""
 
     def __init__(self, operator: SimulatedOperator, fps: float) -> None:
         super().__init__(fps=fps, schedule=[])
@@ -252,8 +260,9 @@ class OperatorKeySource(ScriptedKeySource):
         env = None if pub is None else pub.extras.get("env")
         if env is None:
             raise OperatorNeedsSimError(
-                "the simulated operator needs a simulated robot: use --robot.type=flowcontrol_panda_sim "
-                "or flowcontrol_so101_sim"
+                "the simulated operator needs the simulation: use --robot.type=flowcontrol_panda_sim or "
+                "flowcontrol_so101_sim, or under lerobot-eval --env.type=flowcontrol_panda or flowcontrol_so101 "
+                "with --eval.batch_size=1 (the env then runs in lerobot-eval's own process)"
             )
         state = self.operator(env, self.step)
         self.step += 1
@@ -267,7 +276,7 @@ def make_operator(spec: str) -> SimulatedOperator:
 
 
 def operator_key_source(spec: str, fps: float, keymap: dict[str, str]) -> OperatorKeySource:
-    """``operator:<skill>[,goal=...][,seed=N]``; it presses keys of the default map, whatever ``keymap``."""
+    """``operator:<skill>[,target=...][,seed=N]``; it presses keys of the default map, whatever ``keymap``."""
     src = OperatorKeySource(make_operator(spec), fps=fps)
     src.keymap = dict(DEFAULT_KEYMAP)
     return src

@@ -12,7 +12,9 @@ quat wxyz each, in the task's object order) followed by the fixtures' xy.
 
 ``info``: ``is_success``, ``failed``, ``placed`` (``left`` / ``right`` / ``""``), ``reached`` (the block
 the grasp point first went down to: below 4 cm within 2.5 cm of its centre), ``task``.
-Task: ``two_block`` (:class:`~lerobot_flowcontrol.sim.tasks.SO101TwoBlock`).
+Task: ``two_block`` (:class:`~lerobot_flowcontrol.sim.tasks.SO101TwoBlock`); ``target`` (``any``,
+``left``, ``right``) which placed block counts as success. ``publish_to_bus``: publish each
+observation for a simulated operator (see :class:`~lerobot_flowcontrol.sim.tabletop.TabletopEnv`).
 """
 
 from __future__ import annotations
@@ -58,12 +60,15 @@ class FlowControlSO101Env(TabletopEnv):
         max_episode_steps: int | None = None,
         render_mode: str | None = "rgb_array",
         obs_images: bool = True,
+        target: str = "any",
+        publish_to_bus: bool = False,
     ) -> None:
         super().__init__()
+        self.publish_to_bus = publish_to_bus
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:
             raise InvalidInputError(f"unknown cameras {unknown}; available: {CAMERAS}")
-        self.task: Task = make_task(task, robot="so101")
+        self.task: Task = make_task(task, robot="so101", target=target)
         self.task_name = task
         self.task_description = self.task.instruction
         self.image_hw = _image_hw(image_size)
@@ -157,7 +162,7 @@ class FlowControlSO101Env(TabletopEnv):
             mujoco.mj_step(self.model, self.data)
         self._steps = 0
         self._reached = ""
-        return self._obs(), self._info()
+        return self._observe(), self._info()
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -178,4 +183,4 @@ class FlowControlSO101Env(TabletopEnv):
         info = self._info()
         terminated = bool(info["is_success"] or info["failed"])
         truncated = self._steps >= self._max_episode_steps
-        return self._obs(), float(info["is_success"]), terminated, truncated, info
+        return self._observe(), float(info["is_success"]), terminated, truncated, info

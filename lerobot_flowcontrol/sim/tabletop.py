@@ -2,6 +2,11 @@
 observation dict, the success verdict and the cameras. A subclass builds ``model`` / ``data`` and
 the address tables (``_obj_names``, ``_obj_qadr``, ``_fixture_names``), and gives ``q``,
 ``gripper`` and ``tcp_pos`` in its robot's units.
+
+With ``publish_to_bus`` (``lerobot-eval`` sets it through the ``EnvConfig``) every observation is
+also published on the observation bus, with the env itself, so a simulated operator in the same
+process can watch the scene the policy acts in. The joint state is not published: under
+``lerobot-eval`` the key source reads it from the policy's own observation.
 """
 
 from __future__ import annotations
@@ -11,6 +16,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from lerobot_flowcontrol.teleop.bus import BUS
+
 from .mujoco_gl import mujoco
 
 
@@ -18,6 +25,7 @@ class TabletopEnv(gym.Env):
     reach_height: float = 0.06  # TCP below this (m) over an object counts as "reached" it
     reach_radius: float = 0.035  # ... within this distance (xy) of the object's centre
     scene_camera: str = "scene"  # what ``render()`` shows
+    publish_to_bus: bool = False
 
     # -- state access ------------------------------------------------------------------------
     def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -66,6 +74,20 @@ class TabletopEnv(gym.Env):
         env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
         env += [self._fixture_xy[f] for f in self._fixture_names]
         obs["environment_state"] = np.concatenate(env).astype(np.float32)
+        return obs
+
+    def _observe(self) -> dict[str, Any]:
+        """The observation ``reset`` and ``step`` return, published when ``publish_to_bus``."""
+        obs = self._obs()
+        if self.publish_to_bus:
+            BUS.publish(
+                {},
+                embodiment=self.embodiment.name,
+                env=self,
+                is_success=bool(self.evaluate()["is_success"]),
+                environment_state=obs["environment_state"],
+                task=self.task_description,
+            )
         return obs
 
     # -- rendering ---------------------------------------------------------------------------

@@ -13,6 +13,10 @@ Randomisation ranges (uniform, from the episode seed):
 - ``cup_stack``: three identical tapered cups anywhere in x in [0.38, 0.62], y in [-0.22, 0.22], at
   least 13 cm apart; 2-minute limit.
 
+``two_block`` takes a ``target``: ``any`` (default: either block in the hole succeeds), ``left`` or
+``right`` (only that block counts), so a success rate measures whether a person's intent was
+followed. The simulated operator's goal is the same word.
+
 The SO-101 has its own ``two_block`` (:class:`SO101TwoBlock`), scaled to a 30 cm arm:
 hole at (0.20, 0) +- 1 cm, blocks 8 cm left/right of it, +- 1 cm each, yaw +- 10 deg, on a
 50 x 60 cm table.
@@ -33,6 +37,7 @@ TASKS = ("two_block", "five_block", "marker_bowl", "cup_stack")
 FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
 MARKER_COLORS = ("red", "black", "blue")
 ALLOWED_GAPS_CM = (0, 2, 4)
+TARGETS = ("any", "left", "right")  # two_block's: which placed block counts as success
 HOLE_INNER = 0.02  # inner half-width: 4 cm opening, 6 cm outside
 HOLE_HEIGHT = 0.02
 BOWL_INNER = 0.065
@@ -57,8 +62,15 @@ class Task:
     table_center_x: float = TABLE_CENTER_X
     table_half: tuple[float, float] = (TABLE_SIZE[0], TABLE_SIZE[1])
 
-    def __init__(self, gap_cm: int = 4) -> None:
+    targets: tuple[str, ...] = ("any",)  # what ``target`` may be for this task
+
+    def __init__(self, gap_cm: int = 4, target: str = "any") -> None:
+        if target not in self.targets:
+            raise InvalidInputError(
+                f"the {self.name} task's target must be one of {', '.join(self.targets)}; got {target!r}"
+            )
         self.gap_cm = gap_cm
+        self.target = target
 
     def layout(self) -> SceneLayout:
         raise NotImplementedError
@@ -96,6 +108,7 @@ class TwoBlock(Task):
     max_seconds = 20.0
     hole_x: float = 0.55
     block_dy: float = 0.10  # blocks this far left / right of the hole
+    targets = TARGETS
 
     def layout(self) -> SceneLayout:
         return SceneLayout(
@@ -120,8 +133,9 @@ class TwoBlock(Task):
     def evaluate(self, objects, fixtures, facts):
         placed = [n for n in ("block_left", "block_right") if self.in_hole(objects[n][0], fixtures["hole"])]
         failed = any(self.off_table(objects[n][0]) for n in objects)
+        counts = placed if self.target == "any" else [n for n in placed if n == f"block_{self.target}"]
         return {
-            "is_success": bool(placed) and not failed,
+            "is_success": bool(counts) and not failed,
             "failed": failed,
             "placed": placed[0].removeprefix("block_") if placed else "",
         }
@@ -257,8 +271,8 @@ SO101_TASKS = ("two_block",)
 _SO101_REGISTRY = {"two_block": SO101TwoBlock}
 
 
-def make_task(name: str, gap_cm: int = 4, robot: str = "panda") -> Task:
-    """The task ``name`` as laid out for ``robot`` (``panda`` or ``so101``)."""
+def make_task(name: str, gap_cm: int = 4, robot: str = "panda", target: str = "any") -> Task:
+    """The task ``name`` as laid out for ``robot`` (``panda`` or ``so101``), succeeding on ``target``."""
     if robot not in ("panda", "so101"):
         raise InvalidInputError(f"unknown simulated robot {robot!r}; choose panda or so101")
     if robot == "so101":
@@ -266,9 +280,9 @@ def make_task(name: str, gap_cm: int = 4, robot: str = "panda") -> Task:
             raise InvalidInputError(
                 f"the simulated SO-101 has the tasks {', '.join(SO101_TASKS)}; got {name!r}"
             )
-        return _SO101_REGISTRY[name](gap_cm=gap_cm)
+        return _SO101_REGISTRY[name](gap_cm=gap_cm, target=target)
     if name not in _REGISTRY:
         raise InvalidInputError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
     if gap_cm not in ALLOWED_GAPS_CM:
         raise InvalidInputError(f"five_block gap must be one of {ALLOWED_GAPS_CM} (cm), got {gap_cm}")
-    return _REGISTRY[name](gap_cm=gap_cm)
+    return _REGISTRY[name](gap_cm=gap_cm, target=target)

@@ -261,7 +261,7 @@ def make_key_source(spec: str, fps: float, keymap: str = "arrows") -> KeySource:
         raise SteeringInputError(
             f"unknown key source {spec!r}; choose one of {sorted(_KINDS)} (scripted takes :<KEY@START-END,...>"
             + (
-                ", operator takes :<expert|average|novice>[,goal=...][,seed=N], simulated person, sim only"
+                ", operator takes :<expert|average|novice>[,target=...][,seed=N], simulated person, sim only"
                 if "operator" in _KINDS
                 else ""
             )

@@ -1,17 +1,26 @@
 """A key source as a policy's ``steering_source``: the one place keys become a policy input.
 
-Used by the ``flowcontrol_keyboard`` teleop and by ``--policy.key_source`` (e.g. under
-``lerobot-rollout``). The policy polls it once per control tick; it reads the keys, takes the joint
-state from the observation bus (by the embodiment's feature names), and returns the IK user
-action with the held keys as its signature (what re-planning compares). With no observation on
-the bus there is no joint state to steer from, and it fails loudly instead of returning nothing.
+Used by the ``flowcontrol_keyboard`` teleop and by ``--policy.key_source`` (``lerobot-rollout``,
+``lerobot-eval``). The policy polls it once per control tick with the observation it receives
+(``observation.state`` in robot units); it reads the keys, takes the joint state, and returns the
+IK user action with the held keys as its signature (what re-planning compares). The joint state
+comes from the observation bus when one of the plugin's robots publishes it (the sim's exact
+values, and the robot's embodiment is checked), else from the policy's own ``observation.state``
+(``lerobot-eval``, or any runner whose robot is not the plugin's). With neither there is no joint
+state to steer from, and it fails loudly instead of returning nothing.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, FlowControlError
+from lerobot_flowcontrol.core.errors import (
+    EmbodimentMismatchError,
+    FlowControlError,
+    SteeringUnavailableError,
+)
 from lerobot_flowcontrol.embodiment import Embodiment, get_embodiment
 
 from .bus import BUS, Published
@@ -20,20 +29,26 @@ from .keymaps import KeyState
 from .keys import KeySource, make_key_source
 from .user_action import KeyboardSteering, KeyboardSteeringConfig, SteeringInput
 
+OBS_STATE = "observation.state"
+
 
 class NoJointStateError(FlowControlError, RuntimeError):
     """A key source has no robot joint state to turn keys into a user action."""
 
 
-def joint_state(pub: Published, embodiment: Embodiment) -> tuple[np.ndarray, float]:
-    """Arm joints and gripper of a published observation: the sim's exact values when it provides
-    them, else the embodiment's joint features read by name."""
+def _check_embodiment(pub: Published, embodiment: Embodiment) -> None:
     published = pub.extras.get("embodiment")
     if published is not None and published != embodiment.name:
         raise EmbodimentMismatchError(
             f"the robot publishes a {published} observation but the policy acts for the {embodiment.name} "
             "embodiment: use a policy trained for this robot"
         )
+
+
+def joint_state(pub: Published, embodiment: Embodiment) -> tuple[np.ndarray, float]:
+    """Arm joints and gripper of a published observation: the sim's exact values when it provides
+    them, else the embodiment's joint features read by name."""
+    _check_embodiment(pub, embodiment)
     q = pub.extras.get("q")
     if q is not None:
         return np.asarray(q, dtype=float), float(pub.extras["gripper"])
@@ -96,15 +111,33 @@ class KeyboardPolicySource:
     def stop(self) -> None:
         self.keys.stop()
 
-    def __call__(self) -> SteeringInput | None:
-        self.last_keys = self.keys.poll()
+    def joint_state(self, observation: Mapping | None = None) -> tuple[np.ndarray, float]:
         pub = BUS.latest()
-        if pub is None:
+        if pub is not None and (pub.extras.get("q") is not None or pub.observation):
+            return joint_state(pub, self.embodiment)
+        if pub is not None:  # an env's publication (lerobot-eval): the scene, not the joints
+            _check_embodiment(pub, self.embodiment)
+        state = None if observation is None else observation.get(OBS_STATE)
+        if state is None:
             raise NoJointStateError(
-                "the key source has no joint state to steer from: nothing publishes the robot's observation. "
-                "Use --robot.type=flowcontrol_panda_sim, or wrap your robot: "
+                "the key source has no joint state to steer from: nothing publishes the robot's observation "
+                "and the policy's observation has no observation.state. Use --robot.type=flowcontrol_panda_sim "
+                "or flowcontrol_so101_sim, or wrap your robot: "
                 '--robot.type=flowcontrol_tap --robot.inner=\'{"type": "<your robot>", ...}\''
             )
-        q, gripper = joint_state(pub, self.embodiment)
+        state = np.asarray(state.detach().cpu() if hasattr(state, "detach") else state, dtype=float)
+        return self.embodiment.joint_state_from_vector(state[0] if state.ndim > 1 else state)
+
+    def __call__(self, observation: Mapping | None = None) -> SteeringInput | None:
+        state = None if observation is None else observation.get(OBS_STATE)
+        if state is not None and np.ndim(state) > 1 and state.shape[0] != 1:
+            # Before the keys are read: a simulated operator would watch just one of the envs.
+            raise SteeringUnavailableError(
+                f"one key source steers one robot, but the policy receives a batch of {state.shape[0]} "
+                "observations: run lerobot-eval with --eval.batch_size=1 when steering"
+            )
+        self.last_keys = self.keys.poll()
+        q, gripper = self.joint_state(observation)
         self.last_input = self.steering.user_action(q, gripper, self.last_keys, self.horizon)
+        BUS.publish_steering(self.last_keys, self.last_input)
         return self.last_input

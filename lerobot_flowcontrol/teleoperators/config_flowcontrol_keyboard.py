@@ -13,7 +13,7 @@ class FlowControlKeyboardConfig(TeleoperatorConfig):
     Attributes:
         policy_path: a ``*_fc`` checkpoint directory (``lerobot-flowcontrol convert`` makes one).
         key_source: ``auto`` | ``desktop`` | ``terminal`` | ``scripted:KEY@START-END,...`` |
-            ``operator:<expert|average|novice>[,goal=...][,seed=N]`` (a simulated person who knows the
+            ``operator:<expert|average|novice>[,target=...][,seed=N]`` (a simulated person who knows the
             goal and steers when the policy heads the wrong way; needs ``flowcontrol_panda_sim``).
         keymap: ``arrows`` (default; LeRobot's keyboard end-effector layout) or ``ijkl``. In a
             desktop session ``lerobot-record``'s own listener also takes the left / right arrows

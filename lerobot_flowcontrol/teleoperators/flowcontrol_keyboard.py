@@ -30,12 +30,7 @@ from lerobot_flowcontrol.core.errors import (
     InvalidInputError,
     MissingInputError,
 )
-from lerobot_flowcontrol.data.steer_log import (
-    SteerLog,
-    attach_steering_log,
-    dataset_root_from_argv,
-    strip_steering_features,
-)
+from lerobot_flowcontrol.data.steer_log import TELEOP, SteerRecorder, state_names
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
 from lerobot_flowcontrol.teleop.bus import BUS
@@ -50,11 +45,6 @@ from .config_flowcontrol_keyboard import FlowControlKeyboardConfig
 
 class NoObservationError(FlowControlError, RuntimeError):
     pass
-
-
-def state_names(observation: dict) -> list[str]:
-    """The robot's scalar observation entries, in order (what LeRobot packs into observation.state)."""
-    return [k for k, v in observation.items() if not isinstance(v, np.ndarray) or v.ndim == 0]
 
 
 def policy_embodiment(policy_path: str):
@@ -78,15 +68,12 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         self.policy = None
         self.keyboard: KeyboardPolicySource | None = None
         self.embodiment = policy_embodiment(config.policy_path)
-        self.log = SteerLog(action_dim=self.embodiment.action_dim)
         self._connected = False
         self._phases = watch_record_phases()
         self._seen_starts = 0
-        self.dataset_root = config.dataset_root or dataset_root_from_argv()
-        # lerobot-record checks a resumed dataset's features against the robot's before anything
-        # connects: take our added features off now; they are re-attached from the log on exit.
-        if self.dataset_root:
-            strip_steering_features(self.dataset_root)
+        # The teleop's log wins over the robot's: it sees the keys it acted on.
+        self.recorder = SteerRecorder(self.embodiment.action_dim, config.dataset_root, priority=TELEOP)
+        self.dataset_root = self.recorder.root
 
     @property
     def action_features(self) -> dict:
@@ -221,16 +208,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             raise EmbodimentMismatchError(
                 f"the policy outputs {a.shape[0]} action dims but the robot takes {len(names)}: {names}"
             )
-        keys, inp = self.keyboard.last_keys, self.keyboard.last_input
-        self.log.append(
-            state=state,
-            keys=keys,
-            cartesian=None if inp is None else inp.cartesian,
-            user_action=None if inp is None else inp.action[0],
-            is_success=bool(pub.extras.get("is_success", False)),
-            trial=int(pub.extras.get("trial", -1)),
-            environment_state=pub.extras.get("environment_state"),
-        )
+        self.recorder.tick(obs, pub.extras, self.keyboard.last_keys, self.keyboard.last_input)
         return {n: float(v) for n, v in zip(names, a, strict=True)}
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
@@ -241,16 +219,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             self.keyboard.stop()
         self._connected = False
         if self.dataset_root:
-            try:
-                report = attach_steering_log(self.dataset_root, self.log)
-                logging.info(
-                    f"flowcontrol: attached steering log and labels to {self.dataset_root}: {report}"
-                )
-                print(
-                    f"flowcontrol: steering features and success labels attached to {self.dataset_root} ({report})"
-                )
-            except FileNotFoundError:
-                logging.warning(f"flowcontrol: no dataset at {self.dataset_root}; steering log not attached")
+            self.recorder.finish()
         else:
             logging.warning(
                 "flowcontrol: dataset root unknown (pass --teleop.dataset_root); steering log not attached"

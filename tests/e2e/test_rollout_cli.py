@@ -54,3 +54,64 @@ def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "flowcontrol_so101_sim: trial 0 (seed 0)" in out and "reached block_left" in out, out[-3000:]
+
+
+def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, tmp_path):
+    """lerobot-rollout --strategy.type=episodic records through the simulated robot, which logs each
+    tick with the key source's reading: the dataset gets the steer.* features and success labels,
+    and select-successful works on it as on a lerobot-record dataset."""
+    root = tmp_path / "rollout_steered"
+    robot = ["--robot.type=flowcontrol_panda_sim", "--robot.task=two_block", "--robot.camera_names=[]"]
+    cmd = [
+        str(BIN / "lerobot-rollout"),
+        f"--policy.path={checkpoint_path('two_block')}",
+        *robot,
+        "--fps=15",
+        "--strategy.type=episodic",
+        "--inference.type=sync",
+        "--policy.key_source=scripted:left_arrow@0-1",
+        "--dataset.repo_id=local/rollout_steered",
+        f"--dataset.root={root}",
+        "--dataset.num_episodes=2",
+        "--dataset.episode_time_s=10",
+        "--dataset.reset_time_s=1",
+        "--dataset.single_task=put the block in the hole",
+        "--dataset.push_to_hub=false",
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out[-3000:]
+    assert "steering features and success labels attached" in out, out[-3000:]
+    info = json.loads((root / "meta" / "info.json").read_text())
+    for key in (
+        "steer.active",
+        "steer.keys",
+        "steer.user_action",
+        "next.success",
+        "observation.environment_state",
+    ):
+        assert key in info["features"], key
+    episodes = [
+        json.loads(line) for line in (root / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
+    ]
+    assert [e["trials"] for e in episodes] == [[0], [1]]  # a fresh trial per episode
+    # The keys restart with each episode: the first second of both is steered.
+    assert all(14 <= e["steered_frames"] <= 16 for e in episodes), episodes
+    assert all(e["label_source"] == "sim" for e in episodes)
+    ok = [e["episode_index"] for e in episodes if e["success"]]
+    assert ok, episodes  # held left from the start: the harness places it on every seed it measured
+    dst = tmp_path / "selected"
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "select-successful",
+            str(root),
+            str(dst),
+            f"--base-policy={checkpoint_path('two_block')}",
+        ],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads((dst / "meta" / "info.json").read_text())["total_episodes"] == len(ok)

@@ -32,12 +32,12 @@ def _drive(task, side_prob, operator, steps=45, seed=3):
 
 
 def test_operator_steers_only_when_the_policy_heads_the_wrong_way():
-    op = SimulatedOperator("average", goal="left")
+    op = SimulatedOperator("average", target="left")
     wrong = _drive("two_block", 0.0, op)  # the arm heads right; the operator wants left
     assert any("left" in k for k in wrong)
     first = next(i for i, k in enumerate(wrong) if k)
     assert first >= round(op.skill.reaction_s * 15)  # not before it could have seen anything
-    right = _drive("two_block", 1.0, SimulatedOperator("average", goal="left"))
+    right = _drive("two_block", 1.0, SimulatedOperator("average", target="left"))
     assert not any(k - {"mark_success"} for k in right)
     # marker_bowl: red is the goal; a wrong marker makes it steer, the red one does not
     assert any(k for k in _drive("marker_bowl", 1.0, SimulatedOperator("average")))
@@ -48,12 +48,15 @@ def test_operator_key_source_reads_the_sim_robot():
     from lerobot_flowcontrol.robots import FlowControlPandaSimConfig
     from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
 
-    assert parse_operator_spec("operator:novice,goal=left,seed=3") == ("novice", {"goal": "left", "seed": 3})
+    assert parse_operator_spec("operator:novice,target=left,seed=3") == (
+        "novice",
+        {"target": "left", "seed": 3},
+    )
     with pytest.raises(ValueError, match="skill"):
         parse_operator_spec("operator:wizard")
     robot = FlowControlPandaSim(FlowControlPandaSimConfig(task="two_block", camera_names=[], seed=3))
     robot.connect()
-    src = make_key_source("operator:expert,goal=left", fps=PANDA.control_hz)
+    src = make_key_source("operator:expert,target=left", fps=PANDA.control_hz)
     src.start()
     ex = ScriptedExpert(robot.env, ExpertConfig(left_prob=0.0), seed=3)
     ex.reset()

@@ -120,7 +120,7 @@ def test_steering_input_paths_and_replanning(loaded):
     assert torch.equal(explicit, held)
     fc.clear_steering()
     state = {"u": None}
-    fc.steering_source = lambda: state["u"]
+    fc.steering_source = lambda observation: state["u"]
     fc.reset()
     torch.manual_seed(0)
     first = fc.select_action(obs)  # no key: unsteered chunk queued

@@ -232,14 +232,16 @@ def test_the_shipped_so101_policy_steers_left_through_the_teleop(keys):
     try:
         teleop.connect()
         y0 = robot.env.tcp_pos[1]
+        active = []
         for _ in range(45):
             robot.get_observation()
             robot.send_action(teleop.get_action())
+            active.append(BUS.latest_steering().keys.active)  # what the policy's key source read
         dy = robot.env.tcp_pos[1] - y0
         if keys == "scripted:":
-            assert not any(e["active"] for e in teleop.log.entries) and dy < -0.03, dy
+            assert not any(active) and dy < -0.03, dy
         else:
-            assert any(e["active"] for e in teleop.log.entries) and dy > 0.03, dy
+            assert any(active) and dy > 0.03, dy
     finally:
         robot.disconnect()
         teleop.disconnect()

@@ -1,0 +1,188 @@
+"""Steering outside the keyboard teleop: the key source reads the policy's own observation
+(``lerobot-eval``), the env publishes its scene for a simulated operator, ``two_block``'s target,
+one key source per robot, and the robots' steering log (``lerobot-rollout`` recordings)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_flowcontrol.checkpoints import checkpoint_path
+from lerobot_flowcontrol.core.errors import InvalidInputError, SteeringUnavailableError
+from lerobot_flowcontrol.embodiment import PANDA
+from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.operators import OperatorKeySource, SimulatedOperator, parse_operator_spec
+from lerobot_flowcontrol.sim.tasks import make_task
+from lerobot_flowcontrol.teleop import (
+    KeyboardPolicySource,
+    KeyboardSteering,
+    NoJointStateError,
+    ScriptedKeySource,
+)
+from lerobot_flowcontrol.teleop.bus import BUS
+
+
+@pytest.fixture
+def clean_bus():
+    BUS.clear()
+    yield
+    BUS.clear()
+
+
+@pytest.fixture(scope="module")
+def two_block():
+    return load_policy(checkpoint_path("two_block"))
+
+
+def _left_source(horizon=8):
+    keys = ScriptedKeySource.parse("left_arrow@0-5", fps=PANDA.control_hz)
+    return KeyboardPolicySource(keys, KeyboardSteering(PANDA), horizon=horizon)
+
+
+def test_two_block_target_counts_only_that_block():
+    task = make_task("two_block", target="left")
+    hole = np.array([0.55, 0.0])
+    far = (np.array([0.55, 0.3, 0.01]), np.array([1.0, 0, 0, 0]))
+    inside = (np.array([0.55, 0.0, 0.01]), np.array([1.0, 0, 0, 0]))
+    left_in = {"block_left": inside, "block_right": far}
+    right_in = {"block_left": far, "block_right": inside}
+    assert task.evaluate(left_in, {"hole": hole}, {})["is_success"]
+    assert not task.evaluate(right_in, {"hole": hole}, {})["is_success"]
+    assert make_task("two_block").evaluate(right_in, {"hole": hole}, {})["is_success"]  # any
+    assert not make_task("two_block", target="right").evaluate(left_in, {"hole": hole}, {})["is_success"]
+    with pytest.raises(InvalidInputError, match="any, left, right"):
+        make_task("two_block", target="up")
+    with pytest.raises(InvalidInputError, match="five_block task's target must be one of any"):
+        make_task("five_block", target="left")
+
+
+def test_env_target_flag_is_checked_at_parse():
+    from lerobot_flowcontrol.sim.lerobot_env import FlowControlPandaEnvConfig, FlowControlSO101EnvConfig
+
+    assert FlowControlPandaEnvConfig(target="left").gym_kwargs["target"] == "left"
+    assert FlowControlSO101EnvConfig(target="right").gym_kwargs["publish_to_bus"]
+    with pytest.raises(InvalidInputError, match="--env.target must be one of any, left, right"):
+        FlowControlPandaEnvConfig(target="middle")
+    with pytest.raises(InvalidInputError, match="--env.target=left"):
+        FlowControlPandaEnvConfig(task="marker_bowl", target="left")
+
+
+def test_the_operator_target_is_the_envs_word():
+    assert parse_operator_spec("operator:expert,target=right") == ("expert", {"target": "right"})
+    with pytest.raises(InvalidInputError, match="now target="):
+        parse_operator_spec("operator:expert,goal=left")
+    op = SimulatedOperator("expert")
+    assert (
+        op._target_object(FlowControlPandaEnv("two_block", obs_images=False, target="right")) == "block_right"
+    )
+    assert op._target_object(FlowControlPandaEnv("two_block", obs_images=False)) == "block_left"
+
+
+def test_the_key_source_reads_the_policys_own_observation_when_nothing_publishes(clean_bus, two_block):
+    """lerobot-eval: no robot publishes; the source gets observation.state back in robot units from
+    the policy's normalised batch, and steers from it as from the robot's joints."""
+    policy, pre, _ = two_block
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    obs, _ = env.reset(seed=4)
+    src = _left_source(policy.config.steering.tau)
+    policy.steering_source = src
+    try:
+        policy.reset()
+        batch = pre(observation_batch(obs, env))
+        seen = policy.source_observation(batch)["observation.state"]
+        np.testing.assert_allclose(seen[0].numpy(), obs["agent_pos"], atol=1e-5)
+        policy.select_action(batch)
+        assert src.last_input is not None and src.last_keys.active
+        exact = KeyboardSteering(PANDA).user_action(
+            env.q.copy(), float(env.gripper), src.last_keys, policy.config.steering.tau
+        )
+        np.testing.assert_allclose(src.last_input.action, exact.action, atol=1e-4)
+        # Nothing to read the joints from: a clear error, not an unsteered policy.
+        with pytest.raises(NoJointStateError, match="no joint state"):
+            src({})
+    finally:
+        policy.steering_source = None
+
+
+def test_a_steered_batch_is_refused_before_the_keys_are_read(clean_bus, two_block):
+    policy, pre, _ = two_block
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    obs, _ = env.reset(seed=1)
+    one = observation_batch(obs, env)
+    two = {k: torch.cat([v, v]) if torch.is_tensor(v) else v * 2 for k, v in one.items()}
+    src = _left_source()
+    policy.steering_source = src
+    try:
+        policy.reset()
+        with pytest.raises(SteeringUnavailableError, match="--eval.batch_size=1"):
+            policy.select_action(pre(two))
+        assert src.keys._t == 0.0  # no key was read
+        policy.steering_source = None
+        policy.reset()
+        assert policy.select_action(pre(two)).shape[0] == 2  # unsteered batches are LeRobot's as ever
+    finally:
+        policy.steering_source = None
+
+
+def test_reset_restarts_the_sources_schedule(clean_bus, two_block):
+    policy, pre, _ = two_block
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    obs, _ = env.reset(seed=2)
+    src = _left_source()
+    policy.steering_source = src
+    try:
+        policy.reset()
+        for _ in range(3):
+            policy.select_action(pre(observation_batch(obs, env)))
+        assert src.keys._t == pytest.approx(3 / PANDA.control_hz)
+        policy.reset()  # lerobot-eval and lerobot-rollout reset the policy at each episode
+        assert src.keys._t == 0.0
+    finally:
+        policy.steering_source = None
+
+
+def test_the_env_publishes_its_scene_for_an_operator_but_not_the_joints(clean_bus):
+    env = FlowControlPandaEnv("two_block", obs_images=False, target="left", publish_to_bus=True)
+    obs, _ = env.reset(seed=3)
+    pub = BUS.latest()
+    assert pub.extras["env"] is env and pub.extras["embodiment"] == "panda" and "q" not in pub.extras
+    np.testing.assert_array_equal(pub.extras["environment_state"], obs["environment_state"])
+    src = OperatorKeySource(SimulatedOperator("expert"), fps=PANDA.control_hz)
+    for _ in range(3):
+        src.poll()  # reads the env from the bus (would raise OperatorNeedsSimError without it)
+        obs, *_ = env.step(np.zeros(PANDA.action_dim))
+    assert src.step == 3 and BUS.latest().seq > pub.seq
+    quiet = FlowControlPandaEnv("two_block", obs_images=False)
+    BUS.clear()
+    quiet.reset(seed=3)
+    assert BUS.latest() is None  # only envs asked to (lerobot-eval's) publish
+
+
+def test_a_robots_tick_pairs_its_observation_with_that_ticks_key_reading(clean_bus, tmp_path):
+    """The simulated robot logs one entry per observation, with the reading the policy's key source
+    published after it (and none from an earlier tick)."""
+    from lerobot_flowcontrol.data.steer_log import SteerRecorder
+    from lerobot_flowcontrol.robots import FlowControlPandaSimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
+
+    robot = FlowControlPandaSim(FlowControlPandaSimConfig(task="two_block", camera_names=[], seed=0))
+    robot.recorder = SteerRecorder(PANDA.action_dim, root=str(tmp_path / "ds"))
+    src = _left_source()
+    robot.connect()
+    try:
+        zero = dict.fromkeys(robot.action_features, 0.0)
+        obs = robot.get_observation()
+        src(None)  # reads the joints from the bus, publishes its reading
+        robot.send_action(zero)
+        robot.send_action(zero)  # a second action on the same observation: still one tick
+        robot.get_observation()
+        robot.send_action(zero)  # no key source polled this tick
+        log = robot.recorder.log.entries
+        assert len(log) == 2
+        assert log[0]["active"] and log[0]["user_action"] != [0.0] * PANDA.action_dim
+        assert log[0]["state"] == pytest.approx([obs[k] for k in robot.state_names])
+        assert not log[1]["active"] and log[1]["trial"] == 0
+    finally:
+        robot.disconnect()  # no dataset at the root: a warning, nothing raised
