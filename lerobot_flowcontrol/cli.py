@@ -382,6 +382,19 @@ def build_parser() -> argparse.ArgumentParser:
         "several times faster on small policies)",
     )
 
+    sub.add_parser(
+        "policy-server",
+        add_help=False,
+        help="LeRobot's async-inference policy server, steering with the keys the client sends "
+        "(LeRobot's flags: --host --port --fps ...)",
+    )
+    sub.add_parser(
+        "robot-client",
+        add_help=False,
+        help="LeRobot's async-inference robot client with the person's keys (LeRobot's flags plus "
+        "--key_source, --duration_s)",
+    )
+
     p = sub.add_parser(
         "demo",
         help="the main job: keyboard steering vs autonomous on a shipped two_block policy (Panda, SO-101)",
@@ -415,8 +428,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _async_inference(command: str, args: list[str]) -> int:
+    import draccus
+
+    from lerobot_flowcontrol.async_inference import allow_plugin_policies
+    from lerobot_flowcontrol.plugin import register
+
+    register()
+    allow_plugin_policies()
+    if command == "policy-server":
+        from lerobot.async_inference.configs import PolicyServerConfig
+
+        from lerobot_flowcontrol.async_inference.policy_server import serve
+
+        serve(draccus.parse(PolicyServerConfig, args=args))
+    else:
+        from lerobot_flowcontrol.async_inference.robot_client import FlowControlRobotClientConfig, run_client
+
+        run_client(draccus.parse(FlowControlRobotClientConfig, args=args))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["policy-server"], ["robot-client"]):
+        # LeRobot's async-inference flags (draccus), e.g. --port / --server_address --robot.type=...
+        return _async_inference(argv[0], argv[1:])
     if argv[:1] == ["train"]:
         # Everything after "train" is lerobot-train's own (draccus) arguments.
         from lerobot_flowcontrol.data.train import train_main

@@ -23,11 +23,11 @@ class FlowControlFields:
             changes, so the next action comes from a fresh steered chunk.
         check_weights_loaded: fail loudly in ``from_pretrained`` when any weight did not load
             (LeRobot's pi0/pi0.5 loaders print a warning and return a random model instead).
-        key_source: steer from keys without the teleop (e.g. under ``lerobot-rollout``):
-            ``desktop`` | ``terminal`` | ``scripted:KEY@START-END,...`` | ``auto``; None = off. The
-            joint state for IK comes from the observation bus, so the robot must be
-            ``flowcontrol_panda_sim`` or wrapped in ``flowcontrol_tap``; a source with no joint
-            state to read fails loudly.
+        key_source: steer from keys without the teleop (``lerobot-rollout``, ``lerobot-eval``):
+            ``desktop`` | ``terminal`` | ``scripted:KEY@START-END,...`` | ``operator:SKILL`` | ``auto``;
+            None = off. The joint state for IK comes from the observation bus when the plugin's
+            robots publish it (``flowcontrol_*_sim``, ``flowcontrol_tap``), else from the
+            policy's own ``observation.state``; a source with no joint state to read fails loudly.
         keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop
             (None: the embodiment's key speed and first action space).
         embodiment: the robot the policy acts for (``lerobot_flowcontrol.embodiment``): its action

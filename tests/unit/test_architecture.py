@@ -20,7 +20,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("teleop",),
     ("sim",),
     ("data",),
-    ("robots", "teleoperators"),
+    ("robots", "teleoperators", "async_inference"),
     ("checkpoints",),
     ("experiments",),
     ("plugin",),

@@ -186,3 +186,29 @@ def test_a_robots_tick_pairs_its_observation_with_that_ticks_key_reading(clean_b
         assert not log[1]["active"] and log[1]["trial"] == 0
     finally:
         robot.disconnect()  # no dataset at the root: a warning, nothing raised
+
+
+def test_the_policy_server_lets_a_key_change_through_lerobots_similarity_filter():
+    """LeRobot's server skips an observation whose joints moved less than its tolerance; one whose
+    keys changed must be steered at once, and the chunk is tagged with the keys it was made for."""
+    from lerobot.async_inference.configs import PolicyServerConfig
+    from lerobot.async_inference.helpers import TimedObservation
+
+    from lerobot_flowcontrol.async_inference import KEYS_ATTR, STEER_KEY
+    from lerobot_flowcontrol.async_inference.policy_server import FlowControlPolicyServer
+
+    server = FlowControlPolicyServer(PolicyServerConfig(port=1))
+    server.lerobot_features = {
+        "observation.state": {"dtype": "float32", "shape": (8,), "names": PANDA.state_names}
+    }
+    raw = dict.fromkeys(PANDA.state_names, 0.0)
+
+    def timed(step, keys):
+        steer = None if keys is None else {"action": [[0.0] * 8], "dims": [0], "keys": keys}
+        return TimedObservation(timestamp=0.0, timestep=step, observation={**raw, STEER_KEY: steer})
+
+    assert not server._obs_sanity_checks(timed(2, None), timed(1, None))  # LeRobot's: too similar
+    assert server._obs_sanity_checks(timed(2, ["left"]), timed(1, None))  # a press gets through
+    assert not server._obs_sanity_checks(timed(3, ["left"]), timed(2, ["left"]))  # held: as LeRobot
+    assert server._obs_sanity_checks(timed(4, None), timed(3, ["left"]))  # a release gets through
+    assert KEYS_ATTR == "flowcontrol_keys"
