@@ -115,3 +115,12 @@ def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, 
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads((dst / "meta" / "info.json").read_text())["total_episodes"] == len(ok)
+
+
+@pytest.mark.parametrize("policy", ["marker_bowl", "five_block"])
+def test_the_other_shipped_panda_policies_run_steered_under_lerobot_rollout(cli_env, tmp_path, policy):
+    robot = ["--robot.type=flowcontrol_panda_sim", f"--robot.task={policy}", "--robot.camera_names=[]"]
+    r = _rollout(cli_env, tmp_path, policy, robot, 15, "scripted:left_arrow@0-1", seconds=3)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out[-3000:]
+    assert "flowcontrol_panda_sim: trial 0 (seed 0)" in out, out[-3000:]
