@@ -195,8 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "convert",
-        help="turn a pi0 / pi0.5 checkpoint into a steerable *_fc one",
-        description="Copy a pi0 / pi0.5 checkpoint (local dir or hub id) to DST as pi0_fc / pi05_fc. "
+        help="turn a pi0 / pi0.5 / SmolVLA checkpoint into a steerable *_fc one",
+        description="Copy a pi0 / pi0.5 / SmolVLA checkpoint (local dir or hub id) to DST as pi0_fc / "
+        "pi05_fc / smolvla_fc. "
         "Weights and processor files are copied unchanged; a load check then verifies every weight.",
     )
     p.add_argument(
@@ -451,15 +452,19 @@ def _async_inference(command: str, args: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] in (["policy-server"], ["robot-client"]):
-        # LeRobot's async-inference flags (draccus), e.g. --port / --server_address --robot.type=...
-        return _async_inference(argv[0], argv[1:])
     if argv[:1] == ["train"]:
         # Everything after "train" is lerobot-train's own (draccus) arguments.
         from lerobot_flowcontrol.data.train import train_main
 
         train_main(argv[1:])
         return 0
+    if argv[:1] in (["policy-server"], ["robot-client"]):
+        # LeRobot's async-inference flags (draccus), e.g. --port / --server_address --robot.type=...
+        try:
+            return _async_inference(argv[0], argv[1:])
+        except (FlowControlError, ValueError, FileNotFoundError) as e:
+            print(f"lerobot-flowcontrol {argv[0]}: error: {e}", file=sys.stderr)
+            return 1
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -3,7 +3,7 @@
 :func:`register` is what the plugin entry module (``lerobot_policy_flowcontrol``, which LeRobot's
 CLIs import by the distribution's name) and ``lerobot-flowcontrol`` call. Importing this module
 defines LeRobot's config types of the plugin (``@register_subclass``, LeRobot's convention):
-policies ``pi05_fc``, ``pi0_fc``, ``smallflow_fc``; robots ``flowcontrol_panda_sim``,
+policies ``pi05_fc``, ``pi0_fc``, ``smolvla_fc``, ``smallflow_fc``; robots ``flowcontrol_panda_sim``,
 ``flowcontrol_so101_sim``, ``flowcontrol_tap``; teleoperator ``flowcontrol_keyboard``; envs
 ``flowcontrol_panda``, ``flowcontrol_so101``.
 :func:`register` then fills the package's own registries (key sources for ``--policy.key_source``,

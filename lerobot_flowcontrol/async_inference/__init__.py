@@ -16,17 +16,20 @@ LeRobot's classes, subclassed at their declared steps:
 ``lerobot-flowcontrol policy-server`` / ``robot-client`` start them with LeRobot's own flags.
 LeRobot's server accepts a fixed list of policy types (``async_inference.constants``); these
 commands add the plugin's types to it in their own process (:func:`allow_plugin_policies`).
+Importing the two modules imports LeRobot's, whose loggers open a file under ``./logs`` (LeRobot's
+``get_logger``); only those commands import them.
 """
 
 from __future__ import annotations
 
 #: Raw-observation entries the client adds (LeRobot's conversion keeps only features it knows).
-STEER_KEY = "flowcontrol.steer"  # {"action": (T, A) robot units, "dims": [...], "keys": [...]} or None
+# {"action": (T, A) robot units or None, "dims": [...], "keys": the held keys}; None without a key source
+STEER_KEY = "flowcontrol.steer"
 ENV_STATE_KEY = "flowcontrol.environment_state"  # the simulated robot's object poses, if it has them
 #: Attribute of each returned ``TimedAction``: the held keys its chunk was sampled for.
 KEYS_ATTR = "flowcontrol_keys"
 
-PLUGIN_POLICIES = ("smallflow_fc", "pi05_fc", "pi0_fc")
+PLUGIN_POLICIES = ("smallflow_fc", "pi05_fc", "pi0_fc", "smolvla_fc")
 
 
 def allow_plugin_policies() -> None:

@@ -11,7 +11,11 @@ from lerobot.async_inference.helpers import TimedObservation
 from lerobot.async_inference.policy_server import PolicyServer
 
 from lerobot_flowcontrol.core.errors import SteeringUnavailableError
-from lerobot_flowcontrol.policies.observation_sources import OBS_ENV_STATE, register_observation_source
+from lerobot_flowcontrol.policies.observation_sources import (
+    OBS_ENV_STATE,
+    observation_source,
+    register_observation_source,
+)
 from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
 
 from . import ENV_STATE_KEY, KEYS_ATTR, STEER_KEY, keys_signature
@@ -35,15 +39,17 @@ class FlowControlPolicyServer(PolicyServer):
     observation-source seam.
     """
 
-    prefix = "flowcontrol_policy_server"
-
     def __init__(self, config) -> None:
         super().__init__(config)
         self._current: TimedObservation | None = None
+        # In front of the source there was (the bus's): outside a chunk the server changes nothing.
+        self._fallback = observation_source(OBS_ENV_STATE)
         register_observation_source(OBS_ENV_STATE, self._environment_state)
 
     def _environment_state(self):
-        return None if self._current is None else self._current.get_observation().get(ENV_STATE_KEY)
+        if self._current is not None:
+            return self._current.get_observation().get(ENV_STATE_KEY)
+        return None if self._fallback is None else self._fallback()
 
     def _obs_sanity_checks(self, obs: TimedObservation, previous_obs: TimedObservation) -> bool:
         # LeRobot skips an observation whose joints barely moved; a key change must get through.
@@ -65,7 +71,7 @@ class FlowControlPolicyServer(PolicyServer):
 
     def _get_action_chunk(self, observation: dict[str, torch.Tensor]) -> torch.Tensor:
         steer = None if self._current is None else _steer(self._current)
-        if steer is None:
+        if steer is None or steer["action"] is None:  # no key source, or no key that steers
             return super()._get_action_chunk(observation)
         if not isinstance(self.policy, FlowSteeringMixin):
             raise SteeringUnavailableError(

@@ -13,13 +13,16 @@ from queue import Queue
 import numpy as np
 from lerobot.async_inference.configs import RobotClientConfig
 from lerobot.async_inference.robot_client import RobotClient
+from lerobot.utils.constants import OBS_STATE
 
-from lerobot_flowcontrol.data.steer_log import state_names
+from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.data.steer_log import observation_scalars
 from lerobot_flowcontrol.embodiment import get_embodiment
 from lerobot_flowcontrol.teleop.bus import BUS
-from lerobot_flowcontrol.teleop.policy_source import OBS_STATE, KeyboardPolicySource
+from lerobot_flowcontrol.teleop.control_rate import require_control_rate
+from lerobot_flowcontrol.teleop.policy_source import KeyboardPolicySource
 
-from . import ENV_STATE_KEY, KEYS_ATTR, STEER_KEY, keys_signature
+from . import ENV_STATE_KEY, KEYS_ATTR, PLUGIN_POLICIES, STEER_KEY, keys_signature
 
 
 @dataclass
@@ -61,7 +64,7 @@ class FlowControlRobotClientConfig(RobotClientConfig):
 
 
 class _SteeredRobot:
-    """The client's robot, whose observations carry the current steering input to the server."""
+    """The client's robot, whose observations carry the steering input made from them to the server."""
 
     def __init__(self, robot, client: FlowControlRobotClient) -> None:
         self._robot, self._client = robot, client
@@ -71,12 +74,13 @@ class _SteeredRobot:
 
     def get_observation(self) -> dict:
         obs = self._robot.get_observation()
-        self._client.last_observation = dict(obs)  # the robot's own entries (LeRobot adds "task" to obs)
         pub = BUS.latest()
         env_state = None if pub is None else pub.extras.get("environment_state")
+        # The IK runs on this observation, the one the server will see, not on an older one.
+        entry = self._client.steer_entry(obs)
         if env_state is not None:
             obs[ENV_STATE_KEY] = np.asarray(env_state, dtype=np.float32)
-        obs[STEER_KEY] = self._client.steer_entry
+        obs[STEER_KEY] = entry
         return obs
 
 
@@ -88,16 +92,17 @@ class FlowControlRobotClient(RobotClient):
     """
 
     def __init__(self, config: FlowControlRobotClientConfig) -> None:
-        super().__init__(config)
-        self.last_observation: dict | None = None
-        self.steer_entry: dict | None = None
-        self.keys: tuple[str, ...] = ()
-        self.latency: list[float] = []
-        self._changed_at: float | None = None
         self.source = None
         if config.key_source:
+            # Checked before LeRobot's client connects the robot: nothing moves on a bad setting.
+            if config.policy_type not in PLUGIN_POLICIES:
+                raise InvalidInputError(
+                    f"--key_source steers a flow-control policy, but --policy_type={config.policy_type}; use one "
+                    f"of {', '.join(PLUGIN_POLICIES)} (convert a pi0 / pi0.5 with `lerobot-flowcontrol convert`)"
+                )
             name, tau = config.steering_settings()
             emb = get_embodiment(name)
+            require_control_rate(emb, config.fps, "--fps", "--fps")
             self.source = KeyboardPolicySource.build(
                 emb,
                 config.key_source,
@@ -106,25 +111,34 @@ class FlowControlRobotClient(RobotClient):
                 action_space=config.keyboard_action_space,
                 horizon=tau,
             )
+        super().__init__(config)
+        self.keys: tuple[str, ...] = ()
+        self.latency: list[float] = []
+        self._changed_at: float | None = None
+        # Held across a key change (clearing the queue) and across taking in a chunk (filtering it):
+        # a chunk for the old keys must not land in the queue after it was cleared.
+        self._keys_lock = threading.Lock()
         self.robot = _SteeredRobot(self.robot, self)
 
+    def steer_entry(self, observation: dict) -> dict | None:
+        """What travels with ``observation``: the user action of the keys last read, and the keys."""
+        if self.source is None:
+            return None
+        state = np.array([float(observation[k]) for k in observation_scalars(observation)])
+        inp = self.source.user_action({OBS_STATE: state})
+        action = None if inp is None else np.asarray(inp.action).tolist()
+        return {"action": action, "dims": [] if inp is None else list(inp.dims), "keys": list(self.keys)}
+
     def _read_keys(self) -> None:
-        if self.source is None or (self.last_observation is None and BUS.latest() is None):
-            return  # nothing observed yet: no joint state to steer from
-        obs = self.last_observation
-        state = None if obs is None else {OBS_STATE: np.array([float(obs[k]) for k in state_names(obs)])}
-        inp = self.source(state)
-        keys = keys_signature(self.source.last_keys.held)
-        self.steer_entry = (
-            None
-            if inp is None
-            else {"action": np.asarray(inp.action).tolist(), "dims": list(inp.dims), "keys": list(keys)}
-        )
+        if self.source is None:
+            return
+        keys = keys_signature(self.source.read_keys().held)
         if keys != self.keys:
-            self.keys = keys
-            self._changed_at = time.perf_counter()
-            with self.action_queue_lock:
-                self.action_queue = Queue()  # the open-loop actions were made for other keys
+            with self._keys_lock:
+                self.keys = keys
+                self._changed_at = time.perf_counter()
+                with self.action_queue_lock:
+                    self.action_queue = Queue()  # the open-loop actions were made for other keys
             self.must_go.set()
 
     def _ready_to_send_observation(self) -> bool:
@@ -132,10 +146,12 @@ class FlowControlRobotClient(RobotClient):
         return super()._ready_to_send_observation()
 
     def _aggregate_action_queues(self, incoming_actions, aggregate_fn=None):
-        if self.source is not None:
+        if self.source is None:
+            return super()._aggregate_action_queues(incoming_actions, aggregate_fn)
+        with self._keys_lock:
             # A chunk sampled for other keys (in flight when they changed) is not executed.
-            incoming_actions = [a for a in incoming_actions if getattr(a, KEYS_ATTR, ()) == self.keys]
-        super()._aggregate_action_queues(incoming_actions, aggregate_fn)
+            fresh = [a for a in incoming_actions if getattr(a, KEYS_ATTR, ()) == self.keys]
+            super()._aggregate_action_queues(fresh, aggregate_fn)
 
     def control_loop_action(self, verbose: bool = False):
         performed = super().control_loop_action(verbose)
@@ -157,12 +173,16 @@ def run_client(cfg: FlowControlRobotClientConfig) -> FlowControlRobotClient:
     if not client.start():
         client.stop()
         raise SystemExit(
-            f"robot-client: no policy server at {cfg.server_address} (start one with policy-server)"
+            f"robot-client: the policy server at {cfg.server_address} did not take the session (see the "
+            "error above: not reachable, so start one with `lerobot-flowcontrol policy-server`, or it "
+            "refused the policy)"
         )
     receiver = threading.Thread(target=client.receive_actions, daemon=True)
     receiver.start()
     if cfg.duration_s > 0:
-        threading.Timer(cfg.duration_s, client.shutdown_event.set).start()
+        timer = threading.Timer(cfg.duration_s, client.shutdown_event.set)
+        timer.daemon = True  # Ctrl-C does not wait for it
+        timer.start()
     try:
         client.control_loop(task=cfg.task)
     finally:

@@ -1,4 +1,4 @@
-"""Turn a pi0 / pi0.5 checkpoint into a ``*_fc`` one, and check that every weight loads.
+"""Turn a pi0 / pi0.5 / SmolVLA checkpoint into a ``*_fc`` one, and check that every weight loads.
 
 Only ``config.json`` changes (``type`` and the flow-control fields); weights and processor files
 are copied byte for byte, so the converted policy is the same network with steering available.
@@ -23,7 +23,7 @@ from lerobot_flowcontrol.core.errors import (
 from lerobot_flowcontrol.embodiment import get_embodiment
 
 #: parent type -> steerable type
-FC_TYPES = {"pi05": "pi05_fc", "pi0": "pi0_fc"}
+FC_TYPES = {"pi05": "pi05_fc", "pi0": "pi0_fc", "smolvla": "smolvla_fc"}
 AUTOREGRESSIVE = {"pi0_fast", "pi0fast"}
 
 
@@ -40,12 +40,12 @@ def fc_type_for(policy_type: str) -> str:
     if policy_type in AUTOREGRESSIVE:
         raise UnsupportedPolicyError(
             f"'{policy_type}' decodes actions autoregressively as FAST tokens: it has no flow ODE "
-            "whose initial condition could be steered. Use a pi0 or pi0.5 checkpoint (flow-matching "
+            "whose initial condition could be steered. Use a pi0, pi0.5 or SmolVLA checkpoint (flow-matching "
             "action expert) instead."
         )
     raise UnsupportedPolicyError(
         f"'{policy_type}' has no flow-matching action head. Flow control needs a policy that samples "
-        "actions with LeRobot's Euler flow loop from Gaussian noise: pi0 and pi0.5 are supported "
+        "actions with LeRobot's Euler flow loop from Gaussian noise: pi0, pi0.5 and SmolVLA are supported "
         f"(types {sorted(FC_TYPES)}); a custom flow policy can use FlowSteeringMixin."
     )
 

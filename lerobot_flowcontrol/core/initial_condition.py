@@ -33,20 +33,24 @@ def resolve_dims(cfg: SteeringConfig, action_dim: int, default_dims: Sequence[in
     return dims
 
 
-def steer_mask(shape: tuple[int, int, int], tau: int, dims: list[int], device=None) -> Tensor:
-    """Boolean mask of shape ``(1, chunk, D)`` that is True on the steered entries ``[:tau, dims]``."""
+def steer_mask(shape: tuple[int, int, int], tau: int, dims: list[int], device=None, start: int = 0) -> Tensor:
+    """Boolean mask of shape ``(1, chunk, D)`` that is True on the steered entries
+    ``[start : start + tau, dims]`` (``start``: the steps the chunk does not execute, e.g. RTC's
+    inference delay)."""
     _, chunk, width = shape
     mask = torch.zeros(1, chunk, width, dtype=torch.bool, device=device)
-    if tau > 0 and dims:
-        mask[:, : min(tau, chunk), dims] = True
+    if tau > 0 and dims and start < chunk:
+        mask[:, start : min(start + tau, chunk), dims] = True
     return mask
 
 
-def expand_user_action(u: Tensor, shape: tuple[int, int, int]) -> Tensor:
+def expand_user_action(u: Tensor, shape: tuple[int, int, int], start: int = 0) -> Tensor:
     """Broadcast a user action ``(B, A)`` or ``(B, T, A)`` to the noise shape ``(B, chunk, D)``.
 
     Steps beyond ``T`` repeat the last given step; dims beyond ``A`` are zero (they are never in
-    the mask because :func:`resolve_dims` keeps dims below ``A``).
+    the mask because :func:`resolve_dims` keeps dims below ``A``). With ``start``, the user
+    action's first step lands at chunk step ``start`` (the steps before it repeat it and are
+    outside the mask).
     """
     batch, chunk, width = shape
     if u.dim() == 2:
@@ -67,6 +71,8 @@ def expand_user_action(u: Tensor, shape: tuple[int, int, int]) -> Tensor:
         if steps < chunk:
             u = torch.cat([u, u[:, -1:].expand(-1, chunk - steps, -1)], dim=1)
         out[..., : u.shape[-1]] = u[:, :chunk]
+    if 0 < start < chunk:
+        out = torch.cat([out[:, :1].expand(-1, start, -1), out[:, : chunk - start]], dim=1)
     return out.expand(batch, -1, -1)
 
 

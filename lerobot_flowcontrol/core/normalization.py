@@ -19,9 +19,8 @@ from torch import Tensor
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
 ACTION_KEY = "action"
-STATE_KEY = "observation.state"
 # The LeRobot feature type whose norm_map entry normalises each key.
-_FEATURE_TYPES = {ACTION_KEY: "ACTION", STATE_KEY: "STATE"}
+_FEATURE_TYPES = {ACTION_KEY: "ACTION", "observation.state": "STATE"}
 _EPS = 1e-8
 
 

@@ -17,9 +17,11 @@ matched in order on the observed state, which the frame and its tick share exact
 
 Who logs: the ``flowcontrol_keyboard`` teleop when it runs (it sees the keys it acted on), else the
 plugin's robot (the simulated robots, ``flowcontrol_tap``), which pairs each observation with the
-reading the policy's key source published on the bus in the same tick. One dataset gets one log:
-recorders claim it, and only the strongest claim (the teleop's, else the first robot made: the
-outer one of a tap) attaches.
+reading the policy's key source published on the bus (the latest: the keys held). One dataset gets
+one log: recorders claim it, and only the strongest claim attaches (the teleop's, else the robot
+made last: inside a tap, the inner simulated robot). A robot claims the dataset of the runner's
+``--dataset.root`` only under the recording runners (``lerobot-record``, ``lerobot-rollout``), never
+a dataset another CLI merely reads (``lerobot-replay``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import InputNotFoundError
-from lerobot_flowcontrol.teleop.runner_args import flag_values
+from lerobot_flowcontrol.teleop.runner_args import RECORDING_RUNNERS, flag_values, runner_name
 
 LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
 EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
@@ -91,7 +93,7 @@ class SteerLog:
         )
 
 
-def state_names(observation: dict) -> list[str]:
+def observation_scalars(observation: dict) -> list[str]:
     """The robot's scalar observation entries, in order (what LeRobot packs into observation.state)."""
     return [k for k, v in observation.items() if not isinstance(v, np.ndarray) or v.ndim == 0]
 
@@ -106,19 +108,20 @@ class SteerRecorder:
     """Logs ticks for one dataset and attaches them when the runner is done (see module doc).
 
     ``root`` is the dataset ``--dataset.root`` (or ``--dataset.repo_id``) names, read from the
-    runner's arguments when not given; with none there is nothing to attach to and nothing is kept.
+    arguments of a recording runner when not given; with none there is nothing to attach to and
+    nothing is kept.
     ``action_dim`` (the width of ``steer.user_action``) may be set on ``log`` before the first tick.
     """
 
     def __init__(self, action_dim: int, root: str | None = None, priority: int = ROBOT) -> None:
         self.log = SteerLog(action_dim=action_dim)
-        self.root = root or dataset_root_from_argv()
+        self.root = root or (dataset_root_from_argv() if runner_name() in RECORDING_RUNNERS else None)
         self.priority = priority
         self.last_seq = -1  # the bus publication last logged (robots log one tick per observation)
         if self.root:
             key = str(Path(self.root).resolve())
             held = _CLAIMS.get(key)
-            if held is None or priority > held[0]:
+            if held is None or priority >= held[0]:
                 _CLAIMS[key] = (priority, self)
             # A resumed dataset is checked against the robot's features before anything connects:
             # take our added features off now; they are re-attached from the log on exit.
@@ -138,7 +141,9 @@ class SteerRecorder:
         from lerobot_flowcontrol.teleop.keymaps import KeyState
 
         self.log.append(
-            state=np.array([float(observation[k]) for k in state_names(observation)], dtype=np.float32),
+            state=np.array(
+                [float(observation[k]) for k in observation_scalars(observation)], dtype=np.float32
+            ),
             keys=keys if keys is not None else KeyState(),
             cartesian=None if steering_input is None else steering_input.cartesian,
             user_action=None if steering_input is None else steering_input.action[0],
@@ -158,7 +163,21 @@ class SteerRecorder:
             logging.warning(f"{who}: no dataset at {self.root}; steering log not attached")
             return None
         print(f"{who}: steering features and success labels attached to {self.root} ({report})")
+        if runner_name() in ("lerobot-rollout", "lerobot_rollout") and _pushes_to_hub():
+            # lerobot-rollout pushes when it finalises, before the robot disconnects.
+            logging.warning(
+                f"{who}: the Hub copy was pushed before the steering log was attached; push {self.root} "
+                "again (or record with --dataset.push_to_hub=false and push once)"
+            )
         return report
+
+
+def _pushes_to_hub() -> bool:
+    return flag_values(("--dataset.push_to_hub",)).get("--dataset.push_to_hub", "true").lower() not in (
+        "false",
+        "0",
+        "no",
+    )
 
 
 def dataset_root_from_argv(argv: list[str] | None = None) -> str | None:

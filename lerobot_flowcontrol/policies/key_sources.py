@@ -1,8 +1,9 @@
 """How ``--policy.key_source`` finds its steering source without the policies importing teleop.
 
 A builder takes the policy's config and returns a steering source: a callable polled once per
-chunk that returns the current raw user action (or an object with ``.action`` / ``.dims`` /
-``.signature``), or None. The teleop layer registers the keyboard builder; the plugin entry
+control tick with the observation the policy received, in robot units (``{"observation.state":
+...}``, possibly empty), that returns the current raw user action (or an object with ``.action`` /
+``.dims`` / ``.signature``), or None. The teleop layer registers the keyboard builder; the plugin entry
 module (``lerobot_policy_flowcontrol``, which LeRobot's CLIs import) makes sure it is registered.
 """
 
@@ -13,7 +14,7 @@ from typing import Any
 
 from lerobot_flowcontrol.core.errors import SteeringUnavailableError
 
-SteeringSource = Callable[[], Any]
+SteeringSource = Callable[[dict], Any]
 SourceBuilder = Callable[[Any], SteeringSource]
 
 _BUILDERS: dict[str, SourceBuilder] = {}

@@ -31,6 +31,11 @@ def register_observation_source(key: str, source: Callable[[], Any]) -> None:
     _SOURCES[key] = source
 
 
+def observation_source(key: str) -> Callable[[], Any] | None:
+    """The source registered for ``key`` (to chain a new one in front of it), or None."""
+    return _SOURCES.get(key)
+
+
 def observation_from_sources(key: str):
     source = _SOURCES.get(key)
     return None if source is None else source()

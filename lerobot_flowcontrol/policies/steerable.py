@@ -17,7 +17,9 @@ breaks one fails loudly): the flow module's ``sample_actions`` passes ``noise=``
 state at t = 1 and calls ``euler_integrate`` with a function that looks ``self.denoise_step`` up on
 the module *at every step* and passes ``x_t=`` and ``timestep=`` by keyword; ``euler_integrate``
 takes ``num_steps`` steps of ``x <- x + dt * v`` with ``dt = -1 / num_steps``; and the parent's
-``select_action`` pops from ``self._action_queue``. :meth:`FlowSteeringMixin.velocity_hook`
+``select_action`` pops from the queue :attr:`FlowSteeringMixin.queued_actions` names
+(``self._action_queue``; SmolVLA's ``self._queues["action"]``) and samples a fresh chunk through
+``predict_action_chunk`` (``smolvla_fc`` makes SmolVLA's do so). :meth:`FlowSteeringMixin.velocity_hook`
 installs the hook as an instance attribute of the flow module for the duration of a call.
 
 A steering input reaches the policy in one of three ways, the first that is set wins:
@@ -43,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from lerobot.utils.constants import OBS_STATE
 from torch import Tensor
 
 from lerobot_flowcontrol.baselines import BASELINE_STRATEGIES
@@ -54,12 +57,13 @@ from lerobot_flowcontrol.core.initial_condition import (
     resolve_dims,
     steer_mask,
 )
-from lerobot_flowcontrol.core.normalization import STATE_KEY, ActionNormalizer
+from lerobot_flowcontrol.core.normalization import ActionNormalizer
 from lerobot_flowcontrol.core.strategy import FlowControl, SteeringStrategy, VelocityHook
 from lerobot_flowcontrol.core.velocity import SteeringDiagnostics
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, Embodiment, get_embodiment
 
 from .key_sources import build_steering_source
+from .rtc import SteeredRTCProcessor, steered_rtc_processor
 
 #: ``steering.mode`` -> the strategy that samples a steered chunk.
 STRATEGIES: dict[str, SteeringStrategy] = {"set": FlowControl(), "add": FlowControl(), **BASELINE_STRATEGIES}
@@ -93,7 +97,7 @@ class SteeringState:
     """Everything steering keeps on a policy (created on first use, so the parent's __init__ runs untouched)."""
 
     held: HeldInput | None = None
-    source: Callable[[], Any] | None = None
+    source: Callable[[dict], Any] | None = None
     normalizer: ActionNormalizer | None = None
     state_normalizer: ActionNormalizer | None = None  # observation.state's, for the steering source
     tick_batch: dict | None = None  # the observation select_action was given, while it runs
@@ -159,6 +163,16 @@ class FlowSteeringMixin:
         return getattr(self, self.flow_module_attr)
 
     @property
+    def queued_actions(self):
+        """The parent's queue of open-loop actions (what re-planning on an input change drops)."""
+        return self._action_queue
+
+    @property
+    def num_flow_steps(self) -> int:
+        """Euler steps of the parent's flow loop (its config names the field)."""
+        return int(self.config.num_inference_steps)
+
+    @property
     def action_dim(self) -> int:
         return int(self.config.output_features["action"].shape[0])
 
@@ -170,11 +184,11 @@ class FlowSteeringMixin:
         self.steering_state.normalizer = normalizer
 
     @property
-    def steering_source(self) -> Callable[[], Any] | None:
+    def steering_source(self) -> Callable[[dict], Any] | None:
         return self.steering_state.source
 
     @steering_source.setter
-    def steering_source(self, source: Callable[[], Any] | None) -> None:
+    def steering_source(self, source: Callable[[dict], Any] | None) -> None:
         self.steering_state.source = source
 
     @property
@@ -277,11 +291,11 @@ class FlowSteeringMixin:
     def source_observation(self, batch: dict | None) -> dict[str, Tensor]:
         """What a steering source sees of the policy's observation: ``observation.state`` in robot
         units (the batch holds it normalised), or nothing without the policy's state statistics."""
-        state = None if batch is None else batch.get(STATE_KEY)
+        state = None if batch is None else batch.get(OBS_STATE)
         norm = self.steering_state.state_normalizer
         if not isinstance(state, Tensor) or norm is None:
             return {}
-        return {STATE_KEY: norm.unnormalize(state.float())}
+        return {OBS_STATE: norm.unnormalize(state.float())}
 
     def _poll_source(self, batch: dict | None = None) -> HeldInput | None:
         """Read the steering source once."""
@@ -353,11 +367,16 @@ class FlowSteeringMixin:
         noise = kwargs.pop("noise", None)
         if noise is None:
             noise = self.flow_module.sample_noise(shape, device)
-        mask = self._mask(shape, cfg, dims, device)
-        u_full = expand_user_action(u_norm, shape)
-        num_steps = kwargs.get("num_steps") or self.config.num_inference_steps
+        # With RTC guiding this chunk toward the previous one, the intent starts after the steps
+        # that run before the chunk arrives, and RTC leaves the steered entries alone (policies/rtc.py).
+        rtc = steered_rtc_processor(self) if kwargs.get("prev_chunk_left_over") is not None else None
+        start = int(kwargs.get("inference_delay") or 0) if rtc is not None else 0
+        mask = self._mask(shape, cfg, dims, device, start)
+        u_full = expand_user_action(u_norm, shape, start)
+        num_steps = kwargs.get("num_steps") or self.num_flow_steps
         sampler = _ParentSampler(self, super().predict_action_chunk, batch, kwargs, num_steps)
-        chunk = STRATEGIES[cfg.mode].sample(sampler, noise, u_full, mask, cfg)
+        with rtc.without_guidance_on(mask) if rtc is not None else contextlib.nullcontext():
+            chunk = STRATEGIES[cfg.mode].sample(sampler, noise, u_full, mask, cfg)
         # Computed when first read: most control loops never look at them.
         st.diagnostics = chunk.diagnostics
         self._notify(batch, chunk.actions, True)
@@ -369,17 +388,29 @@ class FlowSteeringMixin:
             for observer in list(observers):
                 observer(batch, actions, steered)
 
-    def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device) -> Tensor:
+    def _mask(self, shape, cfg: SteeringConfig, dims: list[int] | None, device, start: int = 0) -> Tensor:
         """The steered-entry mask, rebuilt only when its inputs change (not every chunk)."""
         # Keyed on the requested dims: resolving and validating them runs only when they change.
-        key = (tuple(shape[1:]), cfg.tau, tuple(cfg.dims if dims is None else dims), str(device))
+        key = (tuple(shape[1:]), cfg.tau, tuple(cfg.dims if dims is None else dims), str(device), start)
         st = self.steering_state
         if st.mask is None or st.mask[0] != key:
             resolved = resolve_dims(
                 cfg if dims is None else replace(cfg, dims=dims), self.action_dim, self.embodiment.arm_dims
             )
-            st.mask = (key, steer_mask(shape, cfg.tau, resolved, device=device))
+            st.mask = (key, steer_mask(shape, cfg.tau, resolved, device=device, start=start))
         return st.mask[1]
+
+    def init_rtc_processor(self):
+        """The parent's RTC processor, as one that composes with steering (:mod:`.rtc`)."""
+        parent = getattr(super(), "init_rtc_processor", None)
+        if parent is None:
+            return
+        parent()
+        if self.rtc_processor is not None and not isinstance(self.rtc_processor, SteeredRTCProcessor):
+            self.rtc_processor = SteeredRTCProcessor(self.config.rtc_config)
+            module = self.__dict__.get("_modules", {}).get(self.flow_module_attr)
+            if module is not None:  # the parent's __init__ passes it to the module it builds after
+                module.rtc_processor = self.rtc_processor
 
     @staticmethod
     def _signature(inp: HeldInput | None):
@@ -414,7 +445,7 @@ class FlowSteeringMixin:
 
     def _select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         st = self.steering_state
-        if getattr(self.config, "replan_on_steering_change", True) and len(self._action_queue) > 0:
+        if getattr(self.config, "replan_on_steering_change", True) and len(self.queued_actions) > 0:
             held_from_source = st.held is None and self._uses_source()
             if held_from_source:
                 # The source is polled once per tick; hold this reading for predict_action_chunk.
@@ -423,7 +454,7 @@ class FlowSteeringMixin:
             else:
                 current = self._current_input(None, False, batch)
             if not self._same(self._signature(current), st.last_input):
-                self._action_queue.clear()
+                self.queued_actions.clear()
             try:
                 return super().select_action(batch, **kwargs)
             finally:
@@ -480,7 +511,7 @@ class FlowSteeringMixin:
         if path is not None:
             policy.set_action_normalizer(ActionNormalizer.from_pretrained_dir(path))
             policy.steering_state.state_normalizer = ActionNormalizer.from_pretrained_dir(
-                path, feature=STATE_KEY
+                path, feature=OBS_STATE
             )
         return policy
 

@@ -1,11 +1,12 @@
-"""Tiny but real pi0 / pi0.5 models and a local tokenizer, for CPUs without the Hugging Face hub.
+"""Tiny but real pi0 / pi0.5 / SmolVLA models and local tokenizers, for CPUs without the Hugging Face hub.
 
 LeRobot's PI0/PI05 classes only know the 2B/300M Gemma variants and hard-code a 2048-wide SigLIP
 projection and the hub tokenizer ``google/paligemma-3b-pt-224``. :func:`tiny_pi_models` shrinks
 the Gemma and SigLIP configs *inside* LeRobot's own modules for the duration of a ``with`` block
 (the classes, their forward passes and the Euler loop stay LeRobot's), and
 :func:`make_local_tokenizer` writes a small word-level tokenizer directory that
-``AutoTokenizer.from_pretrained`` loads offline. Used by the tests, the demo and the benchmarks.
+``AutoTokenizer.from_pretrained`` loads offline. SmolVLA needs no patch: its VLM may be a local
+directory, which :func:`make_tiny_smolvlm` writes. Used by the tests, the demo and the benchmarks.
 
 Nothing is patched on import: only :func:`tiny_pi_models` / :func:`apply_tiny_patches` do it, when
 called. Setting ``FLOWCONTROL_TINY_PI=1`` makes the plugin entry module (``lerobot_policy_flowcontrol``,
@@ -216,6 +217,128 @@ def make_local_tokenizer(out_dir: str | Path) -> Path:
     )
     out_dir.mkdir(parents=True, exist_ok=True)
     fast.save_pretrained(str(out_dir))
+    return out_dir
+
+
+def make_tiny_smolvlm(out_dir: str | Path, image_size: int = 64) -> Path:
+    """Write a tiny SmolVLM2 directory (config, processor, tokenizer) that SmolVLA loads offline as
+    its ``vlm_model_name`` (with ``load_vlm_weights=False``: SmolVLA builds the VLM from the config).
+
+    All transformers' own classes: a ``SmolVLMConfig`` with a 64-wide 2-layer llama text model and a
+    32-wide 1-layer vision tower, a word-level tokenizer whose extra special tokens give the image
+    token ids SmolVLA reads, and a ``SmolVLMProcessor`` that does not split images.
+    """
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast, SmolVLMConfig, SmolVLMImageProcessor, SmolVLMProcessor
+    from transformers.models.smolvlm.video_processing_smolvlm import SmolVLMVideoProcessor
+
+    out_dir = Path(out_dir)
+    if (out_dir / "processor_config.json").exists():
+        return out_dir
+    image_tokens = {
+        "image_token": "<image>",
+        "fake_image_token": "<fake_token_around_image>",
+        "global_image_token": "<global-img>",
+        "end_of_utterance_token": "<end_of_utterance>",
+    }
+    specials = ["<pad>", "<eos>", "<bos>", "<unk>", *image_tokens.values()]
+    vocab_list = specials + [str(i) for i in range(256)] + _WORDS + list(",;:.!?\n")
+    vocab = {tok: i for i, tok in enumerate(dict.fromkeys(vocab_list))}
+    tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
+    tok.normalizer = normalizers.Lowercase()
+    tok.pre_tokenizer = pre_tokenizers.Sequence(
+        [
+            pre_tokenizers.WhitespaceSplit(),
+            pre_tokenizers.Punctuation(),
+            pre_tokenizers.Digits(individual_digits=False),
+        ]
+    )
+    fast = PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        pad_token="<pad>",
+        eos_token="<eos>",
+        bos_token="<bos>",
+        unk_token="<unk>",
+        extra_special_tokens=image_tokens,
+    )
+    config = SmolVLMConfig(
+        text_config={
+            "model_type": "llama",
+            "hidden_size": 64,
+            "intermediate_size": 128,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "num_key_value_heads": 2,
+            "head_dim": 16,
+            "vocab_size": len(vocab),
+            "max_position_embeddings": 512,
+        },
+        vision_config={
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "num_hidden_layers": 1,
+            "num_attention_heads": 2,
+            "image_size": image_size,
+            "patch_size": 16,
+        },
+        image_token_id=vocab["<image>"],
+        scale_factor=2,
+        vocab_size=len(vocab),
+    )
+    images = SmolVLMImageProcessor(
+        do_image_splitting=False,
+        size={"longest_edge": image_size},
+        max_image_size={"longest_edge": image_size},
+    )
+    processor = SmolVLMProcessor(
+        image_processor=images, tokenizer=fast, video_processor=SmolVLMVideoProcessor(), image_seq_len=4
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config.save_pretrained(out_dir)
+    processor.save_pretrained(out_dir)
+    return out_dir
+
+
+def make_tiny_smolvla_config(vlm_dir: str | Path, policy_type: str = "smolvla", **kwargs):
+    """Config of a real LeRobot SmolVLA (or ``smolvla_fc``) on the tiny VLM of :func:`make_tiny_smolvlm`."""
+    from lerobot.configs import PreTrainedConfig
+
+    import lerobot_flowcontrol.policies  # noqa: F401  (registers smolvla_fc)
+
+    inputs, outputs = tiny_features(8, 8, 32, cameras=CAMERA_KEYS[:1])
+    defaults = {
+        "chunk_size": 16,
+        "n_action_steps": 8,
+        "resize_imgs_with_padding": (64, 64),
+        "num_vlm_layers": 2,
+        "tokenizer_max_length": 16,
+    }
+    return PreTrainedConfig.get_choice_class(policy_type)(
+        input_features=inputs,
+        output_features=outputs,
+        vlm_model_name=str(vlm_dir),
+        load_vlm_weights=False,
+        device="cpu",
+        **{**defaults, **kwargs},
+    )
+
+
+def save_tiny_smolvla_checkpoint(
+    out_dir: str | Path, vlm_dir: str | Path, seed: int = 0, **config_kwargs
+) -> Path:
+    """A tiny *parent-type* ``smolvla`` checkpoint with processors and stats, like a hub one."""
+    import torch
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
+
+    cfg = make_tiny_smolvla_config(vlm_dir, **config_kwargs)
+    torch.manual_seed(seed)
+    policy = SmolVLAPolicy(cfg)
+    pre, post = make_pre_post_processors(cfg, dataset_stats=tiny_stats())
+    out_dir = Path(out_dir)
+    policy.save_pretrained(out_dir)
+    pre.save_pretrained(out_dir)
+    post.save_pretrained(out_dir)
     return out_dir
 
 

@@ -144,17 +144,17 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
 
 def log_tick(recorder: SteerRecorder) -> None:
     """Log the tick ``send_action`` ends: the observation published last, with the key source's
-    reading when the policy polled it after that observation (no key source: an unsteered tick)."""
+    latest reading, the keys held (a policy that executes a chunk without polling every tick, or
+    with no key source at all: the keys it last read, or an unsteered tick)."""
     pub = BUS.latest()
     # An observation is one tick, however many actions follow it (a return to the start pose).
     if pub is None or not recorder.attaches or pub.seq == recorder.last_seq:
         return
     recorder.last_seq = pub.seq
     reading = BUS.latest_steering()
-    fresh = reading is not None and reading.stamp >= pub.stamp
     recorder.tick(
         pub.observation,
         pub.extras,
-        reading.keys if fresh else None,
-        reading.input if fresh else None,
+        None if reading is None else reading.keys,
+        None if reading is None else reading.input,
     )

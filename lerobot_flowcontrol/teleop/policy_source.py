@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from lerobot.utils.constants import OBS_STATE
 
 from lerobot_flowcontrol.core.errors import (
     EmbodimentMismatchError,
@@ -28,8 +29,6 @@ from .control_rate import check_control_rate
 from .keymaps import KeyState
 from .keys import KeySource, make_key_source
 from .user_action import KeyboardSteering, KeyboardSteeringConfig, SteeringInput
-
-OBS_STATE = "observation.state"
 
 
 class NoJointStateError(FlowControlError, RuntimeError):
@@ -120,15 +119,17 @@ class KeyboardPolicySource:
         state = None if observation is None else observation.get(OBS_STATE)
         if state is None:
             raise NoJointStateError(
-                "the key source has no joint state to steer from: nothing publishes the robot's observation "
-                "and the policy's observation has no observation.state. Use --robot.type=flowcontrol_panda_sim "
-                "or flowcontrol_so101_sim, or wrap your robot: "
+                "the key source has no joint state to steer from: nothing publishes the robot's observation, "
+                "and the policy's observation gives no observation.state in robot units (it has none, or the "
+                "checkpoint's policy_preprocessor has no observation.state statistics to un-normalise it). "
+                "Use --robot.type=flowcontrol_panda_sim or flowcontrol_so101_sim, or wrap your robot: "
                 '--robot.type=flowcontrol_tap --robot.inner=\'{"type": "<your robot>", ...}\''
             )
         state = np.asarray(state.detach().cpu() if hasattr(state, "detach") else state, dtype=float)
         return self.embodiment.joint_state_from_vector(state[0] if state.ndim > 1 else state)
 
-    def __call__(self, observation: Mapping | None = None) -> SteeringInput | None:
+    def read_keys(self, observation: Mapping | None = None) -> KeyState:
+        """Poll the keys once (one control tick)."""
         state = None if observation is None else observation.get(OBS_STATE)
         if state is not None and np.ndim(state) > 1 and state.shape[0] != 1:
             # Before the keys are read: a simulated operator would watch just one of the envs.
@@ -137,7 +138,15 @@ class KeyboardPolicySource:
                 "observations: run lerobot-eval with --eval.batch_size=1 when steering"
             )
         self.last_keys = self.keys.poll()
+        return self.last_keys
+
+    def user_action(self, observation: Mapping | None = None) -> SteeringInput | None:
+        """The user action of the keys last read, for the joint state of ``observation`` (or the bus's)."""
         q, gripper = self.joint_state(observation)
         self.last_input = self.steering.user_action(q, gripper, self.last_keys, self.horizon)
         BUS.publish_steering(self.last_keys, self.last_input)
         return self.last_input
+
+    def __call__(self, observation: Mapping | None = None) -> SteeringInput | None:
+        self.read_keys(observation)
+        return self.user_action(observation)

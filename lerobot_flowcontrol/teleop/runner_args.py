@@ -7,6 +7,10 @@ none), so the few values it must agree with are read from ``sys.argv`` here, in 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+#: The runners that write a dataset a plugin robot should attach its steering log to.
+RECORDING_RUNNERS = ("lerobot-record", "lerobot-rollout", "lerobot_record", "lerobot_rollout")
 
 
 def flag_values(flags: tuple[str, ...], argv: list[str] | None = None) -> dict[str, str]:
@@ -20,3 +24,9 @@ def flag_values(flags: tuple[str, ...], argv: list[str] | None = None) -> dict[s
             elif a == flag and i + 1 < len(argv):
                 found[flag] = argv[i + 1]
     return found
+
+
+def runner_name(argv: list[str] | None = None) -> str:
+    """The running LeRobot CLI (``lerobot-record``), or the script's stem (``lerobot_record``)."""
+    argv = sys.argv if argv is None else argv
+    return Path(argv[0]).stem if argv else ""

@@ -30,7 +30,7 @@ from lerobot_flowcontrol.core.errors import (
     InvalidInputError,
     MissingInputError,
 )
-from lerobot_flowcontrol.data.steer_log import TELEOP, SteerRecorder, state_names
+from lerobot_flowcontrol.data.steer_log import TELEOP, SteerRecorder, observation_scalars
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
 from lerobot_flowcontrol.teleop.bus import BUS
@@ -156,7 +156,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 if state.shape[0] != ft.shape[0]:
                     raise InvalidInputError(
                         f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "
-                        f"scalars {state_names(obs)}"
+                        f"scalars {observation_scalars(obs)}"
                     )
                 batch[key] = torch.from_numpy(state)[None]
             elif key == "observation.environment_state":
@@ -193,11 +193,10 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 "use a policy trained on this robot"
             )
         if self._phases.episode_starts > self._seen_starts:
-            # A new lerobot-record episode: scripted keys restart, the policy's queue is dropped.
+            # A new lerobot-record episode: the policy's queue is dropped, its scripted keys restart.
             self._seen_starts = self._phases.episode_starts
-            self.keyboard.restart()
             self.policy.reset()
-        state = np.array([float(obs[k]) for k in state_names(obs)], dtype=np.float32)
+        state = np.array([float(obs[k]) for k in observation_scalars(obs)], dtype=np.float32)
         task = self.config.task if self.config.task is not None else pub.extras.get("task", "")
         with torch.no_grad():
             batch = self.pre(self._batch(obs, state, task, pub.extras))

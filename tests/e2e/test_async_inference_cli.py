@@ -73,4 +73,10 @@ def test_a_held_key_at_the_client_takes_the_arm_to_the_left_block(cli_env, tmp_p
 def test_a_client_without_a_server_is_a_clear_error(cli_env, tmp_path):
     r = _client(cli_env, tmp_path, _free_port(), "--duration_s=2")
     assert r.returncode != 0
-    assert "no policy server at 127.0.0.1" in r.stdout + r.stderr, (r.stdout + r.stderr)[-2000:]
+    assert "did not take the session" in r.stdout + r.stderr, (r.stdout + r.stderr)[-2000:]
+
+
+def test_a_steering_client_refuses_a_policy_that_cannot_be_steered_before_connecting(cli_env, tmp_path):
+    r = _client(cli_env, tmp_path, _free_port(), "--key_source=scripted:", "--policy_type=act")
+    assert r.returncode != 0
+    assert "--policy_type=act" in r.stderr and "smallflow_fc" in r.stderr, r.stderr[-2000:]

@@ -47,7 +47,7 @@ def test_console_script_help_and_convert(cli_env, pi05_ckpt, tmp_path):
 
 
 @pytest.mark.parametrize("cli", ["lerobot-train", "lerobot-eval"])
-@pytest.mark.parametrize("policy_type", ["pi05_fc", "pi0_fc"])
+@pytest.mark.parametrize("policy_type", ["pi05_fc", "pi0_fc", "smolvla_fc"])
 def test_lerobot_clis_discover_the_policy_types(cli_env, cli, policy_type):
     r = subprocess.run(
         [str(BIN / cli), f"--policy.type={policy_type}", "--help"],

@@ -160,9 +160,9 @@ def test_the_env_publishes_its_scene_for_an_operator_but_not_the_joints(clean_bu
     assert BUS.latest() is None  # only envs asked to (lerobot-eval's) publish
 
 
-def test_a_robots_tick_pairs_its_observation_with_that_ticks_key_reading(clean_bus, tmp_path):
+def test_a_robots_tick_pairs_its_observation_with_the_key_reading(clean_bus, tmp_path):
     """The simulated robot logs one entry per observation, with the reading the policy's key source
-    published after it (and none from an earlier tick)."""
+    published last (the keys held, also in a tick the policy did not poll them)."""
     from lerobot_flowcontrol.data.steer_log import SteerRecorder
     from lerobot_flowcontrol.robots import FlowControlPandaSimConfig
     from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
@@ -178,19 +178,24 @@ def test_a_robots_tick_pairs_its_observation_with_that_ticks_key_reading(clean_b
         robot.send_action(zero)
         robot.send_action(zero)  # a second action on the same observation: still one tick
         robot.get_observation()
-        robot.send_action(zero)  # no key source polled this tick
+        robot.send_action(zero)  # the key source was not polled this tick: the keys are still held
+        BUS.publish_steering(type(src.last_keys)(), None)  # released
+        robot.get_observation()
+        robot.send_action(zero)
         log = robot.recorder.log.entries
-        assert len(log) == 2
+        assert len(log) == 3
         assert log[0]["active"] and log[0]["user_action"] != [0.0] * PANDA.action_dim
         assert log[0]["state"] == pytest.approx([obs[k] for k in robot.state_names])
-        assert not log[1]["active"] and log[1]["trial"] == 0
+        assert log[1]["active"] and log[1]["trial"] == 0
+        assert not log[2]["active"] and log[2]["user_action"] == [0.0] * PANDA.action_dim
     finally:
         robot.disconnect()  # no dataset at the root: a warning, nothing raised
 
 
-def test_the_policy_server_lets_a_key_change_through_lerobots_similarity_filter():
+def test_the_policy_server_lets_a_key_change_through_lerobots_similarity_filter(tmp_path, monkeypatch):
     """LeRobot's server skips an observation whose joints moved less than its tolerance; one whose
     keys changed must be steered at once, and the chunk is tagged with the keys it was made for."""
+    monkeypatch.chdir(tmp_path)  # LeRobot's async-inference loggers open files under ./logs
     from lerobot.async_inference.configs import PolicyServerConfig
     from lerobot.async_inference.helpers import TimedObservation
 

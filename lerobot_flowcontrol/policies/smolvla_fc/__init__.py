@@ -1,0 +1,3 @@
+from .configuration_smolvla_fc import SmolVLAFCConfig
+
+__all__ = ["SmolVLAFCConfig"]
