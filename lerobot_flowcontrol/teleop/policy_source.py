@@ -67,6 +67,7 @@ class KeyboardPolicySource:
         self.horizon = max(1, horizon)
         self.last_keys = KeyState()
         self.last_input: SteeringInput | None = None
+        self._tick: int | None = None  # the bus publication the keys were last read at
         self.keys.start()
 
     @classmethod
@@ -104,6 +105,7 @@ class KeyboardPolicySource:
 
     def restart(self) -> None:
         """A new episode: scripted keys start from their beginning."""
+        self._tick = None
         if hasattr(self.keys, "reset_clock"):
             self.keys.reset_clock()
 
@@ -148,5 +150,11 @@ class KeyboardPolicySource:
         return self.last_input
 
     def __call__(self, observation: Mapping | None = None) -> SteeringInput | None:
-        self.read_keys(observation)
+        """The policy's poll. Keys are read once per robot observation (a control tick): under
+        RTC the policy samples several chunks a tick, and a scripted schedule must not run faster."""
+        pub = BUS.latest()
+        tick = None if pub is None else pub.seq
+        if tick is None or tick != self._tick:
+            self.read_keys(observation)
+            self._tick = tick
         return self.user_action(observation)

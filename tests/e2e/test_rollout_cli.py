@@ -124,3 +124,26 @@ def test_the_other_shipped_panda_policies_run_steered_under_lerobot_rollout(cli_
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "flowcontrol_panda_sim: trial 0 (seed 0)" in out, out[-3000:]
+
+
+def test_lerobot_rollout_with_rtc_runs_a_steered_policy(cli_env, tmp_path):
+    """--inference.type=rtc samples chunks in a thread, several per control tick; the key source is
+    still read once per tick (the robot's observation), so the scripted press lasts its 2 s."""
+    cmd = [
+        str(BIN / "lerobot-rollout"),
+        f"--policy.path={checkpoint_path('two_block')}",
+        "--robot.type=flowcontrol_panda_sim",
+        "--robot.task=two_block",
+        "--robot.camera_names=[]",
+        "--fps=15",
+        "--duration=6",
+        "--strategy.type=base",
+        "--inference.type=rtc",
+        "--inference.rtc.execution_horizon=8",
+        "--inference.queue_threshold=8",
+        "--policy.key_source=scripted:left_arrow@0-2",
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out[-3000:]
+    assert "RTC inference thread started" in out and "flowcontrol_panda_sim: trial 0" in out, out[-3000:]

@@ -106,3 +106,40 @@ def test_lerobot_rtc_is_what_the_composition_relies_on():
         out = proc.denoise_step(x, prev, DELAY, 0.5, velocity)
     assert torch.equal(out[mask], velocity(x)[mask]) and torch.equal(out[~mask], base[~mask])
     assert proc.unguided is None
+
+
+def test_smallflow_fc_has_rtc_as_pi05_has_it_and_the_harness_schedules_it():
+    """The shipped state-only policy under RTC: LeRobot's switch (``rtc_config`` + ``init_rtc_processor``),
+    guidance toward the previous chunk, and a closed-loop episode at a fixed inference delay."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch
+    from lerobot_flowcontrol.experiments.rtc import run_rtc_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = load_policy(str(checkpoint_path("two_block")))
+    assert policy.supports_rtc() and policy.rtc_processor is None
+    env = FlowControlPandaEnv("two_block", obs_images=False, max_episode_steps=40)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    batch = pre(observation_batch(obs, env))
+    policy.observe(batch)
+    prev = torch.full((1, H, policy.config.max_action_dim), -0.5)
+    torch.manual_seed(0)
+    plain = policy.predict_action_chunk(policy.history_batch(batch))
+    policy.config.rtc_config = RTCConfig(enabled=True, execution_horizon=H, max_guidance_weight=10.0)
+    policy.init_rtc_processor()
+    try:
+        assert isinstance(policy.model.rtc_processor, SteeredRTCProcessor)
+        torch.manual_seed(0)
+        guided = policy.predict_action_chunk(
+            policy.history_batch(batch), inference_delay=DELAY, prev_chunk_left_over=prev
+        )
+        # RTC pulls the prefix toward the previous chunk, and leaves the tail to the policy.
+        assert (guided[0, :DELAY] + 0.5).abs().mean() < (plain[0, :DELAY] + 0.5).abs().mean()
+    finally:
+        policy.config.rtc_config = None
+        policy.init_rtc_processor()
+    for rtc in (False, True):
+        ep = run_rtc_episode(policy, pre, post, env, 0, rtc=rtc, delay=DELAY, key="left")
+        assert len(ep.jumps) >= 3  # a chunk switch every n_action_steps steps
+    assert policy.rtc_processor is None  # the harness leaves the policy as it found it

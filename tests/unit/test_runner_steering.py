@@ -217,3 +217,15 @@ def test_the_policy_server_lets_a_key_change_through_lerobots_similarity_filter(
     assert not server._obs_sanity_checks(timed(3, ["left"]), timed(2, ["left"]))  # held: as LeRobot
     assert server._obs_sanity_checks(timed(4, None), timed(3, ["left"]))  # a release gets through
     assert KEYS_ATTR == "flowcontrol_keys"
+
+
+def test_the_policys_key_source_reads_the_keys_once_per_robot_observation(clean_bus):
+    """Under RTC the policy samples several chunks per tick; the scripted clock follows ticks."""
+    src = _left_source()
+    BUS.publish(dict.fromkeys(PANDA.state_names, 0.0), embodiment="panda")
+    for _ in range(3):
+        src(None)
+    assert src.keys._t == pytest.approx(1 / PANDA.control_hz)
+    BUS.publish(dict.fromkeys(PANDA.state_names, 0.0), embodiment="panda")
+    src(None)
+    assert src.keys._t == pytest.approx(2 / PANDA.control_hz)

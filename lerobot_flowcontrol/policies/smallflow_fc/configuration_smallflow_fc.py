@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
@@ -48,6 +49,8 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # mid-transport (docs/smallflow-model-card.md). None: no clipping (the default, so older
     # checkpoints act as they were trained).
     obs_clip: float | None = None
+    # Real-Time Chunking, as pi0.5 has it (``lerobot-rollout --inference.type=rtc`` sets it).
+    rtc_config: RTCConfig | None = None
     chunk_size: int = 16
     n_action_steps: int = 8
     max_action_dim: int = 8  # no padding: the noise has the action's width

@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from lerobot.policies.common.flow_matching import euler_integrate, sample_noise, sample_time_beta
 from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 from torch import Tensor, nn
 
 from lerobot_flowcontrol.core.errors import MissingInputError
@@ -73,6 +74,7 @@ class SmallFlowModel(nn.Module):
         )
         self.norm = nn.LayerNorm(w)
         self.out = nn.Linear(w, config.max_action_dim)
+        self.rtc_processor: RTCProcessor | None = None  # set by the policy (init_rtc_processor)
 
     def sample_noise(self, shape, device) -> Tensor:
         return sample_noise(shape, device)
@@ -94,7 +96,9 @@ class SmallFlowModel(nn.Module):
         return self.out(self.norm(h[:, h_cond.shape[1] :]))
 
     @torch.no_grad()
-    def sample_actions(self, cond, noise: Tensor | None = None, num_steps: int | None = None) -> Tensor:
+    def sample_actions(
+        self, cond, noise: Tensor | None = None, num_steps: int | None = None, **rtc_kwargs
+    ) -> Tensor:
         num_steps = num_steps or self.config.num_inference_steps
         obs = cond[0]
         if noise is None:
@@ -103,7 +107,17 @@ class SmallFlowModel(nn.Module):
             )
         # The condition tokens do not depend on x_t or t: encode them once per chunk.
         cond = self.encode_cond(cond)
-        return euler_integrate(lambda x, t: self.denoise_step(cond=cond, x_t=x, timestep=t), noise, num_steps)
+        rtc_cfg = getattr(self.config, "rtc_config", None)
+        return euler_integrate(
+            lambda x, t: self.denoise_step(cond=cond, x_t=x, timestep=t),
+            noise,
+            num_steps,
+            rtc_processor=self.rtc_processor,
+            rtc_enabled=self.rtc_processor is not None and rtc_cfg is not None and rtc_cfg.enabled,
+            inference_delay=rtc_kwargs.get("inference_delay"),
+            prev_chunk_left_over=rtc_kwargs.get("prev_chunk_left_over"),
+            execution_horizon=rtc_kwargs.get("execution_horizon"),
+        )
 
 
 class SmallFlowPolicy(PreTrainedPolicy):
@@ -122,10 +136,21 @@ class SmallFlowPolicy(PreTrainedPolicy):
             self.obs_keys.append(OBS_TCP)
             obs_dim += 3
         self.model = SmallFlowModel(config, obs_dim, config.action_feature.shape[0])
+        self.init_rtc_processor()
         self.reset()
 
     def get_optim_params(self):
         return self.parameters()
+
+    def supports_rtc(self) -> bool:
+        return True
+
+    def init_rtc_processor(self):
+        """As pi0.5's: an RTC processor when ``rtc_config`` is set (``lerobot-rollout
+        --inference.type=rtc`` sets it, then calls this), read by the flow loop from the model."""
+        cfg = getattr(self.config, "rtc_config", None)
+        self.rtc_processor = RTCProcessor(cfg) if cfg is not None else None
+        self.model.rtc_processor = self.rtc_processor
 
     def reset(self):
         self._action_queue = deque([], maxlen=self.config.n_action_steps)
@@ -173,6 +198,9 @@ class SmallFlowPolicy(PreTrainedPolicy):
 
     def _with_history(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         self._history.append({k: batch[k] for k in self.obs_keys})
+        return self._stacked(batch)
+
+    def _stacked(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         out = dict(batch)
         for k in self.obs_keys:
             frames = []
@@ -181,6 +209,12 @@ class SmallFlowPolicy(PreTrainedPolicy):
                 frames.append(self._history[max(i, 0)][k])  # before the episode began: its first frame
             out[k] = torch.stack(frames, dim=1)
         return out
+
+    def history_batch(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """``batch`` with the history held now (observation frames, executed actions) stacked as
+        ``select_action`` passes it to ``predict_action_chunk``, without adding to it: for a loop
+        that :meth:`observe` s every tick and samples chunks itself (RTC's)."""
+        return self._with_executed(self._stacked(batch))
 
     def observe(self, batch: dict[str, Tensor], executed_action: Tensor | None = None) -> None:
         """Take one step the policy did not choose (e.g. an expert's, before a hand-over) as its own
@@ -193,8 +227,13 @@ class SmallFlowPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         self.eval()
+        rtc = {
+            k: kwargs[k]
+            for k in ("inference_delay", "prev_chunk_left_over", "execution_horizon")
+            if k in kwargs
+        }
         actions = self.model.sample_actions(
-            self._cond(batch), noise=kwargs.get("noise"), num_steps=kwargs.get("num_steps")
+            self._cond(batch), noise=kwargs.get("noise"), num_steps=kwargs.get("num_steps"), **rtc
         )
         return actions[:, :, : self.config.action_feature.shape[0]]
 
