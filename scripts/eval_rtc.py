@@ -58,7 +58,9 @@ def main() -> None:
                 }
             )
     print(f"\ntwo_block, {a.episodes} seeds, inference delay {a.delay} steps")
-    print(f"{'RTC':<4} {'key':<5} {'reached L':>9} {'placed L':>8} {'success':>7} {'jump mean':>9} {'jump p95':>8}")
+    print(
+        f"{'RTC':<4} {'key':<5} {'reached L':>9} {'placed L':>8} {'success':>7} {'jump mean':>9} {'jump p95':>8}"
+    )
     for r in rows:
         print(
             f"{'on' if r['rtc'] else 'off':<4} {r['key'] or '-':<5} {r['reached_left']:>9} {r['placed_left']:>8} "
