@@ -32,9 +32,9 @@ demo: $(STAMP)
 test: lint
 	$(PY) -m pytest -q --durations=15
 
-# The unit loop: no subprocess, under 2 minutes.
+# The unit loop: no subprocess, under 2 minutes (the closed-loop unit tests marked slow run in `make test`).
 test-fast: $(STAMP)
-	$(PY) -m pytest -q tests/unit
+	$(PY) -m pytest -q tests/unit -m "not slow"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

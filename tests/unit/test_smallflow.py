@@ -295,6 +295,7 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
                 assert a[k] == b[k], (i, k)
 
 
+@pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_shipped_checkpoint_seeded_success_count():
     from lerobot_flowcontrol.experiments.rollouts import run_episode
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
@@ -307,6 +308,7 @@ def test_shipped_checkpoint_seeded_success_count():
     ]
 
 
+@pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_a_short_left_press_reaches_left_more_often_than_no_press():
     from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv

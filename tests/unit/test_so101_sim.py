@@ -248,6 +248,7 @@ def test_the_shipped_so101_policy_steers_left_through_the_teleop(keys):
         BUS.clear()
 
 
+@pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_the_shipped_so101_checkpoint_succeeds_and_a_left_press_takes_it_left():
     """Seeded closed loop on the env: the autonomous policy places a block; "left" held (the
     checkpoint's tau 16) until the gripper is 2 cm from the left block sideways takes it left."""
