@@ -6,7 +6,7 @@ left key held for the first second (the paper's user path) and with no key. Prin
 placed, success and the action jump where one chunk hands over to the next (max over the arm
 joints, rad/s), and writes a JSON next to the table.
 
-MUJOCO_GL=egl python scripts/eval_rtc.py [--episodes 60] [--delay 2] [--out outputs/rtc]
+MUJOCO_GL=egl python scripts/eval_rtc.py [--episodes 60] [--delay 2] [--max-guidance 10] [--out outputs/rtc]
 """
 
 import argparse
@@ -24,6 +24,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=int, default=60, help="seeds 0..N-1 (default: 60)")
     p.add_argument("--delay", type=int, default=2, help="inference delay, control steps (default: 2)")
+    p.add_argument(
+        "--max-guidance",
+        type=float,
+        default=10.0,
+        help="RTC's max_guidance_weight (default: 10, LeRobot's)",
+    )
     p.add_argument("--policy", default="two_block", help="a shipped checkpoint name (default: two_block)")
     p.add_argument("--out", default="outputs/rtc", help="output directory (default: outputs/rtc)")
     a = p.parse_args()
@@ -41,7 +47,17 @@ def main() -> None:
     for rtc in (False, True):
         for key in (None, "left"):
             res = [
-                run_rtc_episode(policy, pre, post, env, s, rtc=rtc, delay=a.delay, key=key)
+                run_rtc_episode(
+                    policy,
+                    pre,
+                    post,
+                    env,
+                    s,
+                    rtc=rtc,
+                    delay=a.delay,
+                    key=key,
+                    max_guidance_weight=a.max_guidance,
+                )
                 for s in tqdm(range(a.episodes), desc=f"rtc {'on' if rtc else 'off'}, key {key or '-'}")
             ]
             jumps = np.concatenate([r.jumps for r in res if r.jumps])
@@ -57,7 +73,9 @@ def main() -> None:
                     "jump_p95": float(np.percentile(jumps, 95)),
                 }
             )
-    print(f"\ntwo_block, {a.episodes} seeds, inference delay {a.delay} steps")
+    print(
+        f"\ntwo_block, {a.episodes} seeds, inference delay {a.delay} steps, max guidance {a.max_guidance:g}"
+    )
     print(
         f"{'RTC':<4} {'key':<5} {'reached L':>9} {'placed L':>8} {'success':>7} {'jump mean':>9} {'jump p95':>8}"
     )
@@ -68,7 +86,10 @@ def main() -> None:
         )
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "rtc.json").write_text(json.dumps({"delay": a.delay, "rows": rows}, indent=2))
+    stem = f"rtc_guidance{a.max_guidance:g}"
+    (out / f"{stem}.json").write_text(
+        json.dumps({"delay": a.delay, "max_guidance_weight": a.max_guidance, "rows": rows}, indent=2)
+    )
 
 
 if __name__ == "__main__":

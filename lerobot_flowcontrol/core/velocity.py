@@ -56,7 +56,8 @@ class SteeredVelocity:
             self._push = cfg.perturb_scale * cfg.scale * u_full * mask_f * (math.sqrt(abs(self.dt)) / self.dt)
 
     def apply(self, v: Tensor) -> Tensor:
-        self._velocities.append(v)
+        # Detached: under RTC the velocity carries an autograd graph, which must not outlive the step.
+        self._velocities.append(v.detach())
         if self.step < self.cfg.perturb_steps:
             v = v + self._push
         self.step += 1

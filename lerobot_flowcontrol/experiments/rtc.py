@@ -3,9 +3,11 @@
 ``lerobot-rollout --inference.type=rtc`` runs inference in a thread, so its delay depends on wall
 time; here the delay is a number of control steps, the same for every chunk, so RTC on and off
 compare on the same seeds. The schedule, as RTC's: a chunk is requested when ``delay`` actions of
-the current one are left; those run while it is computed (RTC's ``prev_chunk_left_over`` is the
-current chunk's unexecuted rest), then the new chunk's actions from step ``delay`` on, for
-``execute`` steps. With RTC off the schedule is the same and the chunk gets no guidance.
+the current one's window are left; those run while it is computed, then the new chunk's actions
+from step ``delay`` on, for ``execute`` steps. RTC's ``prev_chunk_left_over`` is everything of the
+current chunk not yet executed (the window's rest and the chunk beyond it), guided over the first
+``horizon`` steps. With RTC off the schedule is the same (the intent also starts at ``delay``)
+and the chunk gets no guidance.
 
 The policy observes every tick (``smallflow_fc``'s :meth:`history_batch` keeps its observation
 history on this path). A key press is the paper's user path: the key's IK action held as the
@@ -43,6 +45,8 @@ def run_rtc_episode(
     rtc: bool,
     delay: int = 2,
     execute: int | None = None,
+    horizon: int = 8,
+    max_guidance_weight: float = 10.0,
     key: str | None = None,
     press_s: float = 1.0,
 ) -> RTCEpisode:
@@ -50,7 +54,12 @@ def run_rtc_episode(
     from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
     execute = execute or policy.config.n_action_steps
-    policy.config.rtc_config = RTCConfig(enabled=True, execution_horizon=execute) if rtc else None
+    before = getattr(policy.config, "rtc_config", None)
+    policy.config.rtc_config = (
+        RTCConfig(enabled=True, execution_horizon=horizon, max_guidance_weight=max_guidance_weight)
+        if rtc
+        else None
+    )
     policy.init_rtc_processor()
     emb = env.embodiment
     steering = KeyboardSteering(emb)
@@ -59,6 +68,7 @@ def run_rtc_episode(
     policy.clear_steering()
     torch.manual_seed(seed)
     queue: list[tuple[torch.Tensor, bool]] = []  # (normalised action, first of a new chunk?)
+    beyond: list[torch.Tensor] = []  # the current chunk after its executed window
     last_raw = None
     jumps: list[float] = []
     steps = 0
@@ -74,15 +84,20 @@ def run_rtc_episode(
                     policy.clear_steering()
                 else:
                     policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
-                left = torch.stack([a for a, _ in queue], dim=1) if (rtc and queue) else None
+                rest = [a for a, _ in queue] + beyond
+                left = torch.stack(rest, dim=1) if (rtc and rest) else None
                 with torch.no_grad():
                     chunk = policy.predict_action_chunk(
-                        policy.history_batch(batch), inference_delay=delay, prev_chunk_left_over=left
+                        policy.history_batch(batch),
+                        inference_delay=delay if queue else 0,
+                        prev_chunk_left_over=left,
+                        execution_horizon=horizon,
                     )
-                # The current chunk's rest runs while the new one is computed: the new one's
+                # The current chunk's window runs out while the new one is computed: the new one's
                 # actions start at its step `delay` (at once for the first chunk of an episode).
                 first = delay if queue else 0
                 fresh = [(chunk[:, i], i == first and bool(queue)) for i in range(first, first + execute)]
+                beyond = [chunk[:, i] for i in range(first + execute, chunk.shape[1])]
                 queue = queue + fresh
             a_norm, switches = queue.pop(0)
             raw = post(a_norm).squeeze(0).numpy()
@@ -92,7 +107,7 @@ def run_rtc_episode(
             obs, _, terminated, truncated, info = env.step(raw)
             steps += 1
     finally:
-        policy.config.rtc_config = None
+        policy.config.rtc_config = before
         policy.init_rtc_processor()
         policy.clear_steering()
     return RTCEpisode(seed, bool(info["is_success"]), info.get("reached", ""), info.get("placed", ""), jumps)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 from lerobot.processor import ObservationProcessorStep, ProcessorStepRegistry
+from lerobot.utils.constants import OBS_STATE
 
 from lerobot_flowcontrol.core.errors import MissingInputError
 
@@ -57,7 +58,7 @@ class EnvironmentStateProcessorStep(ObservationProcessorStep):
                 f"the policy needs {self.key} (the simulator's object poses), which only the plugin's "
                 "simulated robots publish: use --robot.type=flowcontrol_panda_sim or flowcontrol_so101_sim"
             )
-        state = observation.get("observation.state")
+        state = observation.get(OBS_STATE)
         value = torch.as_tensor(np.asarray(value, dtype=np.float32))
         if torch.is_tensor(state):
             value = value.to(state.device).expand(*state.shape[:-1], value.shape[-1])

@@ -130,10 +130,12 @@ class _ParentSampler:
         )
 
     def sample(self, noise: Tensor, hook: VelocityHook | None = None) -> Tensor:
+        # A copy per call: a parent may rewrite its batch in place (SmolVLA's _prepare_batch), and
+        # strategies sample more than once.
         if hook is None:
-            return self.parent(self.batch, noise=noise, **self.kwargs)
+            return self.parent(dict(self.batch), noise=noise, **self.kwargs)
         with self.policy.velocity_hook(hook):
-            return self.parent(self.batch, noise=noise, **self.kwargs)
+            return self.parent(dict(self.batch), noise=noise, **self.kwargs)
 
 
 class FlowSteeringMixin:
@@ -244,7 +246,7 @@ class FlowSteeringMixin:
         """The parent's own chunk for ``batch``, leaving the RNG stream and the steering state as they were."""
         rng = torch.get_rng_state()
         try:
-            return super().predict_action_chunk(batch, **kwargs)
+            return super().predict_action_chunk(dict(batch), **kwargs)
         finally:
             torch.set_rng_state(rng)
 
@@ -367,10 +369,11 @@ class FlowSteeringMixin:
         noise = kwargs.pop("noise", None)
         if noise is None:
             noise = self.flow_module.sample_noise(shape, device)
-        # With RTC guiding this chunk toward the previous one, the intent starts after the steps
-        # that run before the chunk arrives, and RTC leaves the steered entries alone (policies/rtc.py).
+        # A caller that names an inference delay (RTC's engine) drops the chunk's first steps: the
+        # intent starts after them. With RTC guiding this chunk toward the previous one, RTC also
+        # leaves the steered entries alone (policies/rtc.py).
         rtc = steered_rtc_processor(self) if kwargs.get("prev_chunk_left_over") is not None else None
-        start = int(kwargs.get("inference_delay") or 0) if rtc is not None else 0
+        start = int(kwargs.get("inference_delay") or 0)
         mask = self._mask(shape, cfg, dims, device, start)
         u_full = expand_user_action(u_norm, shape, start)
         num_steps = kwargs.get("num_steps") or self.num_flow_steps

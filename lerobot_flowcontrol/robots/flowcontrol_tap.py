@@ -28,6 +28,7 @@ class FlowControlTap(Robot):
         # Made before the inner robot, so the tap's claim on the dataset's log comes first; its
         # width is the embodiment's, known at connect.
         self.recorder = SteerRecorder(action_dim=0)
+        self.ticks = 0  # observations made, unless the inner robot counts its own (see teleop.bus)
         self.inner = make_robot_from_config(config.inner_config())
         self.robot_type = self.inner.name
         self.cameras = getattr(self.inner, "cameras", {})
@@ -73,9 +74,11 @@ class FlowControlTap(Robot):
         # An inner robot of this plugin (a simulated one) published its own facts just now: keep them.
         after = BUS.latest()
         inner_extras = after.extras if after is not None and after is not before else {}
+        self.ticks += 1
         BUS.publish(
             obs,
             **{
+                "tick": self.ticks,
                 **inner_extras,
                 "action_names": list(self.inner.action_features),
                 "embodiment": None if self.embodiment is None else self.embodiment.name,

@@ -42,6 +42,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self._phases = watch_record_phases()
         self._seen_starts = 0
         self.recorder = SteerRecorder(self.embodiment.action_dim)
+        self.ticks = 0  # observations made: a key source's clock (see teleop.bus)
 
     # -- subclass seams -------------------------------------------------------------------------
     def make_env(self):
@@ -109,8 +110,10 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         for c, img in o.get("pixels", {}).items():
             obs[c] = img
         n = self.embodiment.n_joints
+        self.ticks += 1
         BUS.publish(
             obs,
+            tick=self.ticks,
             embodiment=self.embodiment.name,
             q=o["agent_pos"][:n].astype(float),
             gripper=float(o["agent_pos"][n]),

@@ -26,6 +26,7 @@ class TabletopEnv(gym.Env):
     reach_radius: float = 0.035  # ... within this distance (xy) of the object's centre
     scene_camera: str = "scene"  # what ``render()`` shows
     publish_to_bus: bool = False
+    _published: int = 0  # observations published: the key sources' tick (see teleop.bus)
 
     # -- state access ------------------------------------------------------------------------
     def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -80,8 +81,10 @@ class TabletopEnv(gym.Env):
         """The observation ``reset`` and ``step`` return, published when ``publish_to_bus``."""
         obs = self._obs()
         if self.publish_to_bus:
+            self._published += 1
             BUS.publish(
                 {},
+                tick=self._published,
                 embodiment=self.embodiment.name,
                 env=self,
                 is_success=bool(self.evaluate()["is_success"]),

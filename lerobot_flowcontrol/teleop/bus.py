@@ -21,8 +21,9 @@ from typing import Any
 @dataclass
 class Published:
     observation: dict[str, Any]
-    # Facts the robot adds: its embodiment's name, and in the sim the success test, the raw joint
-    # state and the env itself (for simulated operators).
+    # Facts the robot adds: its embodiment's name, ``tick`` (the robot's count of observations, one
+    # per control tick: a key source's clock when the policy samples several chunks a tick), and
+    # in the sim the success test, the raw joint state and the env itself (for simulated operators).
     extras: dict[str, Any] = field(default_factory=dict)
     seq: int = 0
     stamp: float = 0.0

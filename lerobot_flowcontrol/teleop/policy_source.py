@@ -67,7 +67,7 @@ class KeyboardPolicySource:
         self.horizon = max(1, horizon)
         self.last_keys = KeyState()
         self.last_input: SteeringInput | None = None
-        self._tick: int | None = None  # the bus publication the keys were last read at
+        self._tick: int | None = None  # the robot's tick the keys were last read at
         self.keys.start()
 
     @classmethod
@@ -150,11 +150,15 @@ class KeyboardPolicySource:
         return self.last_input
 
     def __call__(self, observation: Mapping | None = None) -> SteeringInput | None:
-        """The policy's poll. Keys are read once per robot observation (a control tick): under
-        RTC the policy samples several chunks a tick, and a scripted schedule must not run faster."""
+        """The policy's poll. The key source's clock follows the robot's control ticks, not the
+        policy's calls: under RTC the policy samples several chunks a tick, or one every few ticks,
+        and a scripted schedule (or a simulated operator) must keep the robot's time."""
         pub = BUS.latest()
-        tick = None if pub is None else pub.seq
-        if tick is None or tick != self._tick:
+        tick = None if pub is None else pub.extras.get("tick")
+        if tick is None:  # no robot counts ticks (the harness): one call is one tick
             self.read_keys(observation)
+        elif tick != self._tick:
+            for _ in range(1 if self._tick is None else max(1, tick - self._tick)):
+                self.read_keys(observation)
             self._tick = tick
         return self.user_action(observation)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 from lerobot.teleoperators.teleoperator import Teleoperator
+from lerobot.utils.constants import OBS_STATE
 
 from lerobot_flowcontrol.core.errors import (
     EmbodimentMismatchError,
@@ -152,7 +153,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                     )
                 img = torch.from_numpy(np.ascontiguousarray(obs[cam])).permute(2, 0, 1).float() / 255.0
                 batch[key] = img[None]
-            elif key == "observation.state":
+            elif key == OBS_STATE:
                 if state.shape[0] != ft.shape[0]:
                     raise InvalidInputError(
                         f"the policy expects a {ft.shape[0]}-D state; the robot gives {state.shape[0]} "

@@ -220,12 +220,17 @@ def test_the_policy_server_lets_a_key_change_through_lerobots_similarity_filter(
 
 
 def test_the_policys_key_source_reads_the_keys_once_per_robot_observation(clean_bus):
-    """Under RTC the policy samples several chunks per tick; the scripted clock follows ticks."""
+    """Under RTC the policy samples several chunks a tick, or one every few ticks; the scripted
+    clock follows the robot's ticks either way."""
     src = _left_source()
-    BUS.publish(dict.fromkeys(PANDA.state_names, 0.0), embodiment="panda")
-    for _ in range(3):
+    joints = dict.fromkeys(PANDA.state_names, 0.0)
+    BUS.publish(joints, embodiment="panda", tick=1)
+    for _ in range(3):  # several chunks in one tick
         src(None)
     assert src.keys._t == pytest.approx(1 / PANDA.control_hz)
-    BUS.publish(dict.fromkeys(PANDA.state_names, 0.0), embodiment="panda")
+    BUS.publish(joints, embodiment="panda", tick=2)
     src(None)
     assert src.keys._t == pytest.approx(2 / PANDA.control_hz)
+    BUS.publish(joints, embodiment="panda", tick=5)  # one chunk every few ticks: the clock keeps up
+    src(None)
+    assert src.keys._t == pytest.approx(5 / PANDA.control_hz)
