@@ -36,9 +36,7 @@ def _schedule(seconds: float) -> str:
 
 
 def local(policy_path: str, keys: str, seconds: float) -> list[float]:
-    import torch
-
-    from lerobot_flowcontrol.experiments.rollouts import load_policy
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch
     from lerobot_flowcontrol.robots import FlowControlPandaSimConfig
     from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
     from lerobot_flowcontrol.teleop import KeyboardPolicySource
@@ -57,13 +55,8 @@ def local(policy_path: str, keys: str, seconds: float) -> list[float]:
     try:
         for _ in range(int(seconds * emb.control_hz)):
             start = time.perf_counter()
-            obs = robot.get_observation()
-            state = torch.tensor([[obs[k] for k in robot.state_names]], dtype=torch.float32)
-            batch = {
-                "observation.state": state,
-                "observation.environment_state": torch.from_numpy(robot._obs["environment_state"])[None],
-                "task": [robot.env.task_description],
-            }
+            robot.get_observation()  # publishes the tick the key source reads
+            batch = observation_batch(robot._obs, robot.env)
             t0 = time.perf_counter()
             action = post(policy.select_action(pre(batch)))[0].numpy()
             robot.send_action(dict(zip(robot.action_features, action.astype(float), strict=True)))

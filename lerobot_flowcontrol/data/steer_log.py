@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import InputNotFoundError
+from lerobot_flowcontrol.teleop.keymaps import KeyState
 from lerobot_flowcontrol.teleop.runner_args import RECORDING_RUNNERS, flag_values, runner_name
 
 LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
@@ -102,6 +103,7 @@ def observation_scalars(observation: dict) -> list[str]:
 _CLAIMS: dict[str, tuple[int, object]] = {}
 
 TELEOP, ROBOT = 1, 0  # claim priorities
+_NO_KEYS = KeyState()
 
 
 class SteerRecorder:
@@ -118,33 +120,30 @@ class SteerRecorder:
         self.root = root or (dataset_root_from_argv() if runner_name() in RECORDING_RUNNERS else None)
         self.priority = priority
         self.last_seq = -1  # the bus publication last logged (robots log one tick per observation)
-        if self.root:
-            key = str(Path(self.root).resolve())
-            held = _CLAIMS.get(key)
+        # Resolved once: the claim is looked up every control tick.
+        self._key = str(Path(self.root).resolve()) if self.root else None
+        if self._key:
+            held = _CLAIMS.get(self._key)
             if held is None or priority >= held[0]:
-                _CLAIMS[key] = (priority, self)
+                _CLAIMS[self._key] = (priority, self)
             # A resumed dataset is checked against the robot's features before anything connects:
             # take our added features off now; they are re-attached from the log on exit.
             strip_steering_features(self.root)
 
     @property
     def attaches(self) -> bool:
-        if not self.root:
-            return False
-        held = _CLAIMS.get(str(Path(self.root).resolve()))
+        held = _CLAIMS.get(self._key) if self._key else None
         return held is not None and held[1] is self
 
     def tick(self, observation: dict, extras: dict, keys=None, steering_input=None) -> None:
         """One control tick: the observation acted on, the robot's facts, and the steering read."""
         if not self.attaches:
             return
-        from lerobot_flowcontrol.teleop.keymaps import KeyState
-
         self.log.append(
             state=np.array(
                 [float(observation[k]) for k in observation_scalars(observation)], dtype=np.float32
             ),
-            keys=keys if keys is not None else KeyState(),
+            keys=keys if keys is not None else _NO_KEYS,
             cartesian=None if steering_input is None else steering_input.cartesian,
             user_action=None if steering_input is None else steering_input.action[0],
             is_success=bool(extras.get("is_success", False)),
@@ -156,7 +155,7 @@ class SteerRecorder:
         """Attach the log to the dataset (after the runner finalised it); None when not ours to attach."""
         if not self.attaches:
             return None
-        _CLAIMS.pop(str(Path(self.root).resolve()), None)
+        _CLAIMS.pop(self._key, None)
         try:
             report = attach_steering_log(self.root, self.log)
         except InputNotFoundError:

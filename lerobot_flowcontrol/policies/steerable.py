@@ -250,6 +250,50 @@ class FlowSteeringMixin:
         finally:
             torch.set_rng_state(rng)
 
+    @torch.no_grad()
+    def check_flow_loop(self, batch: dict[str, Tensor], noise: Tensor) -> None:
+        """Raise :class:`SteeringUnavailableError` unless the parent samples as the velocity hook
+        relies on (the module docstring): one ``denoise_step`` per Euler step looked up on the flow
+        module with ``x_t`` / ``timestep`` by keyword, ``noise`` as the state at t = 1, t from 1 in
+        steps of ``-1 / num_flow_steps``, ``x <- x + dt * v``. For a new parent class (and the
+        tests, which run it on every supported one, so a LeRobot release that changes the loop fails)."""
+        n = self.num_flow_steps
+        seen: list[tuple[Tensor, Tensor, Tensor]] = []
+
+        def record(denoise_step, args, kwargs):
+            v = denoise_step(*args, **kwargs)
+            seen.append((kwargs["x_t"].clone(), kwargs["timestep"].clone(), v.clone()))
+            return v
+
+        problems = []
+        try:
+            with self.velocity_hook(record):
+                out = self.sample_unsteered(batch, noise=noise.clone())
+        except KeyError as e:
+            problems.append(f"denoise_step is not called with {e} by keyword")
+        if not problems:
+            if len(seen) != n:
+                problems.append(f"{len(seen)} denoise_step calls for {n} Euler steps")
+            elif not torch.equal(seen[0][0], noise):
+                problems.append("noise= is not the state at t = 1")
+            else:
+                times = torch.stack([t.reshape(-1)[0] for _, t, _ in seen])
+                if not torch.allclose(times, 1 - torch.arange(n, device=times.device) / n):
+                    problems.append(f"the steps' times are {times.tolist()}, not 1 - k / {n}")
+                for (x0, _, v0), (x1, _, _) in zip(seen[:-1], seen[1:], strict=True):
+                    if not torch.allclose(x1, x0 - v0 / n, atol=1e-5):
+                        problems.append("a step is not x <- x + dt * v")
+                        break
+                x_last, _, v_last = seen[-1]
+                if not torch.allclose(out, (x_last - v_last / n)[..., : self.action_dim], atol=1e-5):
+                    problems.append("the chunk is not the last Euler step's state")
+        if "denoise_step" in self.flow_module.__dict__:
+            problems.append("the velocity hook was not removed")
+        if problems:
+            raise SteeringUnavailableError(
+                f"{type(self).__name__}'s flow loop is not what steering relies on: {'; '.join(problems)}"
+            )
+
     @contextlib.contextmanager
     def velocity_hook(self, hook: VelocityHook) -> Iterator[None]:
         """Within the block, every Euler step's velocity is ``hook(denoise_step, args, kwargs)``.

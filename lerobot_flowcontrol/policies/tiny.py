@@ -194,13 +194,21 @@ def make_local_tokenizer(out_dir: str | Path) -> Path:
     It stands in for the PaliGemma tokenizer: it has the tokens pi0.5's prompt
     (``Task: ..., State: 12 34 ...;\\nAction: ``) needs and ids well below Gemma's vocabulary.
     """
-    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
-    from transformers import PreTrainedTokenizerFast
-
     out_dir = Path(out_dir)
     if (out_dir / "tokenizer.json").exists():
         return out_dir
-    specials = ["<pad>", "<eos>", "<bos>", "<unk>"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _word_level_tokenizer().save_pretrained(str(out_dir))
+    return out_dir
+
+
+def _word_level_tokenizer(extra_special_tokens: dict[str, str] | None = None):
+    """Words, numbers 0-255 and punctuation; ``extra_special_tokens`` (name -> token) join the
+    vocabulary after the four specials and become the tokenizer's ``<name>_id`` attributes."""
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+
+    specials = ["<pad>", "<eos>", "<bos>", "<unk>", *(extra_special_tokens or {}).values()]
     vocab_list = specials + [str(i) for i in range(256)] + _WORDS + list(",;:.!?\n")
     vocab = {tok: i for i, tok in enumerate(dict.fromkeys(vocab_list))}
     tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
@@ -212,12 +220,15 @@ def make_local_tokenizer(out_dir: str | Path) -> Path:
             pre_tokenizers.Digits(individual_digits=False),
         ]
     )
-    fast = PreTrainedTokenizerFast(
-        tokenizer_object=tok, pad_token="<pad>", eos_token="<eos>", bos_token="<bos>", unk_token="<unk>"
+    extra = {"extra_special_tokens": extra_special_tokens} if extra_special_tokens else {}
+    return PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        pad_token="<pad>",
+        eos_token="<eos>",
+        bos_token="<bos>",
+        unk_token="<unk>",
+        **extra,
     )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fast.save_pretrained(str(out_dir))
-    return out_dir
 
 
 def make_tiny_smolvlm(out_dir: str | Path, image_size: int = 64) -> Path:
@@ -228,39 +239,21 @@ def make_tiny_smolvlm(out_dir: str | Path, image_size: int = 64) -> Path:
     32-wide 1-layer vision tower, a word-level tokenizer whose extra special tokens give the image
     token ids SmolVLA reads, and a ``SmolVLMProcessor`` that does not split images.
     """
-    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
-    from transformers import PreTrainedTokenizerFast, SmolVLMConfig, SmolVLMImageProcessor, SmolVLMProcessor
+    from transformers import SmolVLMConfig, SmolVLMImageProcessor, SmolVLMProcessor
     from transformers.models.smolvlm.video_processing_smolvlm import SmolVLMVideoProcessor
 
     out_dir = Path(out_dir)
     if (out_dir / "processor_config.json").exists():
         return out_dir
-    image_tokens = {
-        "image_token": "<image>",
-        "fake_image_token": "<fake_token_around_image>",
-        "global_image_token": "<global-img>",
-        "end_of_utterance_token": "<end_of_utterance>",
-    }
-    specials = ["<pad>", "<eos>", "<bos>", "<unk>", *image_tokens.values()]
-    vocab_list = specials + [str(i) for i in range(256)] + _WORDS + list(",;:.!?\n")
-    vocab = {tok: i for i, tok in enumerate(dict.fromkeys(vocab_list))}
-    tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
-    tok.normalizer = normalizers.Lowercase()
-    tok.pre_tokenizer = pre_tokenizers.Sequence(
-        [
-            pre_tokenizers.WhitespaceSplit(),
-            pre_tokenizers.Punctuation(),
-            pre_tokenizers.Digits(individual_digits=False),
-        ]
+    fast = _word_level_tokenizer(
+        {
+            "image_token": "<image>",
+            "fake_image_token": "<fake_token_around_image>",
+            "global_image_token": "<global-img>",
+            "end_of_utterance_token": "<end_of_utterance>",
+        }
     )
-    fast = PreTrainedTokenizerFast(
-        tokenizer_object=tok,
-        pad_token="<pad>",
-        eos_token="<eos>",
-        bos_token="<bos>",
-        unk_token="<unk>",
-        extra_special_tokens=image_tokens,
-    )
+    vocab = fast.get_vocab()
     config = SmolVLMConfig(
         text_config={
             "model_type": "llama",

@@ -130,8 +130,8 @@ class KeyboardPolicySource:
         state = np.asarray(state.detach().cpu() if hasattr(state, "detach") else state, dtype=float)
         return self.embodiment.joint_state_from_vector(state[0] if state.ndim > 1 else state)
 
-    def read_keys(self, observation: Mapping | None = None) -> KeyState:
-        """Poll the keys once (one control tick)."""
+    def read_keys(self, observation: Mapping | None = None, ticks: int = 1) -> KeyState:
+        """Poll the keys once per control tick that passed (``ticks``); the last poll is what is held."""
         state = None if observation is None else observation.get(OBS_STATE)
         if state is not None and np.ndim(state) > 1 and state.shape[0] != 1:
             # Before the keys are read: a simulated operator would watch just one of the envs.
@@ -139,7 +139,8 @@ class KeyboardPolicySource:
                 f"one key source steers one robot, but the policy receives a batch of {state.shape[0]} "
                 "observations: run lerobot-eval with --eval.batch_size=1 when steering"
             )
-        self.last_keys = self.keys.poll()
+        for _ in range(ticks):
+            self.last_keys = self.keys.poll()
         return self.last_keys
 
     def user_action(self, observation: Mapping | None = None) -> SteeringInput | None:
@@ -158,7 +159,6 @@ class KeyboardPolicySource:
         if tick is None:  # no robot counts ticks (the harness): one call is one tick
             self.read_keys(observation)
         elif tick != self._tick:
-            for _ in range(1 if self._tick is None else max(1, tick - self._tick)):
-                self.read_keys(observation)
+            self.read_keys(observation, 1 if self._tick is None else max(1, tick - self._tick))
             self._tick = tick
         return self.user_action(observation)

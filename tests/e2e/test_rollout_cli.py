@@ -18,15 +18,19 @@ from lerobot_flowcontrol.checkpoints import checkpoint_path
 BIN = Path(sys.executable).parent
 
 
-def _rollout(cli_env, tmp_path, policy, robot_args, fps, keys=None, seconds=6):
+PANDA_ROBOT = ["--robot.type=flowcontrol_panda_sim", "--robot.task=two_block", "--robot.camera_names=[]"]
+BASE_SYNC = ("--strategy.type=base", "--inference.type=sync")
+
+
+def _rollout(cli_env, tmp_path, policy, robot_args, fps, keys=None, seconds=6, run=BASE_SYNC):
+    """``run``: the strategy and inference flags (and whatever else they need)."""
     cmd = [
         str(BIN / "lerobot-rollout"),
         f"--policy.path={checkpoint_path(policy)}",
         *robot_args,
         f"--fps={fps}",
-        f"--duration={seconds}",
-        "--strategy.type=base",
-        "--inference.type=sync",
+        *([f"--duration={seconds}"] if seconds else []),
+        *run,
     ]
     if keys:
         cmd.append(f"--policy.key_source={keys}")
@@ -38,7 +42,7 @@ def test_the_shipped_panda_policy_runs_under_lerobot_rollout(cli_env, tmp_path, 
     """It used to stop with KeyError 'observation.environment_state': the rollout builds the
     observation from the robot's features only; the preprocessor now takes the object poses the
     simulated robot publishes."""
-    robot = ["--robot.type=flowcontrol_panda_sim", "--robot.task=two_block", "--robot.camera_names=[]"]
+    robot = PANDA_ROBOT
     r = _rollout(cli_env, tmp_path, "two_block", robot, 15, keys)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
@@ -61,15 +65,9 @@ def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, 
     tick with the key source's reading: the dataset gets the steer.* features and success labels,
     and select-successful works on it as on a lerobot-record dataset."""
     root = tmp_path / "rollout_steered"
-    robot = ["--robot.type=flowcontrol_panda_sim", "--robot.task=two_block", "--robot.camera_names=[]"]
-    cmd = [
-        str(BIN / "lerobot-rollout"),
-        f"--policy.path={checkpoint_path('two_block')}",
-        *robot,
-        "--fps=15",
+    episodic = (
         "--strategy.type=episodic",
         "--inference.type=sync",
-        "--policy.key_source=scripted:left_arrow@0-1",
         "--dataset.repo_id=local/rollout_steered",
         f"--dataset.root={root}",
         "--dataset.num_episodes=2",
@@ -77,8 +75,10 @@ def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, 
         "--dataset.reset_time_s=1",
         "--dataset.single_task=put the block in the hole",
         "--dataset.push_to_hub=false",
-    ]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
+    )
+    r = _rollout(
+        cli_env, tmp_path, "two_block", PANDA_ROBOT, 15, "scripted:left_arrow@0-1", seconds=None, run=episodic
+    )
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "steering features and success labels attached" in out, out[-3000:]
@@ -127,23 +127,15 @@ def test_the_other_shipped_panda_policies_run_steered_under_lerobot_rollout(cli_
 
 
 def test_lerobot_rollout_with_rtc_runs_a_steered_policy(cli_env, tmp_path):
-    """--inference.type=rtc samples chunks in a thread, several per control tick; the key source is
-    still read once per tick (the robot's observation), so the scripted press lasts its 2 s."""
-    cmd = [
-        str(BIN / "lerobot-rollout"),
-        f"--policy.path={checkpoint_path('two_block')}",
-        "--robot.type=flowcontrol_panda_sim",
-        "--robot.task=two_block",
-        "--robot.camera_names=[]",
-        "--fps=15",
-        "--duration=6",
+    """--inference.type=rtc samples chunks in a thread, several per control tick or one every few;
+    the key source's clock follows the robot's observations, so the scripted press lasts its 2 s."""
+    rtc = (
         "--strategy.type=base",
         "--inference.type=rtc",
         "--inference.rtc.execution_horizon=8",
         "--inference.queue_threshold=8",
-        "--policy.key_source=scripted:left_arrow@0-2",
-    ]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
+    )
+    r = _rollout(cli_env, tmp_path, "two_block", PANDA_ROBOT, 15, "scripted:left_arrow@0-2", run=rtc)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "RTC inference thread started" in out and "flowcontrol_panda_sim: trial 0" in out, out[-3000:]

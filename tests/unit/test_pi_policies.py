@@ -217,29 +217,18 @@ def test_lerobot_flow_loop_is_what_the_velocity_hook_relies_on(loaded):
     """What ``policies/steerable.py`` states it relies on in LeRobot's flow loop, checked on the real
     classes: a LeRobot release that changes one of these fails here, not silently in steering."""
     _, fc, obs, noise = loaded
-    n = fc.config.num_inference_steps
-    seen = []
-
-    def record(denoise_step, args, kwargs):
-        v = denoise_step(*args, **kwargs)
-        seen.append((kwargs["x_t"].clone(), kwargs["timestep"].clone(), v.clone()))
-        return v
-
-    with fc.velocity_hook(record):
-        out = fc.sample_unsteered(obs, noise=noise.clone())
-    # denoise_step is looked up on the flow module at every Euler step, with x_t / timestep by keyword.
-    assert len(seen) == n
-    # noise= is the state at t = 1, and the steps start at t = 1 with dt = -1 / num_steps.
-    assert torch.equal(seen[0][0], noise)
-    torch.testing.assert_close(torch.stack([t[0] for _, t, _ in seen]), 1 - torch.arange(n) / n)
-    # x <- x + dt * v.
-    for (x0, _, v0), (x1, _, _) in zip(seen[:-1], seen[1:], strict=True):
-        torch.testing.assert_close(x1, x0 - v0 / n)
-    x_last, _, v_last = seen[-1]
-    torch.testing.assert_close(out, (x_last - v_last / n)[..., : fc.action_dim])
+    fc.check_flow_loop(obs, noise)  # raises, naming what changed
     # select_action pops from the parent's _action_queue.
     fc.reset()
     assert len(fc._action_queue) == 0
     fc.select_action(obs)
     assert len(fc._action_queue) == fc.config.n_action_steps - 1
     assert "denoise_step" not in fc.flow_module.__dict__
+
+
+@pytest.mark.parametrize("loaded", ["pi05"], indirect=True)
+def test_the_flow_loop_check_names_a_loop_steering_cannot_rely_on(loaded, monkeypatch):
+    _, fc, obs, noise = loaded
+    monkeypatch.setattr(PI05FCPolicy, "num_flow_steps", property(lambda self: 3))
+    with pytest.raises(SteeringUnavailableError, match="10 denoise_step calls for 3 Euler steps"):
+        fc.check_flow_loop(obs, noise)

@@ -4,6 +4,8 @@ one key source per robot, and the robots' steering log (``lerobot-rollout`` reco
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 import torch
@@ -34,6 +36,20 @@ def clean_bus():
 @pytest.fixture(scope="module")
 def two_block():
     return load_policy(checkpoint_path("two_block"))
+
+
+@contextlib.contextmanager
+def _steered(policy, seed):
+    """A fresh two_block scene, and the policy steered by a held left key for the block's duration."""
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    obs, _ = env.reset(seed=seed)
+    src = _left_source(policy.config.steering.tau)
+    policy.steering_source = src
+    try:
+        policy.reset()
+        yield env, obs, src
+    finally:
+        policy.steering_source = None
 
 
 def _left_source(horizon=8):
@@ -84,12 +100,7 @@ def test_the_key_source_reads_the_policys_own_observation_when_nothing_publishes
     """lerobot-eval: no robot publishes; the source gets observation.state back in robot units from
     the policy's normalised batch, and steers from it as from the robot's joints."""
     policy, pre, _ = two_block
-    env = FlowControlPandaEnv("two_block", obs_images=False)
-    obs, _ = env.reset(seed=4)
-    src = _left_source(policy.config.steering.tau)
-    policy.steering_source = src
-    try:
-        policy.reset()
+    with _steered(policy, seed=4) as (env, obs, src):
         batch = pre(observation_batch(obs, env))
         seen = policy.source_observation(batch)["observation.state"]
         np.testing.assert_allclose(seen[0].numpy(), obs["agent_pos"], atol=1e-5)
@@ -102,45 +113,29 @@ def test_the_key_source_reads_the_policys_own_observation_when_nothing_publishes
         # Nothing to read the joints from: a clear error, not an unsteered policy.
         with pytest.raises(NoJointStateError, match="no joint state"):
             src({})
-    finally:
-        policy.steering_source = None
 
 
 def test_a_steered_batch_is_refused_before_the_keys_are_read(clean_bus, two_block):
     policy, pre, _ = two_block
-    env = FlowControlPandaEnv("two_block", obs_images=False)
-    obs, _ = env.reset(seed=1)
-    one = observation_batch(obs, env)
-    two = {k: torch.cat([v, v]) if torch.is_tensor(v) else v * 2 for k, v in one.items()}
-    src = _left_source()
-    policy.steering_source = src
-    try:
-        policy.reset()
+    with _steered(policy, seed=1) as (env, obs, src):
+        one = observation_batch(obs, env)
+        two = {k: torch.cat([v, v]) if torch.is_tensor(v) else v * 2 for k, v in one.items()}
         with pytest.raises(SteeringUnavailableError, match="--eval.batch_size=1"):
             policy.select_action(pre(two))
         assert src.keys._t == 0.0  # no key was read
         policy.steering_source = None
         policy.reset()
         assert policy.select_action(pre(two)).shape[0] == 2  # unsteered batches are LeRobot's as ever
-    finally:
-        policy.steering_source = None
 
 
 def test_reset_restarts_the_sources_schedule(clean_bus, two_block):
     policy, pre, _ = two_block
-    env = FlowControlPandaEnv("two_block", obs_images=False)
-    obs, _ = env.reset(seed=2)
-    src = _left_source()
-    policy.steering_source = src
-    try:
-        policy.reset()
+    with _steered(policy, seed=2) as (env, obs, src):
         for _ in range(3):
             policy.select_action(pre(observation_batch(obs, env)))
         assert src.keys._t == pytest.approx(3 / PANDA.control_hz)
         policy.reset()  # lerobot-eval and lerobot-rollout reset the policy at each episode
         assert src.keys._t == 0.0
-    finally:
-        policy.steering_source = None
 
 
 def test_the_env_publishes_its_scene_for_an_operator_but_not_the_joints(clean_bus):

@@ -111,24 +111,8 @@ def test_weights_that_do_not_fit_are_a_loud_error(ckpts, tmp_path):
 
 def test_smolvla_flow_loop_is_what_the_velocity_hook_relies_on(loaded):
     _, fc, obs = loaded
-    n = fc.num_flow_steps
     noise = torch.randn(
         1, fc.config.chunk_size, fc.config.max_action_dim, generator=torch.Generator().manual_seed(1)
     )
-    seen = []
-
-    def record(denoise_step, args, kwargs):
-        v = denoise_step(*args, **kwargs)
-        seen.append((kwargs["x_t"].clone(), kwargs["timestep"].clone(), v.clone()))
-        return v
-
-    with fc.velocity_hook(record):
-        out = fc.sample_unsteered(dict(obs), noise=noise.clone())
-    assert len(seen) == n
-    assert torch.equal(seen[0][0], noise)
-    torch.testing.assert_close(torch.stack([t.reshape(-1)[0] for _, t, _ in seen]), 1 - torch.arange(n) / n)
-    for (x0, _, v0), (x1, _, _) in zip(seen[:-1], seen[1:], strict=True):
-        torch.testing.assert_close(x1, x0 - v0 / n)
-    x_last, _, v_last = seen[-1]
-    torch.testing.assert_close(out, (x_last - v_last / n)[..., : fc.action_dim])
+    fc.check_flow_loop(dict(obs), noise)  # raises, naming what changed
     assert "denoise_step" not in fc.flow_module.__dict__
