@@ -135,6 +135,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
         wrong_marker_prob=args.wrong_marker_prob,
         keep_failed=args.keep_failed,
         careful_place=args.careful_place,
+        action_mode=args.action_mode,
         start_phase=args.start_phase,
         max_frames=args.max_frames,
         resume=args.resume,
@@ -225,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_convert)
 
     from lerobot_flowcontrol.data.demos import IMAGE_MODES, PHASES
+    from lerobot_flowcontrol.embodiment import ACTION_SPACES
     from lerobot_flowcontrol.sim.robots import SIM_ROBOTS
     from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, TASKS
 
@@ -289,6 +291,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="two_block / five_block: aim the held block (not the TCP) at the hole, lower slowly "
         "and release just above the rim (a more precise place to learn)",
+    )
+    p.add_argument(
+        "--action-mode",
+        choices=ACTION_SPACES,
+        default=None,
+        help="the recorded action space (the env's --env.action_mode): joint_velocity (DROID's), "
+        "joint_position or ee_delta (LIBERO's 7-D end-effector deltas); default: the robot's first "
+        "(joint_velocity on the Panda, joint_position on the SO-101)",
     )
     p.add_argument(
         "--start-phase",

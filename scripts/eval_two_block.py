@@ -8,6 +8,7 @@ first-chunk decision analysis, and writes JSON + plots to --out.
     python scripts/eval_two_block.py --episodes 60            # the shipped policy, full sweep
     python scripts/eval_two_block.py --policy PATH --episodes 10 --joint-taus --no-handover
     python scripts/eval_two_block.py --robot so101 --episodes 60   # the SO-101's
+    python scripts/eval_two_block.py --policy $(lerobot-flowcontrol checkpoint two_block_ee)  # ee_delta actions
 
 On the SO-101 the keyboard press is held until the gripper is within 2 cm of the left block
 sideways (the Panda's 5 cm scaled to the arm) and the hand-over lasts 1 s (30 steps).
@@ -39,8 +40,9 @@ def main() -> None:
         type=int,
         nargs="*",
         default=None,
-        help="the paper's joint-1 protocol at these tau (default: 2 4 6 8 on the Panda; none on the SO-101, "
-        "whose policies act in joint positions, where +1 on joint 1 is an absolute target, not a turn)",
+        help="the paper's joint-1 protocol at these tau (default: 2 4 6 8 for joint-velocity policies; none "
+        "for joint-position ones like the SO-101's, where +1 on joint 1 is an absolute target, not a turn, "
+        "nor for end-effector-delta ones, which have no joint 1)",
     )
     p.add_argument("--joint-modes", nargs="*", default=["set", "add"], choices=["set", "add"])
     p.add_argument("--no-handover", action="store_true", help="skip the expert hand-over conditions")
@@ -65,12 +67,13 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     path = a.policy or str(checkpoint_path("two_block" if a.robot == "panda" else "so101_two_block"))
     policy, pre, post = load_policy(path, device=a.device)
-    env = sim_robot(a.robot).make_env("two_block", obs_images=False)
+    space = policy.action_layout.space  # the env acts in the policy's action space
+    env = sim_robot(a.robot).make_env("two_block", obs_images=False, action_mode=space)
     if a.joint_taus is None:
-        a.joint_taus = [2, 4, 6, 8] if a.robot == "panda" else []
-    elif a.joint_taus and a.robot != "panda":
+        a.joint_taus = [2, 4, 6, 8] if space == "joint_velocity" else []
+    elif a.joint_taus and space != "joint_velocity":
         p.error(
-            "--joint-taus: the joint-1 protocol turns the Panda's joint 1 by velocity; the SO-101 acts in positions"
+            f"--joint-taus: the joint-1 protocol turns the Panda's joint 1 by velocity; this policy acts in {space}"
         )
     stem = "two_block" if a.robot == "panda" else f"{a.robot}_two_block"
     conds = tb.conditions(a.keyboard_taus, a.joint_taus, a.joint_modes, handover=not a.no_handover)
@@ -83,9 +86,8 @@ def main() -> None:
     print(tb.table(rows))
     if "decision" in extra:
         d = extra["decision"]
-        gaps = ", ".join(
-            f"j{i + 1} {g:.2f}" for i, g in enumerate(d["gap_per_dim"][: env.embodiment.n_joints])
-        )
+        layout = policy.action_layout
+        gaps = ", ".join(f"{layout.names[i]} {d['gap_per_dim'][i]:.2f}" for i in layout.arm_dims)
         print(
             f"\nfirst chunk at the start state: {100 * d['first_chunk_left_share']:.0f}% head left; "
             f"left-right gap per dim (normalised, first 8 steps): {gaps}"

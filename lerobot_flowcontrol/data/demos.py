@@ -8,7 +8,8 @@ Features (``lerobot-train`` reads them directly):
   Reading videos here needs ``video_backend="pyav"`` (``--dataset.video_backend=pyav`` for
   ``lerobot-train``) unless a system FFmpeg is installed for torchcodec.
 - ``observation.state`` (7 joints + gripper), ``observation.environment_state`` (object poses and
-  fixture xy), ``action`` (7 joint velocities + gripper, the *clean* expert action).
+  fixture xy), ``action`` (the *clean* expert action in ``--action-mode``: by default 7 joint
+  velocities + gripper; ``ee_delta``: the TCP's 6-D change per control period + gripper).
 - ``next.success`` (bool), ``expert.choice`` (int: index of the block/marker chosen, -1 if none).
 
 Per-episode facts (seed, choice, success, steps) go to ``meta/flowcontrol_episodes.jsonl``, since
@@ -52,6 +53,7 @@ class DemoConfig:
     wrong_marker_prob: float = 0.47
     keep_failed: bool = False
     careful_place: bool = False  # blocks: the expert aims the held block at the hole and lowers slowly
+    action_mode: str | None = None  # the env's (and the recorded action's) space; None: the robot's first
     # Keep each episode's frames only from the expert's first step in this phase on (e.g. "descend"),
     # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.
     start_phase: str | None = None
@@ -65,7 +67,7 @@ class DemoConfig:
 
 def _features(env, images: str) -> dict:
     emb = env.embodiment
-    action_space = emb.action_spaces[0] if env.robot != "panda" else "joint_velocity"
+    action_space = env.action_mode
     # The Panda's state names predate the robot's feature names and stay as they were.
     state_names = list(emb.joints) + [emb.gripper] if env.robot == "panda" else emb.state_names
     feats = {}
@@ -77,14 +79,11 @@ def _features(env, images: str) -> dict:
                 "shape": (h, w, 3),
                 "names": ["height", "width", "channels"],
             }
-    feats["observation.state"] = {"dtype": "float32", "shape": (emb.action_dim,), "names": state_names}
+    feats["observation.state"] = {"dtype": "float32", "shape": (emb.state_dim,), "names": state_names}
     n_env = env.observation_space["environment_state"].shape[0]
     feats["observation.environment_state"] = {"dtype": "float32", "shape": (n_env,), "names": None}
-    feats["action"] = {
-        "dtype": "float32",
-        "shape": (emb.action_dim,),
-        "names": emb.action_names(action_space),
-    }
+    layout = emb.action_layout(action_space)
+    feats["action"] = {"dtype": "float32", "shape": (layout.dim,), "names": list(layout.names)}
     feats["next.success"] = {"dtype": "bool", "shape": (1,), "names": None}
     feats["expert.choice"] = {"dtype": "int64", "shape": (1,), "names": None}
     return feats
@@ -127,6 +126,13 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     env_kwargs = {"image_size": cfg.image_size, "obs_images": cfg.images != "none"}
     if cfg.robot == "panda":
         env_kwargs["gap_cm"] = cfg.gap_cm
+    if cfg.action_mode is not None:
+        spaces = robot.env_class.embodiment.action_spaces
+        if cfg.action_mode not in spaces:
+            raise InvalidInputError(
+                f"--action-mode {cfg.action_mode}: the simulated {cfg.robot} acts in {list(spaces)}"
+            )
+        env_kwargs["action_mode"] = cfg.action_mode
     env = robot.make_env(cfg.task, **env_kwargs)
     expert_cfg = robot.expert_config_class(
         left_prob=cfg.left_prob, wrong_marker_prob=cfg.wrong_marker_prob, careful_place=cfg.careful_place

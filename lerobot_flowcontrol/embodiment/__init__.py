@@ -4,7 +4,16 @@ from __future__ import annotations
 
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
 
-from .embodiment import ACTION_SPACES, JOINT_POSITION, JOINT_VELOCITY, Embodiment, match_embodiment
+from .embodiment import (
+    ACTION_SPACES,
+    EE_DELTA,
+    JOINT_POSITION,
+    JOINT_SPACES,
+    JOINT_VELOCITY,
+    ActionLayout,
+    Embodiment,
+    match_embodiment,
+)
 from .kinematics import IKConfig, Kinematics
 from .panda import PANDA
 from .so_arm import SO101
@@ -39,11 +48,14 @@ def embodiment_for_robot(
 __all__ = [
     "ACTION_SPACES",
     "DEFAULT_EMBODIMENT",
+    "EE_DELTA",
     "EMBODIMENTS",
     "JOINT_POSITION",
+    "JOINT_SPACES",
     "JOINT_VELOCITY",
     "PANDA",
     "SO101",
+    "ActionLayout",
     "Embodiment",
     "IKConfig",
     "Kinematics",

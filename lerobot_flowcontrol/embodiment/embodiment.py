@@ -6,8 +6,12 @@ were trained at). The keyboard path, the policy-side key source, the teleop's ac
 the default steered dims, the recorded ``steer.*`` features, the simulated operators and the
 plugin's robots ask it instead of assuming a layout.
 
-The action of every embodiment is ``[arm joints..., gripper]``: the arm dims come first, in the
-order of :attr:`Embodiment.joints`, and the gripper is the last dim.
+An action space's layout (:class:`ActionLayout`) is ``[arm dims..., gripper]``: the arm dims come
+first and the gripper is the last dim. In the joint spaces the arm dims are the joints, in the
+order of :attr:`Embodiment.joints`; in ``ee_delta`` (LIBERO's 7-D layout) they are the end
+effector's position change (m) and rotation change (axis-angle, rad) over one control period, in
+the robot's base frame, for policies trained on end-effector deltas (the key direction is then the
+user action, no IK).
 """
 
 from __future__ import annotations
@@ -24,7 +28,38 @@ from .urdf import URDFDescription
 
 JOINT_VELOCITY = "joint_velocity"
 JOINT_POSITION = "joint_position"
-ACTION_SPACES = (JOINT_VELOCITY, JOINT_POSITION)
+EE_DELTA = "ee_delta"
+ACTION_SPACES = (JOINT_VELOCITY, JOINT_POSITION, EE_DELTA)
+JOINT_SPACES = (JOINT_VELOCITY, JOINT_POSITION)
+#: ``ee_delta``'s arm features: LeRobot's end-effector delta names (its gamepad / keyboard
+#: teleops' ``delta_x`` ..), with the rotation as an axis-angle vector (its ``ee.wx`` ..).
+EE_DELTA_NAMES = ("delta_x", "delta_y", "delta_z", "delta_wx", "delta_wy", "delta_wz")
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """One action space of an embodiment: its feature names, in action order.
+
+    Attributes:
+        space: the action space's name.
+        names: the action's feature names (a robot's action features, a dataset's ``action`` names).
+        arm_dims: the arm's dims (joints, or end-effector translation and rotation): the default
+            steered dims.
+        gripper_dim: the gripper's dim (the last).
+    """
+
+    space: str
+    names: tuple[str, ...]
+    arm_dims: tuple[int, ...]
+    gripper_dim: int
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    @property
+    def is_joint_space(self) -> bool:
+        return self.space in JOINT_SPACES
 
 
 @dataclass(frozen=True)
@@ -40,8 +75,8 @@ class Embodiment:
         control_hz: the control rate its policies were trained at.
         joint_unit: ``rad`` or ``deg``, the unit of the robot's joint features.
         gripper: the gripper's feature prefix; ``gripper_range`` its (open, closed) values.
-        action_spaces: the action spaces its policies may use (``joint_velocity``, ``joint_position``);
-            the first is the default.
+        action_spaces: the action spaces its policies may use (``joint_velocity``, ``joint_position``,
+            ``ee_delta``); the first is the default.
         robot_types: LeRobot robot types (config ``type``) with this layout.
         robot_config: ``(field, value)`` pairs a robot's config must have for this layout (e.g.
             ``use_degrees=True``: the joints in degrees).
@@ -63,7 +98,7 @@ class Embodiment:
     joint_unit: str = "rad"
     gripper: str = "gripper"
     gripper_range: tuple[float, float] = (0.0, 1.0)
-    action_spaces: tuple[str, ...] = ACTION_SPACES
+    action_spaces: tuple[str, ...] = JOINT_SPACES
     robot_types: tuple[str, ...] = ()
     robot_config: tuple[tuple[str, object], ...] = ()
     zero_offsets: tuple[float, ...] | None = None
@@ -78,6 +113,11 @@ class Embodiment:
             )
         if self.joint_unit not in ("rad", "deg"):
             raise EmbodimentMismatchError(f"embodiment {self.name!r}: joint_unit must be 'rad' or 'deg'")
+        unknown = [s for s in self.action_spaces if s not in ACTION_SPACES]
+        if unknown:
+            raise EmbodimentMismatchError(
+                f"embodiment {self.name!r}: unknown action spaces {unknown}; known: {list(ACTION_SPACES)}"
+            )
 
     # -- the action layout ----------------------------------------------------------------------
     @property
@@ -85,17 +125,35 @@ class Embodiment:
         return len(self.joints)
 
     @property
+    def state_dim(self) -> int:
+        """Entries of the joint state (arm joints + gripper), :attr:`state_names`."""
+        return self.n_joints + 1
+
+    @property
     def arm_dims(self) -> tuple[int, ...]:
-        """Action dims of the arm joints: the default steered dims."""
+        """Dims of the arm joints in a joint action (and the joint state)."""
         return tuple(range(self.n_joints))
 
     @property
     def gripper_dim(self) -> int:
+        """The gripper's dim in a joint action (and the joint state)."""
         return self.n_joints
 
     @property
     def action_dim(self) -> int:
+        """Entries of a joint action (the joint spaces' :meth:`action_layout` ``dim``)."""
         return self.n_joints + 1
+
+    def action_layout(self, action_space: str | None = None) -> ActionLayout:
+        """The layout of one of its action spaces (None: the default, the first)."""
+        action_space = action_space or self.action_spaces[0]
+        self.check_action_space(action_space)
+        if action_space == EE_DELTA:
+            names = (*EE_DELTA_NAMES, f"{self.gripper}.pos")
+            return ActionLayout(action_space, names, tuple(range(len(EE_DELTA_NAMES))), len(EE_DELTA_NAMES))
+        suffix = "vel" if action_space == JOINT_VELOCITY else "pos"
+        names = (*(f"{j}.{suffix}" for j in self.joints), f"{self.gripper}.pos")
+        return ActionLayout(action_space, names, self.arm_dims, self.gripper_dim)
 
     @property
     def state_names(self) -> list[str]:
@@ -103,9 +161,7 @@ class Embodiment:
         return [f"{j}.pos" for j in self.joints] + [f"{self.gripper}.pos"]
 
     def action_names(self, action_space: str) -> list[str]:
-        self.check_action_space(action_space)
-        suffix = "vel" if action_space == JOINT_VELOCITY else "pos"
-        return [f"{j}.{suffix}" for j in self.joints] + [f"{self.gripper}.pos"]
+        return list(self.action_layout(action_space).names)
 
     def check_action_space(self, action_space: str) -> None:
         if action_space not in self.action_spaces:
@@ -182,10 +238,10 @@ class Embodiment:
         """Arm joints and gripper of an ``observation.state`` vector: LeRobot stacks a robot's
         ``.pos`` features in order, which for this layout is :attr:`state_names`."""
         state = np.asarray(state, dtype=float).reshape(-1)
-        if state.shape[0] != self.action_dim:
+        if state.shape[0] != self.state_dim:
             raise EmbodimentMismatchError(
                 f"observation.state has {state.shape[0]} entries, but the {self.name} embodiment's joint "
-                f"state has {self.action_dim} ({self.state_names}): steer a policy whose state is the "
+                f"state has {self.state_dim} ({self.state_names}): steer a policy whose state is the "
                 "robot's joints and gripper, or give the key source the robot's observation"
             )
         return state[: self.n_joints].copy(), float(state[self.n_joints])

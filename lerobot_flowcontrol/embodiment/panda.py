@@ -1,10 +1,11 @@
-"""The Franka Panda as in DROID: 7 joints in radians, a gripper in [0, 1], 15 Hz."""
+"""The Franka Panda as in DROID: 7 joints in radians, a gripper in [0, 1], 15 Hz; joint-velocity
+(DROID), joint-position and end-effector-delta (LIBERO) actions."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .embodiment import Embodiment
+from .embodiment import EE_DELTA, JOINT_SPACES, Embodiment
 from .urdf import URDFDescription
 
 PANDA_URDF = URDFDescription("panda_description", "urdf/panda.urdf")
@@ -19,5 +20,6 @@ PANDA = Embodiment(
     home=(0.0, -np.pi / 5, 0.0, -4 * np.pi / 5, 0.0, 3 * np.pi / 5, 0.0),
     # DROID's control rate, which pi0.5-DROID and the shipped policies were trained at.
     control_hz=15,
+    action_spaces=(*JOINT_SPACES, EE_DELTA),
     robot_types=("flowcontrol_panda_sim",),
 )

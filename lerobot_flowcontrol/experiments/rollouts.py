@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.robots import sim_robot_of
 from lerobot_flowcontrol.teleop.keymaps import KeyState
@@ -162,11 +163,16 @@ def run_episode(
             )
         res.sample_distance = probe.records
         return res
+    space = policy.action_layout.space
+    if getattr(env, "action_mode", space) != space:
+        raise InvalidInputError(
+            f"the policy acts in {space} but the env in {env.action_mode}: make the env with action_mode={space!r}"
+        )
     obs, info = env.reset(seed=seed)
     policy.reset()
     policy.clear_steering()
     torch.manual_seed(seed)
-    steering = steering or KeyboardSteering(env.embodiment, KeyboardSteeringConfig())
+    steering = steering or KeyboardSteering(env.embodiment, KeyboardSteeringConfig(action_space=space))
     picked: set[str] = set()
     steered = steps = 0
     align: list = []

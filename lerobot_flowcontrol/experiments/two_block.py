@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_flowcontrol.embodiment import JOINT_VELOCITY
+from lerobot_flowcontrol.embodiment import EE_DELTA, JOINT_VELOCITY
 from lerobot_flowcontrol.sim.robots import sim_robot_of
 
 from .rollouts import EpisodeResult, JointInput, press_left_until_near_left_block, run_episode, summarize
@@ -104,13 +104,13 @@ def decision_dims(policy, pre, env, seeds, samples: int = 200, window_s: float =
 
     Samples ``samples`` first chunks at each seed's start state, calls a chunk "left" when its
     actions over the first ``window_s`` seconds (8 steps on the Panda) move the TCP > 1 cm toward +y (Jacobian at the start pose; joint
-    velocities integrated, or joint targets less the start joints), and returns the share of left
+    velocities integrated, or joint targets less the start joints; end-effector deltas summed), and returns the share of left
     chunks and, per dim, the mean |left - right| gap in normalised units.
     """
     emb = env.embodiment
     kin = emb.kinematics()
     steps = round(window_s * emb.control_hz)
-    velocity = getattr(env, "action_mode", JOINT_VELOCITY) == JOINT_VELOCITY
+    mode = getattr(env, "action_mode", JOINT_VELOCITY)
     gaps, left_share = [], []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
@@ -125,11 +125,14 @@ def decision_dims(policy, pre, env, seeds, samples: int = 200, window_s: float =
         }
         chunk = policy.predict_action_chunk(pre(b))  # normalised
         raw = policy.action_normalizer.unnormalize(chunk)
-        if velocity:
-            dq = raw[:, :steps, : emb.n_joints].sum(1).numpy() / emb.control_hz
+        if mode == EE_DELTA:  # the TCP's own sideways deltas
+            dy = raw[:, :steps, 1].sum(1).numpy()
         else:
-            dq = emb.joints_to_rad(raw[:, steps - 1, : emb.n_joints].numpy()) - emb.joints_to_rad(env.q)
-        dy = (kin.jacobian(emb.joints_to_rad(env.q))[:3] @ dq.T)[1]
+            if mode == JOINT_VELOCITY:
+                dq = raw[:, :steps, : emb.n_joints].sum(1).numpy() / emb.control_hz
+            else:
+                dq = emb.joints_to_rad(raw[:, steps - 1, : emb.n_joints].numpy()) - emb.joints_to_rad(env.q)
+            dy = (kin.jacobian(emb.joints_to_rad(env.q))[:3] @ dq.T)[1]
         left, right = dy > 0.01, dy < -0.01
         left_share.append(float(left.mean()))
         if left.any() and right.any():

@@ -28,8 +28,12 @@ class FlowControlFields:
             None = off. The joint state for IK comes from the observation bus when the plugin's
             robots publish it (``flowcontrol_*_sim``, ``flowcontrol_tap``), else from the
             policy's own ``observation.state``; a source with no joint state to read fails loudly.
-        keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop
-            (None: the embodiment's key speed and first action space).
+        keymap / keyboard_speed: as the ``flowcontrol_keyboard`` teleop (None: the embodiment's key
+            speed).
+        keyboard_action_space: the action space the policy acts in, which is what the keys are
+            turned into: ``joint_velocity`` | ``joint_position`` | ``ee_delta`` (LIBERO's 7-D
+            end-effector deltas: no IK); None: the embodiment's first. Set it when training on
+            another space; it is saved with the checkpoint.
         embodiment: the robot the policy acts for (``lerobot_flowcontrol.embodiment``): its action
             layout, default steered dims, kinematics and control rate. Checkpoints saved without
             this field act for the Panda, the layout of their 8-D DROID actions.
@@ -47,7 +51,7 @@ class FlowControlFields:
 
     def validate_flow_control(self) -> None:
         self.steering.validate()
-        get_embodiment(self.embodiment)
+        get_embodiment(self.embodiment).action_layout(self.keyboard_action_space)
 
 
 @contextlib.contextmanager

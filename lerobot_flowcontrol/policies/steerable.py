@@ -60,7 +60,7 @@ from lerobot_flowcontrol.core.initial_condition import (
 from lerobot_flowcontrol.core.normalization import ActionNormalizer
 from lerobot_flowcontrol.core.strategy import FlowControl, SteeringStrategy, VelocityHook
 from lerobot_flowcontrol.core.velocity import SteeringDiagnostics
-from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, Embodiment, get_embodiment
+from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, ActionLayout, Embodiment, get_embodiment
 
 from .key_sources import build_steering_source
 from .rtc import SteeredRTCProcessor, steered_rtc_processor
@@ -159,6 +159,11 @@ class FlowSteeringMixin:
     @property
     def embodiment(self) -> Embodiment:
         return get_embodiment(getattr(self.config, "embodiment", DEFAULT_EMBODIMENT))
+
+    @property
+    def action_layout(self) -> ActionLayout:
+        """The layout of the action space the policy acts in (``--policy.keyboard_action_space``)."""
+        return self.embodiment.action_layout(getattr(self.config, "keyboard_action_space", None))
 
     @property
     def flow_module(self):
@@ -442,7 +447,7 @@ class FlowSteeringMixin:
         st = self.steering_state
         if st.mask is None or st.mask[0] != key:
             resolved = resolve_dims(
-                cfg if dims is None else replace(cfg, dims=dims), self.action_dim, self.embodiment.arm_dims
+                cfg if dims is None else replace(cfg, dims=dims), self.action_dim, self.action_layout.arm_dims
             )
             st.mask = (key, steer_mask(shape, cfg.tau, resolved, device=device, start=start))
         return st.mask[1]

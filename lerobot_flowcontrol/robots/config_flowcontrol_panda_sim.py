@@ -4,6 +4,8 @@ from dataclasses import dataclass, field
 
 from lerobot.robots.config import RobotConfig
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 
 @RobotConfig.register_subclass("flowcontrol_panda_sim")
 @dataclass(kw_only=True)
@@ -14,6 +16,8 @@ class FlowControlPandaSimConfig(RobotConfig):
     every ``lerobot-record`` episode (read from its "Recording episode N" log line; see
     ``lerobot_flowcontrol.teleop.record_phases.RecordPhases``). Under other loops (``lerobot-rollout``), set
     ``hold_after_end_s`` to start a new trial that long after the previous one ended.
+    ``action_mode``: the policy's action space, ``joint_velocity`` (default), ``joint_position`` or
+    ``ee_delta`` (refused at parse when unknown).
     """
 
     task: str = "two_block"
@@ -23,3 +27,12 @@ class FlowControlPandaSimConfig(RobotConfig):
     action_mode: str = "joint_velocity"
     seed: int = 0
     hold_after_end_s: float | None = None
+
+    def __post_init__(self):
+        from lerobot_flowcontrol.embodiment import PANDA
+
+        super().__post_init__()
+        if self.action_mode not in PANDA.action_spaces:
+            raise InvalidInputError(
+                f"--robot.action_mode must be one of {list(PANDA.action_spaces)}; got {self.action_mode!r}"
+            )

@@ -1,8 +1,10 @@
 """The simulated DROID-like Panda as a LeRobot ``Robot`` (``--robot.type=flowcontrol_panda_sim``).
 
 Observation: ``joint1.pos`` .. ``joint7.pos``, ``gripper.pos`` (0 open .. 1 closed) and the
-``scene`` / ``wrist`` camera frames; action: ``joint1.vel`` .. ``joint7.vel``, ``gripper.pos``
-(the 8-D DROID action). Every observation is also published on the observation bus with the
+``scene`` / ``wrist`` camera frames; action (``--robot.action_mode``): ``joint1.vel`` ..
+``joint7.vel``, ``gripper.pos`` (the 8-D DROID action, the default), ``joint1.pos`` .. for
+``joint_position``, or ``delta_x`` .. ``delta_wz``, ``gripper.pos`` for ``ee_delta`` (LIBERO's
+end-effector deltas, applied through the env's IK). Every observation is also published on the observation bus with the
 sim's facts (success test, trial number, object state) for the flow-control teleop.
 """
 

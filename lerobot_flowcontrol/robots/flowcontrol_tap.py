@@ -55,7 +55,7 @@ class FlowControlTap(Robot):
             getattr(self.inner, "config", None),
             name=self.config.embodiment,
         )
-        self.recorder.log.action_dim = self.embodiment.action_dim
+        self.recorder.log.action_dim = len(self.inner.action_features)
         self.inner.connect(calibrate)
 
     @property

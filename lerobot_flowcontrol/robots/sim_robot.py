@@ -41,7 +41,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self._obs: dict | None = None
         self._phases = watch_record_phases()
         self._seen_starts = 0
-        self.recorder = SteerRecorder(self.embodiment.action_dim)
+        self.recorder = SteerRecorder(len(self.action_features))
         self.ticks = 0  # observations made: a key source's clock (see teleop.bus)
 
     # -- subclass seams -------------------------------------------------------------------------

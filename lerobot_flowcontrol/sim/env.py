@@ -2,7 +2,12 @@
 
 Control at the Panda embodiment's rate (DROID's). Action (8-D, DROID convention): 7 joint velocities in rad/s (clipped to
 [-1, 1] as DROID does) + gripper position in [0, 1] (0 open, 1 closed). With
-``action_mode="joint_position"`` the first 7 entries are absolute joint targets instead.
+``action_mode="joint_position"`` the first 7 entries are absolute joint targets instead. With
+``action_mode="ee_delta"`` the action is 7-D, LIBERO's layout: the TCP's position change (m) and
+rotation change (axis-angle, rad) over one control period, in the robot's base frame, + the
+gripper; the env turns it into joint velocities with its own differential IK (the embodiment's
+damped least squares, with its null-space pull and joint limits: the scripted expert's IK, so an
+expert's twist gives the same motion in every mode), clipped to 0.5 m/s and 1.5 rad/s.
 Joint velocities are integrated into the servo *target* (``q_cmd += qdot * dt``), which is
 re-synchronised to the measured joints when they lag by more than 0.2 rad (e.g. after contact).
 
@@ -21,6 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.embodiment import EE_DELTA
 
 from .mujoco_gl import mujoco
 from .panda import ARM_JOINTS, EMBODIMENT, FINGER_JOINTS, FINGER_OPEN, HOME_Q
@@ -30,11 +36,13 @@ from .tasks import Task, make_task
 
 CONTROL_HZ = EMBODIMENT.control_hz
 N_ARM = EMBODIMENT.n_joints
-ACTION_DIM = EMBODIMENT.action_dim
+STATE_DIM = EMBODIMENT.state_dim
 SUBSTEPS = 33
 CAMERAS = ("scene", "wrist")
-ACTION_MODES = ("joint_velocity", "joint_position")
+ACTION_MODES = EMBODIMENT.action_spaces
 MAX_JOINT_VEL = 1.0
+MAX_EE_SPEED = 0.5  # m/s
+MAX_EE_ANGULAR_SPEED = 1.5  # rad/s
 RESYNC_RAD = 0.2
 
 
@@ -77,6 +85,8 @@ class FlowControlPandaEnv(TabletopEnv):
         self.image_hw = _image_hw(image_size)
         self.cameras = tuple(cameras) if obs_images else ()
         self.action_mode = action_mode
+        self.action_layout = EMBODIMENT.action_layout(action_mode)
+        self._ik = EMBODIMENT.kinematics() if action_mode == EE_DELTA else None
         self.render_mode = render_mode
         self._max_episode_steps = max_episode_steps or int(self.task.max_seconds * CONTROL_HZ)
         self.layout = self.task.layout()
@@ -105,17 +115,30 @@ class FlowControlPandaEnv(TabletopEnv):
         obs = {}
         if self.cameras:
             obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
-        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
+        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
         n_env = 7 * len(self._obj_names) + 2 * len(self._fixture_names)
         obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)
         self.observation_space = spaces.Dict(obs)
         if action_mode == "joint_velocity":
             low = np.r_[-MAX_JOINT_VEL * np.ones(N_ARM), 0.0].astype(np.float32)
             high = np.r_[MAX_JOINT_VEL * np.ones(N_ARM), 1.0].astype(np.float32)
+        elif action_mode == EE_DELTA:
+            lim = np.r_[np.full(3, MAX_EE_SPEED), np.full(3, MAX_EE_ANGULAR_SPEED)] / CONTROL_HZ
+            low, high = np.r_[-lim, 0.0].astype(np.float32), np.r_[lim, 1.0].astype(np.float32)
         else:
             low = np.r_[self.q_low, 0.0].astype(np.float32)
             high = np.r_[self.q_high, 1.0].astype(np.float32)
         self.action_space = spaces.Box(low, high, dtype=np.float32)
+
+    def ee_delta_joint_velocities(self, delta: np.ndarray) -> np.ndarray:
+        """The joint velocities (rad/s) that move the commanded TCP by ``delta`` (m, axis-angle rad)
+        over one control period: the twist ``delta * rate``, clipped, through the IK at ``q_cmd``."""
+        twist = np.asarray(delta, dtype=float) * CONTROL_HZ
+        for part, cap in ((slice(0, 3), MAX_EE_SPEED), (slice(3, 6), MAX_EE_ANGULAR_SPEED)):
+            n = np.linalg.norm(twist[part])
+            if n > cap:
+                twist[part] *= cap / n
+        return self._ik.joint_velocities(self.q_cmd, twist)
 
     # -- state access ------------------------------------------------------------------------
     @property
@@ -167,21 +190,26 @@ class FlowControlPandaEnv(TabletopEnv):
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (ACTION_DIM,):
+        layout = self.action_layout
+        if action.shape != (layout.dim,):
             raise InvalidInputError(
-                f"action must have {ACTION_DIM} entries ({N_ARM} arm + gripper), got shape {action.shape}"
+                f"a {self.action_mode} action has {layout.dim} entries ({list(layout.names)}), got shape "
+                f"{action.shape}"
             )
         if not np.isfinite(action).all():
             raise InvalidInputError(f"action has NaN/inf entries: {action}")
         dt = 1.0 / CONTROL_HZ
-        if self.action_mode == "joint_velocity":
-            qdot = np.clip(action[:N_ARM], -MAX_JOINT_VEL, MAX_JOINT_VEL)
+        if self.action_mode in ("joint_velocity", EE_DELTA):
+            if self.action_mode == EE_DELTA:
+                qdot = self.ee_delta_joint_velocities(action[: len(layout.arm_dims)])
+            else:
+                qdot = np.clip(action[:N_ARM], -MAX_JOINT_VEL, MAX_JOINT_VEL)
             if np.abs(self.q_cmd - self.q).max() > RESYNC_RAD:
                 self.q_cmd = self.q
             self.q_cmd = np.clip(self.q_cmd + qdot * dt, self.q_low, self.q_high)
         else:
             self.q_cmd = np.clip(action[:N_ARM], self.q_low, self.q_high)
-        g = float(np.clip(action[N_ARM], 0.0, 1.0))
+        g = float(np.clip(action[layout.gripper_dim], 0.0, 1.0))
         self.data.ctrl[self._arm_act] = self.q_cmd
         self.data.ctrl[self._grip_act] = FINGER_OPEN * (1.0 - g)
         for _ in range(SUBSTEPS):

@@ -1,8 +1,9 @@
 """Scripted experts: IK-based pick-and-place for each task, with controllable choices and noise.
 
-An expert reads the simulator's true state (it is privileged) and outputs the env's 8-D action:
-7 joint velocities from damped-least-squares IK (Pinocchio) toward Cartesian waypoints, plus the
-gripper. Choices (which block, which marker, cup order) are drawn per episode from
+An expert reads the simulator's true state (it is privileged) and outputs the env's action: a
+Cartesian twist toward waypoints, as 7 joint velocities from damped-least-squares IK (Pinocchio)
+plus the gripper, or with ``action_mode="ee_delta"`` as the twist's TCP delta over one control
+period plus the gripper (the env's IK then gives the same joint velocities). Choices (which block, which marker, cup order) are drawn per episode from
 :class:`ExpertConfig`; variety comes from a random speed, approach height, a lateral via point in
 transit and small grasp offsets, so no two demos are identical. ``act`` returns the clean expert
 action; :class:`ExecutionNoise` perturbs what is *executed* (not what is recorded), so demos
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.embodiment import EE_DELTA
 from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotation_error
 
 from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
@@ -246,11 +248,13 @@ class ScriptedExpert:
         return self.plan[self.k].label if self.k < len(self.plan) else "done"
 
     def act(self) -> np.ndarray:
-        """The clean expert action for the env's current state (8-D)."""
+        """The clean expert action for the env's current state, in the env's action mode."""
         env = self.env
         if self.k >= len(self.plan):
             self.done = True
-            return np.r_[np.zeros(N_ARM), self.plan[-1].gripper if self.plan else 0.0]
+            return np.r_[
+                np.zeros(len(env.action_layout.arm_dims)), self.plan[-1].gripper if self.plan else 0.0
+            ]
         self._retry_if_dropped()
         wp = self.plan[self.k]
         if wp.track is not None:
@@ -270,7 +274,7 @@ class ScriptedExpert:
         wn = np.linalg.norm(w)
         if wn > 1.2:
             w *= 1.2 / wn
-        qdot = self.kin.joint_velocities(q, np.r_[v, w])
+        twist = np.r_[v, w]
         reached = dist < wp.tol and (wp.label != "descend" or abs(env.gripper - 0.0) < 0.3)
         if wp.hold and reached:
             self.hold += 1
@@ -278,18 +282,27 @@ class ScriptedExpert:
                 self.k, self.hold = self.k + 1, 0
         elif reached:
             self.k += 1
-        return np.r_[qdot, wp.gripper].astype(np.float32)
+        if env.action_mode == EE_DELTA:
+            return np.r_[twist / HZ, wp.gripper].astype(np.float32)
+        return np.r_[self.kin.joint_velocities(q, twist), wp.gripper].astype(np.float32)
+
+
+#: ``ee_delta`` demos: TCP-velocity noise (m/s) per rad/s of joint noise, about the Panda's reach.
+EE_NOISE_PER_JOINT_NOISE = 0.5
 
 
 @dataclass
 class ExecutionNoise:
-    """Smooth (Ornstein-Uhlenbeck) joint-velocity noise added to the executed action in transit."""
+    """Smooth (Ornstein-Uhlenbeck) noise added to the executed action in transit: joint velocities
+    (rad/s), or with ``ee_delta=True`` the TCP's translation (``n_joints`` 3, in m/s, added as its
+    change over one control period)."""
 
     scale: float = 0.08  # rad/s
     theta: float = 1.5  # 1/s mean reversion
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
     n_joints: int = N_ARM
     hz: float = HZ
+    ee_delta: bool = False
     _x: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -311,7 +324,7 @@ class ExecutionNoise:
         if not active:
             return action
         out = np.array(action, dtype=np.float32, copy=True)
-        out[: self.n_joints] += self._x
+        out[: self.n_joints] += self._x / self.hz if self.ee_delta else self._x
         return out
 
 
@@ -358,12 +371,16 @@ class SidewaysPush:
             q, np.array([0.0, self.window[2], 0.0, 0.0, 0.0, 0.0]), position_only=True
         )
 
-    def __call__(self, action: np.ndarray, q: np.ndarray, step: int) -> np.ndarray:
-        qdot = self.joint_velocity(q, step)
-        if qdot is None:
+    def __call__(self, action: np.ndarray, q: np.ndarray, step: int, ee_delta: bool = False) -> np.ndarray:
+        """``action`` with the push added: through the IK, or (``ee_delta``) as the TCP's sideways
+        change over one control period."""
+        if self.window is None or not (self.window[0] <= step < self.window[1]):
             return action
         out = np.array(action, dtype=np.float32, copy=True)
-        out[:N_ARM] += qdot
+        if ee_delta:
+            out[1] += self.window[2] / HZ
+        else:
+            out[:N_ARM] += self.joint_velocity(q, step)
         return out
 
 
@@ -385,7 +402,15 @@ def run_expert_episode(
     obs, info = env.reset(seed=seed)
     expert = ScriptedExpert(env, config, seed=seed + 7919)
     expert.reset()
-    jitter = ExecutionNoise(scale=noise, rng=np.random.default_rng(seed + 104729)) if noise > 0 else None
+    ee = env.action_mode == EE_DELTA
+    jitter = None
+    if noise > 0:
+        rng = np.random.default_rng(seed + 104729)
+        jitter = (
+            ExecutionNoise(scale=noise * EE_NOISE_PER_JOINT_NOISE, n_joints=3, ee_delta=True, rng=rng)
+            if ee
+            else ExecutionNoise(scale=noise, rng=rng)
+        )
     push = (
         SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863), kin=expert.kin)
         if push_prob > 0
@@ -399,7 +424,7 @@ def run_expert_episode(
         phases.append(expert.phase)
         executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
         if push is not None:
-            executed = push(executed, env.q_cmd, steps)
+            executed = push(executed, env.q_cmd, steps, ee_delta=ee)
             if push.window is not None and steps == push.window[1]:
                 expert.retarget_nearest()
         prev_obs = obs

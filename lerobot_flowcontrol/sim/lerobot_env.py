@@ -41,11 +41,12 @@ def _task(task: str, gap_cm: int, robot: str, target: str):
         raise InvalidInputError(f"--env.target={target}: {e}") from None
 
 
-def _features(embodiment, task: str, gap_cm: int, robot: str, cameras, obs_images: bool, hw):
-    a = embodiment.action_dim
+def _features(
+    embodiment, task: str, gap_cm: int, robot: str, cameras, obs_images: bool, hw, action_mode=None
+):
     features = {
-        "action": PolicyFeature(type=FeatureType.ACTION, shape=(a,)),
-        "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(a,)),
+        "action": PolicyFeature(type=FeatureType.ACTION, shape=(embodiment.action_layout(action_mode).dim,)),
+        "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(embodiment.state_dim,)),
         "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(env_state_dim(task, gap_cm, robot),)),
     }
     features_map = {
@@ -70,7 +71,9 @@ class FlowControlPandaEnvConfig(EnvConfig):
     state-only run without rendering). ``gap_cm`` (five_block): 0, 2 or 4. ``target`` (two_block):
     ``any``, ``left`` or ``right``, the block whose placing counts as success (``pc_success`` then
     measures intent-following). ``episode_length``: control steps, default the task's time limit.
-    ``fps`` is the Panda embodiment's control rate (another value is refused).
+    ``fps`` is the Panda embodiment's control rate (another value is refused). ``action_mode``: the
+    policy's action space, ``joint_velocity`` (DROID's, the default), ``joint_position`` or
+    ``ee_delta`` (LIBERO's 7-D end-effector deltas, applied through the env's own IK).
 
     Each env publishes its observations on the observation bus, so ``--policy.key_source=operator:...``
     (a simulated person) can watch the scene: that needs the env in ``lerobot-eval``'s own process,
@@ -108,7 +111,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
         if bad:
             raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
         self.features, self.features_map = _features(
-            EMBODIMENT, self.task, self.gap_cm, "panda", self.cameras, self.obs_images, hw
+            EMBODIMENT, self.task, self.gap_cm, "panda", self.cameras, self.obs_images, hw, self.action_mode
         )
 
     @property

@@ -62,9 +62,15 @@ class FlowControlSO101Env(TabletopEnv):
         obs_images: bool = True,
         target: str = "any",
         publish_to_bus: bool = False,
+        action_mode: str = "joint_position",
     ) -> None:
         super().__init__()
         self.publish_to_bus = publish_to_bus
+        if action_mode not in EMBODIMENT.action_spaces:
+            raise InvalidInputError(
+                f"the SO-101 sim acts in {list(EMBODIMENT.action_spaces)} (so101_follower's joint positions); "
+                f"got action_mode={action_mode!r}"
+            )
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:
             raise InvalidInputError(f"unknown cameras {unknown}; available: {CAMERAS}")
@@ -73,7 +79,8 @@ class FlowControlSO101Env(TabletopEnv):
         self.task_description = self.task.instruction
         self.image_hw = _image_hw(image_size)
         self.cameras = tuple(cameras) if obs_images else ()
-        self.action_mode = "joint_position"
+        self.action_mode = action_mode
+        self.action_layout = EMBODIMENT.action_layout(action_mode)
         self.render_mode = render_mode
         self._max_episode_steps = max_episode_steps or int(self.task.max_seconds * CONTROL_HZ)
         self.layout = self.task.layout()

@@ -1,11 +1,13 @@
 """Keys -> Cartesian end-effector velocity -> IK -> the user action ``x_user`` in robot units.
 
-``x_user`` has the embodiment's action layout (arm joints, then the gripper) and spans the steered
-chunk steps. For joint-velocity policies (pi0.5-DROID) every step is the IK joint velocity; for
-joint-position policies the steps are the joint targets the velocity reaches after 1, 2, ...
-control periods (the embodiment's control rate), clipped to the joint limits. Joint values are in
-the robot's units (the embodiment's ``joint_unit``), the gripper in its ``gripper_range``. The
-policy then normalises it with its own statistics.
+``x_user`` has the layout of the policy's action space (arm dims, then the gripper) and spans the
+steered chunk steps. For joint-velocity policies (pi0.5-DROID) every step is the IK joint velocity;
+for joint-position policies the steps are the joint targets the velocity reaches after 1, 2, ...
+control periods (the embodiment's control rate), clipped to the joint limits; for end-effector
+delta policies (``ee_delta``, LIBERO's layout) no IK is needed: every step is the key's
+translation over one control period and no rotation, which holds the gripper's orientation as the
+IK does. Joint values are in the robot's units (the embodiment's ``joint_unit``), the gripper in
+its ``gripper_range``. The policy then normalises it with its own statistics.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
-from lerobot_flowcontrol.embodiment import ACTION_SPACES, JOINT_VELOCITY, Embodiment, Kinematics
+from lerobot_flowcontrol.embodiment import ACTION_SPACES, EE_DELTA, JOINT_VELOCITY, Embodiment, Kinematics
 
 from .keymaps import KeyState
 
@@ -59,8 +61,8 @@ class KeyboardSteering:
         self.embodiment = embodiment
         self.config = config or KeyboardSteeringConfig()
         self.speed = self.config.speed if self.config.speed is not None else embodiment.key_speed
-        self.action_space = self.config.action_space or embodiment.action_spaces[0]
-        embodiment.check_action_space(self.action_space)
+        self.layout = embodiment.action_layout(self.config.action_space)
+        self.action_space = self.layout.space
         self.kin = kinematics or embodiment.kinematics()
 
     def cartesian_velocity(self, keys: KeyState) -> np.ndarray:
@@ -80,25 +82,27 @@ class KeyboardSteering:
         if not keys.active:
             return None
         v = self.cartesian_velocity(keys)
-        dims: list[int] = []
-        q_rad = emb.joints_to_rad(q)
-        qdot = np.zeros(emb.n_joints)
-        if np.any(v):
-            qdot = self.kin.joint_velocities(q_rad, v)
-            dims += list(emb.arm_dims)
+        layout = self.layout
+        dims = list(layout.arm_dims) if np.any(v) else []
         g = keys.gripper
         if g is not None:
-            dims.append(emb.gripper_dim)
+            dims.append(layout.gripper_dim)
             lo, hi = emb.gripper_range
             g_val = float(lo + g * (hi - lo))
         else:
             g_val = float(gripper)
-        if self.action_space == JOINT_VELOCITY:
-            arm = np.repeat(emb.rates_from_rad(qdot)[None], horizon, axis=0)
+        if self.action_space == EE_DELTA:
+            delta = np.r_[v / emb.control_hz, np.zeros(len(layout.arm_dims) - 3)]
+            arm = np.repeat(delta[None], horizon, axis=0)
         else:
-            steps = np.arange(1, horizon + 1)[:, None] / emb.control_hz
-            arm = emb.joints_from_rad(
-                np.clip(q_rad[None] + steps * qdot[None], self.kin.q_low, self.kin.q_high)
-            )
+            q_rad = emb.joints_to_rad(q)
+            qdot = self.kin.joint_velocities(q_rad, v) if np.any(v) else np.zeros(emb.n_joints)
+            if self.action_space == JOINT_VELOCITY:
+                arm = np.repeat(emb.rates_from_rad(qdot)[None], horizon, axis=0)
+            else:
+                steps = np.arange(1, horizon + 1)[:, None] / emb.control_hz
+                arm = emb.joints_from_rad(
+                    np.clip(q_rad[None] + steps * qdot[None], self.kin.q_low, self.kin.q_high)
+                )
         action = np.concatenate([arm, np.full((horizon, 1), g_val)], axis=1).astype(np.float32)
         return SteeringInput(action=action, dims=dims, cartesian=v, signature=keys.held)

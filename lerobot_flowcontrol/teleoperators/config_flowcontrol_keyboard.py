@@ -20,8 +20,10 @@ class FlowControlKeyboardConfig(TeleoperatorConfig):
             (re-record / next episode): use ``ijkl`` there.
         speed: end-effector speed of a held direction key, m/s; default the policy's embodiment's
             (the Panda's 0.10, the SO-101's 0.05).
-        action_space: ``joint_velocity`` (pi0.5-DROID) or ``joint_position`` policies; default the
-            embodiment's first (the Panda's ``joint_velocity``, the SO-101's ``joint_position``).
+        action_space: ``joint_velocity`` (pi0.5-DROID), ``joint_position`` or ``ee_delta`` (LIBERO's
+            end-effector deltas) policies; default the policy's own (its saved
+            ``keyboard_action_space``), else its embodiment's first (the Panda's ``joint_velocity``,
+            the SO-101's ``joint_position``). A value that differs from the policy's saved one is refused.
         task: the language instruction; default: the simulated robot's task, else empty.
         device: torch device for the policy.
         dataset_root: where ``lerobot-record`` writes; default read from its ``--dataset.root``

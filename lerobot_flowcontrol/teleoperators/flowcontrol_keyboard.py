@@ -48,15 +48,25 @@ class NoObservationError(FlowControlError, RuntimeError):
     pass
 
 
+def _saved_policy_field(policy_path: str, name: str, default):
+    cfg = Path(policy_path) / "config.json"
+    return json.loads(cfg.read_text()).get(name, default) if cfg.is_file() else default
+
+
 def policy_embodiment(policy_path: str):
     """The embodiment a checkpoint acts for, read from its config.json (before anything loads)."""
-    cfg = Path(policy_path) / "config.json"
-    name = (
-        json.loads(cfg.read_text()).get("embodiment", DEFAULT_EMBODIMENT)
-        if cfg.is_file()
-        else DEFAULT_EMBODIMENT
-    )
-    return get_embodiment(name)
+    return get_embodiment(_saved_policy_field(policy_path, "embodiment", DEFAULT_EMBODIMENT))
+
+
+def policy_action_space(policy_path: str, asked: str | None = None) -> str:
+    """The action space a checkpoint acts in (its saved ``keyboard_action_space``, else its
+    embodiment's first); ``asked`` (``--teleop.action_space``) must agree with a saved one."""
+    saved = _saved_policy_field(policy_path, "keyboard_action_space", None)
+    if asked is not None and saved is not None and asked != saved:
+        raise EmbodimentMismatchError(
+            f"--teleop.action_space={asked}, but {policy_path} acts in {saved}: leave the flag out"
+        )
+    return policy_embodiment(policy_path).action_layout(asked or saved).space
 
 
 class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
@@ -69,20 +79,23 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
         self.policy = None
         self.keyboard: KeyboardPolicySource | None = None
         self.embodiment = policy_embodiment(config.policy_path)
+        self.layout = self.embodiment.action_layout(
+            policy_action_space(config.policy_path, config.action_space)
+        )
         self._connected = False
         self._phases = watch_record_phases()
         self._seen_starts = 0
         # The teleop's log wins over the robot's: it sees the keys it acted on.
-        self.recorder = SteerRecorder(self.embodiment.action_dim, config.dataset_root, priority=TELEOP)
+        self.recorder = SteerRecorder(self.layout.dim, config.dataset_root, priority=TELEOP)
         self.dataset_root = self.recorder.root
 
     @property
     def action_features(self) -> dict:
-        return dict.fromkeys(self.embodiment.action_names(self.action_space), float)
+        return dict.fromkeys(self.layout.names, float)
 
     @property
     def action_space(self) -> str:
-        return self.config.action_space or self.embodiment.action_spaces[0]
+        return self.layout.space
 
     @property
     def feedback_features(self) -> dict:
@@ -116,11 +129,12 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             preprocessor_overrides={"device_processor": {"device": self.config.device}},
         )
         emb = self.embodiment
-        if self.policy.action_dim != emb.action_dim:
+        if self.policy.action_dim != self.layout.dim:
             raise EmbodimentMismatchError(
                 f"{self.config.policy_path} outputs {self.policy.action_dim} action dims, but it acts for the "
-                f"{emb.name} embodiment, whose action has {emb.action_dim} ({emb.action_names(self.action_space)}): "
-                "set the policy's embodiment to the robot it was trained on"
+                f"{emb.name} embodiment in {self.action_space}, whose action has {self.layout.dim} "
+                f"({list(self.layout.names)}): set the policy's embodiment and keyboard_action_space to "
+                "what it was trained on"
             )
         try:
             self.keyboard = KeyboardPolicySource.build(
@@ -128,7 +142,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 self.config.key_source,
                 keymap=self.config.keymap,
                 speed=self.config.speed,
-                action_space=self.config.action_space,
+                action_space=self.action_space,
                 horizon=self.policy.config.steering.tau,
             )
         except KeySourceUnavailable as e:
@@ -190,8 +204,15 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             # Before the first action: nothing moves for a policy trained on another robot.
             raise EmbodimentMismatchError(
                 f"{self.config.policy_path} acts for the {self.embodiment.name} embodiment "
-                f"({self.embodiment.action_names(self.action_space)}), but the robot is the {robot_emb}: "
+                f"({list(self.layout.names)}), but the robot is the {robot_emb}: "
                 "use a policy trained on this robot"
+            )
+        robot_names = pub.extras.get("action_names")
+        if robot_names is not None and set(robot_names) != set(self.layout.names):
+            raise EmbodimentMismatchError(
+                f"{self.config.policy_path} acts in {self.action_space} ({list(self.layout.names)}), but the "
+                f"robot takes {list(robot_names)}: give the robot the policy's action space "
+                f"(e.g. --robot.action_mode={self.action_space})"
             )
         if self._phases.episode_starts > self._seen_starts:
             # A new lerobot-record episode: the policy's queue is dropped, its scripted keys restart.
@@ -203,7 +224,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             batch = self.pre(self._batch(obs, state, task, pub.extras))
             action = self.post(self.policy.select_action(batch))
         a = action.squeeze(0).cpu().numpy().astype(float)
-        names = pub.extras.get("action_names") or self.embodiment.action_names(self.action_space)
+        names = list(self.layout.names)
         if len(names) != a.shape[0]:
             raise EmbodimentMismatchError(
                 f"the policy outputs {a.shape[0]} action dims but the robot takes {len(names)}: {names}"
