@@ -178,6 +178,29 @@ def cmd_checkpoint(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_play(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.experiments.play import PlayConfig, play
+
+    stats = play(
+        PlayConfig(
+            robot=args.robot,
+            task=args.task,
+            policy=args.policy,
+            host=args.host,
+            port=args.port,
+            seed=args.seed,
+            step_locked=args.step_locked,
+            start_paused=args.start_paused,
+            image_size=args.image_size,
+            next_episode_s=args.next_episode_s,
+            keymap=args.keymap,
+            device=args.device,
+        )
+    )
+    print(f"chosen with steering: {stats.counts_steered}; without: {stats.counts_unsteered}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.experiments.bench import main as bench_main
 
@@ -436,6 +459,49 @@ def build_parser() -> argparse.ArgumentParser:
         help="instead: steer a tiny real pi0.5 (untrained) and print what steering changed in its chunks",
     )
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "play",
+        help="steer a shipped (or given) policy in the simulation from a web page, watching the cameras",
+        description="Run the simulation with a steerable policy and serve a live page: the scene and "
+        "wrist cameras, the keys held, the steering settings, IC alignment, episode time and result, "
+        "and which object was chosen with and without steering. Open the printed URL and hold the "
+        "arrow keys; r starts a new seeded episode, space pauses.",
+    )
+    p.add_argument(
+        "--robot", choices=["panda", "so101"], default="panda", help="simulated robot (default: panda)"
+    )
+    p.add_argument("--task", default="two_block", help="the robot's task (default: two_block)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="a shipped checkpoint's name (lerobot-flowcontrol checkpoint --help) or a checkpoint path "
+        "(default: the robot's shipped checkpoint for the task)",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="bind address (default: 127.0.0.1; any other needs the token printed in the URL)",
+    )
+    p.add_argument("--port", type=int, default=8765, help="the page's port (default: 8765; 0: a free one)")
+    p.add_argument("--seed", type=int, default=0, help="episode i uses env seed SEED + i (default: 0)")
+    p.add_argument(
+        "--step-locked",
+        action="store_true",
+        help="advance the sim one control tick per policy step as fast as it goes, not in real time "
+        "(tests, slow machines)",
+    )
+    p.add_argument("--start-paused", action="store_true", help="start paused (space goes on)")
+    p.add_argument("--image-size", type=int, default=224, help="camera height = width (default: 224)")
+    p.add_argument(
+        "--next-episode-s",
+        type=float,
+        default=3.0,
+        help="seconds between an episode's end and the next one (0: wait for r) (default: 3)",
+    )
+    p.add_argument("--keymap", choices=["arrows", "ijkl"], default="arrows", help="key map (default: arrows)")
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.set_defaults(func=cmd_play)
     return parser
 
 

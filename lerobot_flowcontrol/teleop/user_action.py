@@ -64,9 +64,16 @@ class KeyboardSteering:
         self.layout = embodiment.action_layout(self.config.action_space)
         self.action_space = self.layout.space
         self.kin = kinematics or embodiment.kinematics()
+        self.view_yaw = 0.0  # rad about the base z axis: 0 = keys in the base frame
 
     def cartesian_velocity(self, keys: KeyState) -> np.ndarray:
-        return self.speed * keys.direction
+        """The held direction at the key speed, in the robot's base frame; with a ``view_yaw`` the
+        keys are relative to a camera's view (forward = away from the camera, left = image left)."""
+        v = self.speed * keys.direction
+        if self.view_yaw:
+            c, s = np.cos(self.view_yaw), np.sin(self.view_yaw)
+            v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+        return v
 
     def user_action(
         self, q: np.ndarray, gripper: float, keys: KeyState, horizon: int

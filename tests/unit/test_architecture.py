@@ -18,6 +18,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("baselines",),
     ("policies",),
     ("teleop",),
+    ("web",),
     ("sim",),
     ("data",),
     ("robots", "teleoperators", "async_inference"),
