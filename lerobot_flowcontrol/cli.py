@@ -205,7 +205,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.experiments.bench import main as bench_main
 
     bench_main(
-        repeats=args.repeats, device=args.device, presses=args.presses, eval_episodes=args.eval_episodes
+        repeats=args.repeats,
+        device=args.device,
+        presses=args.presses,
+        eval_episodes=args.eval_episodes,
+        browser_presses=args.browser_presses,
     )
     return 0
 
@@ -386,6 +390,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--eval-episodes", type=int, default=5, help="episodes timed for episodes/min (default: 5)"
+    )
+    p.add_argument(
+        "--browser-presses",
+        type=int,
+        default=20,
+        help="key presses timed through the play page in headless Chromium (0: skip; needs chromium "
+        "and chromium-driver) (default: 20)",
     )
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.set_defaults(func=cmd_bench)

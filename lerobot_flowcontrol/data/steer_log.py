@@ -36,7 +36,7 @@ import numpy as np
 
 from lerobot_flowcontrol.core.errors import InputNotFoundError
 from lerobot_flowcontrol.teleop.keymaps import KeyState
-from lerobot_flowcontrol.teleop.runner_args import RECORDING_RUNNERS, flag_values, runner_name
+from lerobot_flowcontrol.teleop.runner_args import RECORDING_RUNNERS, display_mode, flag_values, runner_name
 
 LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
 EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
@@ -119,6 +119,8 @@ class SteerRecorder:
         self.log = SteerLog(action_dim=action_dim)
         self.root = root or (dataset_root_from_argv() if runner_name() in RECORDING_RUNNERS else None)
         self.priority = priority
+        # The runner's live display (--display_data=true) shows the steer.* values as they are logged.
+        self.display = display_mode()
         self.last_seq = -1  # the bus publication last logged (robots log one tick per observation)
         # Resolved once: the claim is looked up every control tick.
         self._key = str(Path(self.root).resolve()) if self.root else None
@@ -150,6 +152,8 @@ class SteerRecorder:
             trial=int(extras.get("trial", -1)),
             environment_state=extras.get("environment_state"),
         )
+        if self.display is not None:
+            show_steering(self.log.entries[-1], self.display)
 
     def finish(self, who: str = "flowcontrol") -> dict | None:
         """Attach the log to the dataset (after the runner finalised it); None when not ours to attach."""
@@ -169,6 +173,26 @@ class SteerRecorder:
                 "again (or record with --dataset.push_to_hub=false and push once)"
             )
         return report
+
+
+def show_steering(entry: dict, mode: str = "rerun") -> None:
+    """One tick's ``steer.*`` values in LeRobot's live display, under the dataset's feature names
+    (rerun), or beside the observation (foxglove, through LeRobot's own logger)."""
+    values = {
+        "steer.active": np.array([float(entry["active"])]),
+        "steer.keys": np.array([float(entry["keys"])]),
+        "steer.cartesian": np.asarray(entry["cartesian"], dtype=float),
+        "steer.user_action": np.asarray(entry["user_action"], dtype=float),
+    }
+    if mode == "rerun":
+        import rerun as rr
+
+        for k, v in values.items():
+            rr.log(k, rr.Scalars(v))
+    else:
+        from lerobot.utils.visualization_utils import log_visualization_data
+
+        log_visualization_data(mode, observation=values)
 
 
 def _pushes_to_hub() -> bool:

@@ -198,6 +198,79 @@ def key_press_latency(trials: int = 20, device: str = "cpu", name: str = "two_bl
     }
 
 
+def browser_key_latency(
+    presses: int = 20, device: str = "cpu", seed: int = 0, fps_window_s: float = 5.0
+) -> dict:
+    """``lerobot-flowcontrol play`` in real time, driven by headless Chromium: the page's key-down
+    (its clock) to the first steered action sent (the control loop's), through the page, the
+    socket and the loop; and the camera frames per second the page shows. The goal: one control
+    period + one chunk's inference time + 20 ms."""
+    import threading
+
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    from .play import PlayConfig, PlaySession
+
+    session = PlaySession(PlayConfig(port=0, seed=seed, next_episode_s=0.2, device=device))
+    session.page.start()
+    stop = threading.Event()
+    loop = threading.Thread(target=session.run, kwargs={"should_stop": stop.is_set}, daemon=True)
+    loop.start()
+    opts = webdriver.ChromeOptions()
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
+        opts.add_argument(arg)
+    driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+    rng = np.random.default_rng(seed)
+    try:
+        driver.get(session.page.url)
+        shown = lambda: int(driver.find_element(By.ID, "frames-shown").text or 0)  # noqa: E731
+        t0 = time.monotonic()
+        while shown() < 2 and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        n0, t0 = shown(), time.monotonic()
+        time.sleep(fps_window_s)
+        cameras = max(1, len(session.env.cameras))
+        fps = (shown() - n0) / cameras / (time.monotonic() - t0)
+        for _ in range(presses):
+            ActionChains(driver).send_keys("r").perform()  # a fresh episode: the arm is free to move
+            time.sleep(rng.uniform(0.3, 0.3 + 1.0 / session.env.control_hz))
+            before = len(session.stats.latencies_ms)
+            ActionChains(driver).key_down(Keys.ARROW_LEFT).perform()
+            t = time.monotonic()
+            while len(session.stats.latencies_ms) == before and time.monotonic() - t < 3:
+                time.sleep(0.005)
+            ActionChains(driver).key_up(Keys.ARROW_LEFT).perform()
+            time.sleep(0.3)
+    finally:
+        driver.quit()
+        stop.set()
+        loop.join(30)
+        session.close()
+    policy = session.policy
+    obs = session.pre(observation_batch(session._obs, session.env))
+    chunk = []
+    for _ in range(30):
+        t = time.perf_counter()
+        policy.predict_action_chunk(obs)
+        chunk.append(time.perf_counter() - t)
+    ms = np.asarray(session.stats.latencies_ms)
+    chunk_ms = 1e3 * float(np.median(chunk))
+    period_ms = 1e3 / session.env.control_hz
+    return {
+        "presses": len(ms),
+        "mean_ms": float(ms.mean()) if len(ms) else float("nan"),
+        "p95_ms": float(np.percentile(ms, 95)) if len(ms) else float("nan"),
+        "goal_ms": period_ms + chunk_ms + 20.0,
+        "chunk_ms": chunk_ms,
+        "tick_ms": period_ms,
+        "page_fps": fps,
+    }
+
+
 def eval_episodes_per_minute(
     episodes: int = 5, device: str = "cpu", name: str = "two_block", seed: int = 900000
 ) -> dict:
@@ -214,7 +287,13 @@ def eval_episodes_per_minute(
     return {"episodes": episodes, "episodes_per_min": 60 * episodes / wall, "x_realtime": sim_s / wall}
 
 
-def main(repeats: int = 50, device: str = "cpu", presses: int = 20, eval_episodes: int = 5) -> None:
+def main(
+    repeats: int = 50,
+    device: str = "cpu",
+    presses: int = 20,
+    eval_episodes: int = 5,
+    browser_presses: int = 20,
+) -> None:
     print("Steering overhead: median predict_action_chunk time, interleaved calls, same model and input")
     for k in (0, 4):
         r = steering_overhead_tiny_pi05(repeats, device, perturb_steps=k)
@@ -248,6 +327,14 @@ def main(repeats: int = 50, device: str = "cpu", presses: int = 20, eval_episode
             f"{lat['max_ms']:.1f} (of which waiting for the next {lat['tick_ms']:.1f} ms tick: mean "
             f"{lat['mean_wait_for_tick_ms']:.1f})"
         )
+        if browser_presses:
+            b = browser_key_latency(presses=browser_presses, device=device)
+            print(
+                f"Browser key-down -> first steered action sent (lerobot-flowcontrol play, headless Chromium, "
+                f"{b['presses']} presses): mean {b['mean_ms']:.1f} ms, p95 {b['p95_ms']:.1f}; goal <= "
+                f"{b['goal_ms']:.1f} ms (one {b['tick_ms']:.1f} ms tick + one {b['chunk_ms']:.1f} ms chunk + 20 ms); "
+                f"the page shows {b['page_fps']:.1f} camera frames per second"
+            )
         ev = eval_episodes_per_minute(episodes=eval_episodes, device=device)
         print(
             f"Evaluation (shipped two_block policy, autonomous, no cameras): {ev['episodes_per_min']:.1f} episodes/min "

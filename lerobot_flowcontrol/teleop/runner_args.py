@@ -30,3 +30,12 @@ def runner_name(argv: list[str] | None = None) -> str:
     """The running LeRobot CLI (``lerobot-record``), or the script's stem (``lerobot_record``)."""
     argv = sys.argv if argv is None else argv
     return Path(argv[0]).stem if argv else ""
+
+
+def display_mode(argv: list[str] | None = None) -> str | None:
+    """The runner's live display (``--display_data=true``): ``rerun`` (its default) or ``foxglove``;
+    None when it shows nothing."""
+    vals = flag_values(("--display_data", "--display_mode"), argv)
+    if vals.get("--display_data", "false").lower() not in ("true", "1", "yes"):
+        return None
+    return vals.get("--display_mode", "rerun")

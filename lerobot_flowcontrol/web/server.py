@@ -243,6 +243,7 @@ class SteeringPage:
         app.router.add_get("/page.js", self._static("page.js", "text/javascript"))
         app.router.add_get("/page.css", self._static("page.css", "text/css"))
         app.router.add_get("/ws", self._websocket)
+        app.router.add_get("/favicon.ico", _no_content)
         runner = web.AppRunner(app, access_log=None)
         await runner.setup()
         site = web.TCPSite(runner, self.host, self.port, reuse_address=False)
@@ -268,7 +269,7 @@ class SteeringPage:
 
         @web.middleware
         async def middleware(request, handler):
-            if not self._authorized(request):
+            if request.path != "/favicon.ico" and not self._authorized(request):
                 log.warning(f"steering page: refused {request.method} {request.path} without the token")
                 raise web.HTTPForbidden(text="403: this page needs the token printed at start (?token=...)")
             return await handler(request)
@@ -279,7 +280,10 @@ class SteeringPage:
         from aiohttp import web
 
         html = resources.files(__package__).joinpath("page", "index.html").read_text()
-        html = html.replace("{{TITLE}}", self.title).replace("{{MODE}}", self.mode)
+        query = f"?token={self.token}" if self.token else ""
+        html = (
+            html.replace("{{TITLE}}", self.title).replace("{{MODE}}", self.mode).replace("{{QUERY}}", query)
+        )
         return web.Response(text=html, content_type="text/html", headers={"Cache-Control": "no-store"})
 
     def _static(self, name: str, content_type: str):
@@ -435,6 +439,12 @@ class SteeringPage:
                 client.sent_frames = frame_seq
         except (ConnectionError, RuntimeError, asyncio.CancelledError):
             return
+
+
+async def _no_content(request):
+    from aiohttp import web
+
+    return web.Response(status=204)
 
 
 def _jsonable(v):

@@ -100,6 +100,33 @@ def test_lerobot_record_writes_steering_features_and_labels(cli_env, pi05_fc_ckp
     assert [r["label_source"] for r in recs] == ["keys", "keys"] and all(r["success"] for r in recs)
     assert [r["trials"] for r in recs] == [[0], [1]]  # a fresh sim trial per episode
 
+    # LeRobot's own viewer reads the steered dataset (rerun-sdk comes with the package).
+    viz = subprocess.run(
+        [str(BIN / "lerobot-dataset-viz"), "--repo-id", "local/steered", "--root", str(root)]
+        + [
+            "--episode-index",
+            "0",
+            "--save",
+            "1",
+            "--output-dir",
+            str(tmp_path / "viz"),
+            "--num-workers",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=tmp_path,
+    )
+    assert viz.returncode == 0, viz.stderr[-3000:]
+    import rerun as rr
+
+    (rrd,) = (tmp_path / "viz").glob("*.rrd")
+    entities = {
+        c.entity_path for c in rr.experimental.RrdReader(str(rrd)).store().schema().component_columns()
+    }
+    assert {"/action", "/state", "/next.success"} <= entities, entities
+
 
 def test_lerobot_record_resume_and_ctrl_c_keep_finished_episodes(cli_env, pi05_fc_ckpt, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

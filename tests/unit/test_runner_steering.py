@@ -229,3 +229,33 @@ def test_the_policys_key_source_reads_the_keys_once_per_robot_observation(clean_
     BUS.publish(joints, embodiment="panda", tick=5)  # one chunk every few ticks: the clock keeps up
     src(None)
     assert src.keys._t == pytest.approx(5 / PANDA.control_hz)
+
+
+def test_the_steering_log_shows_in_lerobots_live_display(tmp_path):
+    """--display_data=true: each logged tick's steer.* values go to LeRobot's rerun display under the
+    dataset's feature names (read back from a saved recording)."""
+    import rerun as rr
+
+    from lerobot_flowcontrol.data.steer_log import SteerRecorder
+    from lerobot_flowcontrol.teleop.keymaps import KeyState
+    from lerobot_flowcontrol.teleop.runner_args import display_mode
+
+    assert display_mode(["lerobot-record", "--display_data=true"]) == "rerun"
+    assert display_mode(["lerobot-record", "--display_data=true", "--display_mode=foxglove"]) == "foxglove"
+    assert display_mode(["lerobot-record"]) is None
+    rr.init("steer-display-test")
+    rrd = tmp_path / "live.rrd"
+    rr.save(str(rrd))
+    rec = SteerRecorder(PANDA.action_dim, root=str(tmp_path / "ds"))
+    rec.display = "rerun"
+    inp = KeyboardSteering(PANDA).user_action(np.asarray(PANDA.home), 0.0, KeyState(frozenset({"left"})), 8)
+    obs = dict.fromkeys(PANDA.state_names, 0.0)
+    for i in range(3):
+        rr.set_time("frame_index", sequence=i)
+        rec.tick(obs, {"is_success": False}, KeyState(frozenset({"left"})), inp)
+    rr.disconnect()
+    entities = {
+        c.entity_path for c in rr.experimental.RrdReader(str(rrd)).store().schema().component_columns()
+    }
+    assert {"/steer.active", "/steer.keys", "/steer.cartesian", "/steer.user_action"} <= entities
+    rec.finish()  # nothing recorded there: a warning, nothing attached

@@ -1,0 +1,235 @@
+"""The live steering page in a real browser (headless Chromium through selenium): ``lerobot-flowcontrol
+play`` in step-locked mode (one control tick per policy step, whatever the wall clock), outcomes
+asserted in simulation time; the browser key source for real robots; the token, one controller,
+and keys released when the tab closes."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BIN = Path(sys.executable).parent
+SEED = 100000  # the shipped two_block policy alone takes the right block here (checked below)
+
+
+def _chrome():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
+    if not (chromium and driver):
+        pytest.fail(
+            "the page tests need Debian's chromium and chromium-driver (apt-get install chromium "
+            "chromium-driver; .ci/run installs them)"
+        )
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chromium
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--window-size=1200,900",
+    ):
+        opts.add_argument(arg)
+    return webdriver.Chrome(service=Service(driver), options=opts)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    d = _chrome()
+    yield d
+    d.quit()
+
+
+def _wait(cond, timeout=60.0, what="condition"):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def _text(d, element_id):
+    from selenium.webdriver.common.by import By
+
+    return d.find_element(By.ID, element_id).text
+
+
+def _data(d, name):
+    from selenium.webdriver.common.by import By
+
+    return d.find_element(By.TAG_NAME, "body").get_attribute(f"data-{name}")
+
+
+def _frames(d) -> int:
+    return int(_text(d, "frames-shown") or 0)
+
+
+def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block(browser, cli_env):
+    """Through the real CLI: the page shows frames; ArrowLeft held by real key events moves the TCP
+    toward +y and the left block is reached on a seed where the policy alone goes right; after the
+    release nothing is steered any more."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    alone = run_episode(
+        *load_policy(str(checkpoint_path("two_block"))),
+        FlowControlPandaEnv("two_block", obs_images=False),
+        SEED,
+    )
+    assert alone.reached == "block_right"
+
+    cmd = [str(BIN / "lerobot-flowcontrol"), "play", "--step-locked", "--start-paused", "--port", "0"]
+    cmd += ["--seed", str(SEED), "--image-size", "96", "--next-episode-s", "0"]
+    proc = subprocess.Popen(cmd, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        url = None
+        lines = []
+        t0 = time.monotonic()
+        while url is None and time.monotonic() - t0 < 120:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            m = re.search(r"open (http://\S+) to steer", line)
+            url = m.group(1) if m else None
+        assert url, "".join(lines[-30:])
+        browser.get(url)
+        _wait(lambda: _frames(browser) >= 2, what="camera frames on the page")
+        assert "you control" in _text(browser, "role")
+        y0 = float(_wait(lambda: _data(browser, "tcp-y"), what="the status"))
+        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
+        _wait(lambda: "left_arrow" in _text(browser, "held"), what="the held key on the page")
+        ActionChains(browser).send_keys(Keys.SPACE).perform()  # go on (it started paused)
+        # One second of simulation time (15 control ticks) held, as a person would press.
+        _wait(lambda: int(_data(browser, "step") or 0) >= 15, what="15 control ticks")
+        ActionChains(browser).key_up(Keys.ARROW_LEFT).perform()
+        released_at = int(_data(browser, "step"))
+        y_release = float(_data(browser, "tcp-y"))
+        _wait(lambda: _text(browser, "held") == "-", what="the release on the page")
+        steered = int(_data(browser, "steered"))
+        _wait(lambda: int(_data(browser, "step")) >= released_at + 15, what="15 more ticks")
+        assert int(_data(browser, "steered")) <= steered + 1  # the tick in flight at the release
+        assert y_release > y0 + 0.05, (y0, y_release)  # 0.1 m/s toward +y for ~1 s
+        _wait(lambda: _data(browser, "reached"), timeout=120, what="a block reached")
+        assert _data(browser, "reached") == "left"
+        _wait(lambda: _text(browser, "result") != "running", timeout=180, what="the episode's end")
+        assert "left 1" in _text(browser, "counts-steered")
+        browser.save_screenshot(
+            str(Path(os.environ.get("FLOWCONTROL_SCREENSHOT_DIR", "/tmp")) / "play_page.png")
+        )
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-3000:]
+    assert "chosen with steering: {'left': 1}" in out
+
+
+def test_closing_the_tab_releases_the_keys_and_a_second_page_is_read_only(browser):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    from lerobot_flowcontrol.web.server import SteeringPage
+
+    with SteeringPage("127.0.0.1", 0) as page:
+        page.publish({"episode": 0})
+        main = browser.current_window_handle
+        browser.switch_to.new_window("tab")
+        first = browser.current_window_handle
+        browser.get(page.url)
+        _wait(lambda: "you control" in _text(browser, "role"), what="the first page in control")
+        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
+        _wait(lambda: page.held_keys() == {"left_arrow"}, what="the key held")
+        browser.close()  # the tab goes with the key still down
+        _wait(lambda: page.held_keys() == set(), timeout=2.0, what="the keys released")
+        browser.switch_to.window(main)
+
+        # Two pages: the first controls, the second says it is read-only and its keys do nothing.
+        browser.get(page.url)
+        _wait(lambda: "you control" in _text(browser, "role"), what="control")
+        browser.switch_to.new_window("tab")
+        browser.get(page.url)
+        _wait(lambda: "read-only" in _text(browser, "role"), what="the second page read-only")
+        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
+        time.sleep(0.3)
+        assert page.held_keys() == set()
+        ActionChains(browser).key_up(Keys.ARROW_LEFT).perform()
+        browser.close()
+        browser.switch_to.window(main)
+        del first
+
+
+def test_the_token_is_enforced_off_127_0_0_1(browser):
+    from lerobot_flowcontrol.web.server import SteeringPage
+
+    with SteeringPage("127.0.0.2", 0) as page:
+        img = np.full((32, 32, 3), 200, np.uint8)
+        browser.get(f"http://127.0.0.2:{page.port}/")
+        assert "403" in browser.page_source and "token" in browser.page_source
+        browser.get(page.url)
+        _wait(lambda: "you control" in _text(browser, "role"), what="the page with its token")
+        for _ in range(50):
+            page.publish({"episode": 0}, {"scene": img})
+            if _frames(browser) >= 1:
+                break
+            time.sleep(0.1)
+        assert _frames(browser) >= 1
+
+
+def test_the_browser_key_source_shows_the_robots_cameras_and_feeds_the_keyboard_path(browser):
+    """``--policy.key_source=browser:PORT``: the page shows the robot's camera images from the
+    observation bus, its keys become the user action through the same path as every key source, and
+    y marks success; r / space are no commands there."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    from lerobot_flowcontrol.embodiment import PANDA
+    from lerobot_flowcontrol.plugin import register
+    from lerobot_flowcontrol.teleop import KeyboardPolicySource, KeyboardSteering
+    from lerobot_flowcontrol.teleop.bus import BUS
+    from lerobot_flowcontrol.teleop.keys import make_key_source
+    from lerobot_flowcontrol.web.key_source import BrowserKeySource
+
+    register()
+    keys = make_key_source("browser:0", fps=PANDA.control_hz)
+    assert isinstance(keys, BrowserKeySource)
+    source = KeyboardPolicySource(keys, KeyboardSteering(PANDA), horizon=8)  # starts the page
+    BUS.clear()
+    try:
+        obs = {n: float(v) for n, v in zip(PANDA.state_names, [*PANDA.home, 0.0], strict=True)}
+        obs["wrist"] = np.full((48, 48, 3), 90, np.uint8)
+        BUS.publish(obs, q=np.asarray(PANDA.home), gripper=0.0, embodiment="panda")
+        browser.get(keys.page.url)
+        _wait(lambda: "you control" in _text(browser, "role"), what="control")
+        assert not browser.find_element("id", "settings").is_displayed()  # play-only controls hidden
+        _wait(
+            lambda: keys.poll() is not None and _frames(browser) >= 1, what="the robot's camera on the page"
+        )
+        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
+        _wait(lambda: keys.page.held_keys() == {"left_arrow"}, what="the key")
+        inp = source(obs)  # the policy's poll: read the keys, then the user action
+        assert inp is not None and inp.cartesian[1] > 0 and inp.dims == list(PANDA.arm_dims)
+        ActionChains(browser).key_up(Keys.ARROW_LEFT).send_keys("r").send_keys(Keys.SPACE).perform()
+        ActionChains(browser).key_down("y").perform()
+        _wait(lambda: keys.poll().mark is True, what="the success mark")
+        ActionChains(browser).key_up("y").perform()
+        assert keys.page.take_commands() == []
+    finally:
+        source.stop()
+        BUS.clear()
