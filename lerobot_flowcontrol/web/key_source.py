@@ -15,8 +15,9 @@ import numpy as np
 from lerobot_flowcontrol.core.errors import SteeringInputError
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.keymaps import KeyState, map_keys
+from lerobot_flowcontrol.teleop.keys import KeySourceUnavailable
 
-from .server import SteeringPage
+from .server import PortInUseError, SteeringPage
 
 DEFAULT_PORT = 8765
 
@@ -50,7 +51,10 @@ class BrowserKeySource:
     def start(self) -> None:
         if self._started:
             return
-        self.page.start()
+        try:
+            self.page.start()
+        except PortInUseError as e:  # the runners' "pick another source" error: no traceback
+            raise KeySourceUnavailable(str(e)) from None
         self._started = True
         print(f"flow control: steer from {self.page.url}", flush=True)
 

@@ -402,9 +402,17 @@ class SteeringPage:
             log.info(f"steering page: released {sorted(had)}: {why}")
 
     async def _deadman(self) -> None:
+        interval = 0.05
+        last = time.monotonic()
         while True:
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(interval)
             now = time.monotonic()
+            stalled = now - last > 4 * interval
+            last = now
+            if stalled:
+                # This loop was starved (the control loop held the interpreter): heartbeats that
+                # arrived meanwhile are still unread. Read them before judging the page silent.
+                continue
             for c in self._clients:
                 if c.controller and now - c.last_heartbeat > self.deadman_s and self._held:
                     self._release_all(f"sent no heartbeat for {self.deadman_s:g} s")

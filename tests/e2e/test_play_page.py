@@ -233,3 +233,75 @@ def test_the_browser_key_source_shows_the_robots_cameras_and_feeds_the_keyboard_
     finally:
         source.stop()
         BUS.clear()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env, tmp_path):
+    """``lerobot-rollout --policy.key_source=browser:PORT`` on the simulated Panda: the page shows the
+    robot's camera, the key held on it reaches the policy, and the episodic recording carries it
+    in ``steer.*``."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+
+    port, root = _free_port(), tmp_path / "rollout_browser"
+    cmd = [
+        str(BIN / "lerobot-rollout"),
+        f"--policy.path={checkpoint_path('two_block')}",
+        "--robot.type=flowcontrol_panda_sim",
+        "--robot.task=two_block",
+        "--robot.camera_names=[scene]",
+        "--robot.image_size=64",
+        "--fps=15",
+        "--strategy.type=episodic",
+        "--inference.type=sync",
+        "--dataset.repo_id=local/rollout_browser",
+        f"--dataset.root={root}",
+        "--dataset.num_episodes=1",
+        "--dataset.episode_time_s=8",
+        "--dataset.reset_time_s=0.5",
+        "--dataset.single_task=put the block in the hole",
+        "--dataset.push_to_hub=false",
+        "--dataset.video=false",  # PNG frames: no encoder competing for the 2 cores
+        f"--policy.key_source=browser:{port}",
+    ]
+    proc = subprocess.Popen(
+        cmd, env=cli_env(), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        lines, url = [], None
+        t0 = time.monotonic()
+        while url is None and time.monotonic() - t0 < 120:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            m = re.search(r"steer from (http://\S+)", line)
+            url = m.group(1) if m else None
+        assert url == f"http://127.0.0.1:{port}/", "".join(lines[-30:])
+        browser.get(url)
+        _wait(lambda: _frames(browser) >= 1, what="the robot's camera on the page")
+        assert _text(browser, "cameras").strip() == "scene"
+        ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
+        _wait(lambda: "left_arrow" in _text(browser, "held"), what="the key held")
+        time.sleep(1.5)
+        ActionChains(browser).key_up(Keys.ARROW_LEFT).perform()
+        out, _ = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, ("".join(lines) + (out or ""))[-3000:]
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/rollout_browser", root=root, video_backend="pyav")
+    active = [bool(ds[i]["steer.active"]) for i in range(ds.num_frames)]
+    cart = [ds[i]["steer.cartesian"].numpy() for i in range(ds.num_frames) if active[i]]
+    assert 5 <= sum(active) < ds.num_frames and all(abs(c[1] - 0.1) < 1e-6 for c in cart)

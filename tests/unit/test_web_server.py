@@ -172,7 +172,9 @@ def test_a_port_in_use_names_the_port_and_the_flag():
     with SteeringPage("127.0.0.1", 0) as first:
         with pytest.raises(PortInUseError, match=rf"port {first.port} .* --port"):
             SteeringPage("127.0.0.1", first.port).start()
-        with pytest.raises(PortInUseError, match=r"browser:PORT"):
+        from lerobot_flowcontrol.teleop.keys import KeySourceUnavailable
+
+        with pytest.raises(KeySourceUnavailable, match=rf"port {first.port} .*browser:PORT"):
             BrowserKeySource({}, port=first.port).start()
 
 
