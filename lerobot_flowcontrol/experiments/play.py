@@ -300,6 +300,7 @@ class PlaySession:
 
     def close(self) -> None:
         self.page.stop()
+        self.env.close()  # a no-op after run(), which closes it in its own thread
 
 
 def play(cfg: PlayConfig) -> PlayStats:

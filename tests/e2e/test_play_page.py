@@ -305,3 +305,53 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
     active = [bool(ds[i]["steer.active"]) for i in range(ds.num_frames)]
     cart = [ds[i]["steer.cartesian"].numpy() for i in range(ds.num_frames) if active[i]]
     assert 5 <= sum(active) < ds.num_frames and all(abs(c[1] - 0.1) < 1e-6 for c in cart)
+
+
+def test_the_steering_settings_change_on_the_page(browser):
+    """tau, K, mode, key speed and the key frame set on the page reach the policy and the keyboard
+    path; with keys relative to the scene camera's view, "forward" is away from the camera."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    from lerobot_flowcontrol.experiments.play import PlayConfig, PlaySession
+    from lerobot_flowcontrol.teleop.keymaps import KeyState
+
+    session = PlaySession(PlayConfig(port=0, image_size=64, start_paused=True))
+    session.page.start()
+    try:
+        session.new_episode()
+        session.tick()
+        browser.get(session.page.url)
+        _wait(lambda: "you control" in _text(browser, "role"), what="control")
+
+        def set_number(element_id, value):
+            el = browser.find_element(By.ID, element_id)
+            el.clear()
+            el.send_keys(str(value))
+            browser.find_element(By.ID, "held").click()  # focus leaves the field: its change event
+
+        set_number("tau", 12)
+        set_number("perturb_steps", 3)
+        Select(browser.find_element(By.ID, "mode")).select_by_visible_text("add")
+        Select(browser.find_element(By.ID, "key_frame")).select_by_value("camera")
+
+        def applied():
+            session.tick()  # paused: applies the page's commands, advances nothing
+            st = session.policy.config.steering
+            return (
+                st.tau == 12 and st.perturb_steps == 3 and st.mode == "add" and session.key_frame == "camera"
+            )
+
+        _wait(applied, timeout=10, what="the settings applied")
+        yaw = session.scene_camera_yaw()
+        assert session.steering.view_yaw == yaw and session.episode.step == 0
+        v = session.steering.cartesian_velocity(KeyState(frozenset({"forward"})))
+        cam = session.env.model.camera(session.env.scene_camera).id
+        look = -session.env.data.cam_xmat[cam].reshape(3, 3)[:, 2]
+        assert v[:2] @ look[:2] > 0.95 * np.linalg.norm(v[:2]) * np.linalg.norm(look[:2])
+        # Out-of-range values are refused with a log line; the settings stay.
+        session.page._commands.append({"command": "settings", "tau": 999, "speed": -1})
+        session.tick()
+        assert session.policy.config.steering.tau == 12 and session.steering.speed > 0
+    finally:
+        session.close()
