@@ -18,6 +18,7 @@ from lerobot.utils.constants import OBS_STATE
 from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.data.steer_log import observation_scalars
 from lerobot_flowcontrol.embodiment import get_embodiment
+from lerobot_flowcontrol.policies.common import policy_action_space_for
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.control_rate import require_control_rate
 from lerobot_flowcontrol.teleop.policy_source import KeyboardPolicySource
@@ -46,7 +47,7 @@ class FlowControlRobotClientConfig(RobotClientConfig):
     tau: int | None = None
     duration_s: float = 0.0
 
-    def steering_settings(self) -> tuple[str, int]:
+    def steering_settings(self) -> tuple[str, int, str | None]:
         cfg_file = Path(self.pretrained_name_or_path) / "config.json"
         saved = None
         if cfg_file.is_file():
@@ -60,7 +61,10 @@ class FlowControlRobotClientConfig(RobotClientConfig):
                 f"--key_source needs the policy's embodiment and steering tau, and {cfg_file} is not here "
                 "to read them from: pass --embodiment=NAME --tau=N"
             )
-        return embodiment, int(tau)
+        space = self.keyboard_action_space or getattr(saved, "keyboard_action_space", None)
+        if space is None and saved is not None:  # the one space of the policy's action width
+            space = policy_action_space_for(get_embodiment(embodiment), saved)
+        return embodiment, int(tau), space
 
 
 class _SteeredRobot:
@@ -100,7 +104,7 @@ class FlowControlRobotClient(RobotClient):
                     f"--key_source steers a flow-control policy, but --policy_type={config.policy_type}; use one "
                     f"of {', '.join(PLUGIN_POLICIES)} (convert a pi0 / pi0.5 with `lerobot-flowcontrol convert`)"
                 )
-            name, tau = config.steering_settings()
+            name, tau, space = config.steering_settings()
             emb = get_embodiment(name)
             require_control_rate(emb, config.fps, "--fps", "--fps")
             self.source = KeyboardPolicySource.build(
@@ -108,7 +112,7 @@ class FlowControlRobotClient(RobotClient):
                 config.key_source,
                 keymap=config.keymap,
                 speed=config.keyboard_speed,
-                action_space=config.keyboard_action_space,
+                action_space=space,
                 horizon=tau,
             )
         super().__init__(config)

@@ -8,10 +8,13 @@ plugin's robots ask it instead of assuming a layout.
 
 An action space's layout (:class:`ActionLayout`) is ``[arm dims..., gripper]``: the arm dims come
 first and the gripper is the last dim. In the joint spaces the arm dims are the joints, in the
-order of :attr:`Embodiment.joints`; in ``ee_delta`` (LIBERO's 7-D layout) they are the end
-effector's position change (m) and rotation change (axis-angle, rad) over one control period, in
-the robot's base frame, for policies trained on end-effector deltas (the key direction is then the
-user action, no IK).
+order of :attr:`Embodiment.joints`; in ``ee_delta`` (LIBERO's 7-D layout, its order and meaning)
+they are the end effector's position change (m) and rotation change (axis-angle, rad) over one
+control period, in the robot's base frame, for policies trained on end-effector deltas (the key
+direction is then the user action, no IK). The values are in these SI units, with the gripper in
+the embodiment's ``gripper_range``: LIBERO's own datasets scale the deltas to [-1, 1] (0.05 m and
+0.5 rad per unit) and put the gripper at -1 / +1, so a LIBERO-trained checkpoint needs that
+rescaling in its processors before it can be steered here.
 """
 
 from __future__ import annotations

@@ -205,6 +205,7 @@ def browser_key_latency(
     (its clock) to the first steered action sent (the control loop's), through the page, the
     socket and the loop; and the camera frames per second the page shows. The goal: one control
     period + one chunk's inference time + 20 ms."""
+    import shutil
     import threading
 
     from selenium import webdriver
@@ -223,7 +224,7 @@ def browser_key_latency(
     opts = webdriver.ChromeOptions()
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
         opts.add_argument(arg)
-    driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
     rng = np.random.default_rng(seed)
     try:
         driver.get(session.page.url)
@@ -327,7 +328,18 @@ def main(
             f"{lat['max_ms']:.1f} (of which waiting for the next {lat['tick_ms']:.1f} ms tick: mean "
             f"{lat['mean_wait_for_tick_ms']:.1f})"
         )
-        if browser_presses:
+        import importlib.util
+        import shutil
+
+        browser_ok = (
+            shutil.which("chromium") and shutil.which("chromedriver") and importlib.util.find_spec("selenium")
+        )
+        if browser_presses and not browser_ok:
+            print(
+                "Browser key-down latency: skipped (needs selenium, Debian's chromium and chromium-driver; "
+                "pass --browser-presses 0 to leave it out)"
+            )
+        elif browser_presses:
             b = browser_key_latency(presses=browser_presses, device=device)
             print(
                 f"Browser key-down -> first steered action sent (lerobot-flowcontrol play, headless Chromium, "

@@ -116,7 +116,9 @@ class PlaySession:
         self.keymap = get_keymap(cfg.keymap)
         self.steering = KeyboardSteering(self.embodiment, KeyboardSteeringConfig(action_space=space))
         self.key_frame = "base"
-        self.page = page or SteeringPage(cfg.host, cfg.port, mode="play", title=f"flow control: {cfg.task}")
+        self.page = page or SteeringPage(
+            cfg.host, cfg.port, mode="play", title=f"flow control: {cfg.task}", keymap=self.keymap
+        )
         self.paused = cfg.start_paused
         self.episode = EpisodeState()
         self.stats = PlayStats()
@@ -158,7 +160,7 @@ class PlaySession:
         elif kind == "settings":
             try:
                 self._settings(cmd)
-            except (InvalidInputError, TypeError, ValueError) as e:
+            except (InvalidInputError, TypeError, ValueError, OverflowError) as e:
                 log.warning(f"play: ignored the page's settings {cmd}: {e}")
 
     def _settings(self, cmd: dict) -> None:
@@ -216,7 +218,7 @@ class PlaySession:
         if inp is None:
             self.policy.clear_steering()
             if not keys.held:
-                self.page.keydown_ms = None  # a press that steered nothing: nothing to time
+                self.page.clear_keydown()  # a press that steered nothing: nothing to time
         else:
             self.policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
             ep.steered_steps += 1
@@ -228,12 +230,12 @@ class PlaySession:
             if diag is not None:
                 self.alignment = float(diag.alignment.mean())
         self._obs, _, terminated, truncated, info = self.env.step(action.squeeze(0).numpy())
-        pressed = self.page.keydown_ms
-        if inp is not None and pressed is not None:
-            # The first steered action after a press is sent: the press's latency (the page's clock
-            # is this machine's wall clock).
-            self.stats.latencies_ms.append(time.time() * 1000.0 - pressed)
-            self.page.keydown_ms = None
+        if inp is not None:
+            pressed = self.page.take_keydown()
+            if pressed is not None:
+                # The first steered action after a press is sent: the press's latency (the page's
+                # clock is this machine's wall clock).
+                self.stats.latencies_ms.append(time.time() * 1000.0 - pressed)
         ep.step += 1
         ep.reached = info.get("reached", "") or ""
         if terminated or truncated:

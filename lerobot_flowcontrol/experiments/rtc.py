@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from lerobot_flowcontrol.teleop import KeyboardSteering, KeyState
+from lerobot_flowcontrol.teleop import KeyboardSteering, KeyboardSteeringConfig, KeyState
 
 from .rollouts import observation_batch
 
@@ -62,7 +62,7 @@ def run_rtc_episode(
     )
     policy.init_rtc_processor()
     emb = env.embodiment
-    steering = KeyboardSteering(emb)
+    steering = KeyboardSteering(emb, KeyboardSteeringConfig(action_space=policy.action_layout.space))
     obs, info = env.reset(seed=seed)
     policy.reset()
     policy.clear_steering()

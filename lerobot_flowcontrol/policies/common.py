@@ -6,6 +6,7 @@ import contextlib
 from dataclasses import dataclass, field
 
 from lerobot_flowcontrol.core.config import SteeringConfig
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
@@ -52,6 +53,28 @@ class FlowControlFields:
     def validate_flow_control(self) -> None:
         self.steering.validate()
         get_embodiment(self.embodiment).action_layout(self.keyboard_action_space)
+
+
+def policy_action_space_for(embodiment, config) -> str:
+    """The action space a policy config acts in: its ``keyboard_action_space``, else the
+    embodiment's one space of the policy's action width (a policy trained on ``ee_delta`` demos
+    without the field still steers in ``ee_delta``); an ambiguous or unknown width is an error
+    that names the flag."""
+    space = getattr(config, "keyboard_action_space", None)
+    if space is not None:
+        return embodiment.action_layout(space).space
+    action = (getattr(config, "output_features", None) or {}).get("action")
+    shape = getattr(action, "shape", None) or (action.get("shape") if isinstance(action, dict) else None)
+    default = embodiment.action_layout()
+    if not shape or shape[0] == default.dim:
+        return default.space
+    fits = [s for s in embodiment.action_spaces if embodiment.action_layout(s).dim == shape[0]]
+    if len(fits) == 1:
+        return fits[0]
+    raise EmbodimentMismatchError(
+        f"the policy's actions have {shape[0]} dims, which fit {fits or 'none'} of the {embodiment.name} "
+        f"embodiment's action spaces {list(embodiment.action_spaces)}: set --policy.keyboard_action_space"
+    )
 
 
 @contextlib.contextmanager

@@ -62,6 +62,7 @@ from lerobot_flowcontrol.core.strategy import FlowControl, SteeringStrategy, Vel
 from lerobot_flowcontrol.core.velocity import SteeringDiagnostics
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, ActionLayout, Embodiment, get_embodiment
 
+from .common import policy_action_space_for
 from .key_sources import build_steering_source
 from .rtc import SteeredRTCProcessor, steered_rtc_processor
 
@@ -163,7 +164,7 @@ class FlowSteeringMixin:
     @property
     def action_layout(self) -> ActionLayout:
         """The layout of the action space the policy acts in (``--policy.keyboard_action_space``)."""
-        return self.embodiment.action_layout(getattr(self.config, "keyboard_action_space", None))
+        return self.embodiment.action_layout(policy_action_space_for(self.embodiment, self.config))
 
     @property
     def flow_module(self):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -33,6 +34,7 @@ from lerobot_flowcontrol.core.errors import (
 )
 from lerobot_flowcontrol.data.steer_log import TELEOP, SteerRecorder, observation_scalars
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
+from lerobot_flowcontrol.policies.common import policy_action_space_for
 from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.control_rate import check_control_rate
@@ -66,7 +68,11 @@ def policy_action_space(policy_path: str, asked: str | None = None) -> str:
         raise EmbodimentMismatchError(
             f"--teleop.action_space={asked}, but {policy_path} acts in {saved}: leave the flag out"
         )
-    return policy_embodiment(policy_path).action_layout(asked or saved).space
+    config = SimpleNamespace(
+        keyboard_action_space=asked or saved,
+        output_features=_saved_policy_field(policy_path, "output_features", {}),
+    )
+    return policy_action_space_for(policy_embodiment(policy_path), config)
 
 
 class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):

@@ -45,7 +45,9 @@ class BrowserKeySource:
     def __init__(self, keymap: dict[str, str], host: str = "127.0.0.1", port: int = DEFAULT_PORT, spec=None):
         self.keymap = keymap
         flag = f"the key source ({spec or 'browser:PORT'})"
-        self.page = SteeringPage(host, port, mode="source", flag=flag, title="flow control: steer the robot")
+        self.page = SteeringPage(
+            host, port, mode="source", flag=flag, title="flow control: steer the robot", keymap=keymap
+        )
         self._started = False
 
     def start(self) -> None:

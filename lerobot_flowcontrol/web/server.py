@@ -30,6 +30,7 @@ import errno
 import io
 import json
 import logging
+import math
 import secrets
 import threading
 import time
@@ -62,6 +63,44 @@ CODE_NAMES = {
 #: Keys that are page commands in ``play`` mode (the runner owns episodes in ``source`` mode).
 PLAY_COMMANDS = {"r": "reset", "space": "pause"}
 SETTINGS = ("tau", "perturb_steps", "mode", "speed", "key_frame")
+
+
+KEY_LABELS = {
+    "up_arrow": "↑",
+    "down_arrow": "↓",
+    "left_arrow": "←",
+    "right_arrow": "→",
+    "shift_r": "right shift",
+    "shift": "left shift",
+    "ctrl_r": "right ctrl",
+    "ctrl_l": "left ctrl",
+}
+COMMAND_ROWS = (
+    (("left", "right"), "left (+y) / right (−y)"),
+    (("forward", "backward"), "forward (+x) / backward (−x)"),
+    (("up", "down"), "up (+z) / down (−z)"),
+    (("gripper_close", "gripper_open"), "close / open the gripper"),
+)
+
+
+def keymap_rows(keymap: Mapping[str, str], mode: str) -> str:
+    """The page's key table for a key map (``teleop.keymaps``) and mode, as HTML rows."""
+    import html
+
+    def keys_for(command):
+        return " or ".join(KEY_LABELS.get(k, k) for k, c in keymap.items() if c == command) or "-"
+
+    rows = [(f"{keys_for(a)} / {keys_for(b)}", what) for (a, b), what in COMMAND_ROWS]
+    if mode == "play":
+        rows += [("r", "a new seeded episode"), ("space", "pause / go on")]
+    else:
+        rows.append(
+            (
+                f"{keys_for('mark_success')} / {keys_for('mark_failure')}",
+                "mark the episode a success / failure",
+            )
+        )
+    return "\n".join(f"        <tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>" for k, v in rows)
 
 
 class PortInUseError(FlowControlRuntimeError):
@@ -107,6 +146,7 @@ class SteeringPage:
         max_fps: float = 15.0,
         jpeg_quality: int = 80,
         title: str = "flow control",
+        keymap: Mapping[str, str] | None = None,
     ) -> None:
         if mode not in MODES:
             raise InvalidInputError(f"mode must be one of {MODES}, got {mode!r}")
@@ -115,6 +155,7 @@ class SteeringPage:
         self.host, self.port, self.mode, self.flag = host, int(port), mode, flag
         self.deadman_s, self.rate, self.max_fps, self.jpeg_quality = deadman_s, rate, max_fps, jpeg_quality
         self.title = title
+        self.keymap = dict(keymap) if keymap is not None else None
         self.token = None if host in LOOPBACK else secrets.token_urlsafe(16)
         self._lock = threading.Lock()
         self._held: set[str] = set()
@@ -122,15 +163,17 @@ class SteeringPage:
         self._settings: dict = {}
         self._status: dict = {}
         self._status_seq = 0
-        self._frames: list[tuple[int, bytes]] = []
+        self._raw_frames: list[np.ndarray] = []
         self._frame_seq = 0
+        self._encoded: tuple[int, list[tuple[int, bytes]]] = (0, [])  # (frame seq, JPEGs)
+        self._encode_lock: asyncio.Lock | None = None
         self._last_frame_t = 0.0
         self._clients: list[_Client] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._runner = None
         self._stop: asyncio.Event | None = None
-        self.keydown_ms: float | None = None  # the page's clock at the last key press (the benchmark's)
+        self._keydown_ms: float | None = None  # the page's clock at the last key press (the benchmark's)
         self.dropped = 0
 
     # -- the control loop's side ----------------------------------------------------------------
@@ -143,6 +186,16 @@ class SteeringPage:
     def held_keys(self) -> set[str]:
         with self._lock:
             return set(self._held)
+
+    def take_keydown(self) -> float | None:
+        """The page's clock (ms) at the last key press not yet taken, or None."""
+        with self._lock:
+            t, self._keydown_ms = self._keydown_ms, None
+        return t
+
+    def clear_keydown(self) -> None:
+        with self._lock:
+            self._keydown_ms = None
 
     def take_commands(self) -> list[dict]:
         """Page commands since the last call (``play`` mode): ``{"command": "reset" | "pause"}`` and
@@ -160,24 +213,27 @@ class SteeringPage:
         return any(c.controller for c in self._clients)
 
     def publish(self, status: Mapping | None = None, frames: Mapping[str, np.ndarray] | None = None) -> None:
-        """Hand the pages a status dict and camera frames (HxWx3 uint8, by camera name). Frames are
-        JPEG-encoded here, at most ``max_fps`` a second and only while a page is connected."""
-        encoded = None
+        """Hand the pages a status dict and camera frames (HxWx3 uint8, by camera name), at most
+        ``max_fps`` frames a second and only while a page is connected. The frames are copied here
+        and JPEG-encoded on the server's thread, once each, not in the caller's control loop."""
+        raw = None
         now = time.monotonic()
         if frames and self._clients and now - self._last_frame_t >= 1.0 / self.max_fps:
             self._last_frame_t = now
-            encoded = [(i, self._jpeg(img)) for i, img in enumerate(frames.values())]
+            raw = [np.array(img, dtype=np.uint8, copy=True) for img in frames.values()]
             names = list(frames)
         with self._lock:
             if status is not None:
                 self._status = {**dict(status)}
                 self._status_seq += 1
-            if encoded is not None:
-                self._frames = encoded
+            if raw is not None:
+                self._raw_frames = raw
                 self._frame_seq += 1
                 self._status["cameras"] = names
-        if self._loop is not None and (status is not None or encoded is not None):
-            self._loop.call_soon_threadsafe(self._wake_all)
+        loop = self._loop
+        if loop is not None and (status is not None or raw is not None):
+            with contextlib.suppress(RuntimeError):  # the server is stopping
+                loop.call_soon_threadsafe(self._wake_all)
 
     def _jpeg(self, img: np.ndarray) -> bytes:
         from PIL import Image
@@ -203,17 +259,25 @@ class SteeringPage:
                 failure.append(e)
                 ready.set()
             finally:
+                self._loop = None  # publish() after this is a no-op, not an error
                 loop.close()
 
         self._thread = threading.Thread(target=run, name="flowcontrol-page", daemon=True)
         self._thread.start()
-        ready.wait(30)
+        if not ready.wait(30):
+            raise FlowControlRuntimeError(
+                f"the steering page did not start on {self.host}:{self.port} in 30 s"
+            )
         if failure:
             e = failure[0]
             if isinstance(e, OSError) and e.errno in (errno.EADDRINUSE, errno.EACCES):
                 raise PortInUseError(
                     f"port {self.port} on {self.host} is in use (or not allowed): pass another one with "
                     f"{self.flag} (0 picks a free port)"
+                ) from None
+            if isinstance(e, OSError) and e.errno == errno.EADDRNOTAVAIL:
+                raise FlowControlRuntimeError(
+                    f"{self.host} is not an address of this machine: bind 127.0.0.1 (the default) or one of its own"
                 ) from None
             raise FlowControlRuntimeError(
                 f"the steering page could not start on {self.host}:{self.port}: {e}"
@@ -238,6 +302,7 @@ class SteeringPage:
         from aiohttp import web
 
         self._stop = asyncio.Event()
+        self._encode_lock = asyncio.Lock()
         app = web.Application(middlewares=[self._token_middleware()])
         app.router.add_get("/", self._index)
         app.router.add_get("/page.js", self._static("page.js", "text/javascript"))
@@ -262,16 +327,39 @@ class SteeringPage:
             await runner.cleanup()
 
     def _authorized(self, request) -> bool:
-        return self.token is None or secrets.compare_digest(request.query.get("token", ""), self.token)
+        if self.token is None:
+            return True
+        given = request.query.get("token", "").encode("utf-8", "replace")
+        return secrets.compare_digest(given, self.token.encode())
+
+    def _same_origin(self, request) -> bool:
+        """A page on another site may open a websocket to this machine (browsers apply no CORS to
+        websockets), and a rebound DNS name may fetch the page: on loopback, only this server's own
+        page, at one of its own addresses, gets in (off loopback the token decides)."""
+        if self.host not in LOOPBACK:
+            return True
+        host = request.host or ""
+        if host not in {f"{h}:{self.port}" for h in ("127.0.0.1", "localhost", "[::1]")}:
+            return False
+        origin = request.headers.get("Origin")
+        return origin is None or origin == f"{request.scheme}://{host}"
 
     def _token_middleware(self):
         from aiohttp import web
 
         @web.middleware
         async def middleware(request, handler):
-            if request.path != "/favicon.ico" and not self._authorized(request):
+            if request.path == "/favicon.ico":
+                return await handler(request)
+            if not self._authorized(request):
                 log.warning(f"steering page: refused {request.method} {request.path} without the token")
                 raise web.HTTPForbidden(text="403: this page needs the token printed at start (?token=...)")
+            if not self._same_origin(request):
+                log.warning(
+                    f"steering page: refused {request.path} from Host {request.host!r}, Origin "
+                    f"{request.headers.get('Origin')!r} (not this server's own page)"
+                )
+                raise web.HTTPForbidden(text="403: only the page this server serves may connect")
             return await handler(request)
 
         return middleware
@@ -281,9 +369,13 @@ class SteeringPage:
 
         html = resources.files(__package__).joinpath("page", "index.html").read_text()
         query = f"?token={self.token}" if self.token else ""
+        from lerobot_flowcontrol.teleop.keymaps import get_keymap
+
+        rows = keymap_rows(self.keymap if self.keymap is not None else get_keymap("arrows"), self.mode)
         html = (
             html.replace("{{TITLE}}", self.title).replace("{{MODE}}", self.mode).replace("{{QUERY}}", query)
         )
+        html = html.replace("{{KEYROWS}}", rows)
         return web.Response(text=html, content_type="text/html", headers={"Cache-Control": "no-store"})
 
     def _static(self, name: str, content_type: str):
@@ -341,21 +433,22 @@ class SteeringPage:
 
     def _on_message(self, client: _Client, data: str) -> None:
         now = time.monotonic()
-        client.tokens = min(2 * self.rate, client.tokens + (now - client.last_refill) * self.rate)
-        client.last_refill = now
-        if client.tokens < 1.0:
-            self._drop(client, "a message over the rate limit")
-            return
-        client.tokens -= 1.0
         if len(data) > MAX_MESSAGE_BYTES:
             self._drop(client, f"an oversized message ({len(data)} bytes > {MAX_MESSAGE_BYTES})", "oversized")
             return
         try:
-            msg = json.loads(data)
+            msg = json.loads(data, parse_constant=_no_constant)
             kind = msg["type"]
         except (ValueError, KeyError, TypeError):
             self._drop(client, "a malformed message")
             return
+        client.tokens = min(2 * self.rate, client.tokens + (now - client.last_refill) * self.rate)
+        client.last_refill = now
+        releasing = kind == "release" or (kind == "key" and msg.get("down") is False)
+        if client.tokens < 1.0 and not releasing:  # a release always goes through: no key stays held
+            self._drop(client, "a message over the rate limit")
+            return
+        client.tokens = max(0.0, client.tokens - 1.0)
         if not client.controller:
             return  # read-only pages send heartbeats only; nothing they send acts
         if kind == "hb":
@@ -373,7 +466,8 @@ class SteeringPage:
             self._drop(client, f"an unknown message type {str(kind)[:20]!r}", "type")
 
     def _on_key(self, client: _Client, msg: dict) -> None:
-        name = CODE_NAMES.get(msg.get("code"))
+        code = msg.get("code")
+        name = CODE_NAMES.get(code) if isinstance(code, str) else None
         down = msg.get("down")
         if name is None or not isinstance(down, bool):
             self._drop(client, f"a key message with no known code ({str(msg.get('code'))[:20]!r})", "key")
@@ -388,8 +482,8 @@ class SteeringPage:
             if down:
                 self._held.add(name)
                 t = msg.get("t")
-                if isinstance(t, (int, float)):
-                    self.keydown_ms = float(t)
+                if isinstance(t, (int, float)) and math.isfinite(t):
+                    self._keydown_ms = float(t)
             else:
                 self._held.discard(name)
         for c in self._clients:
@@ -404,14 +498,15 @@ class SteeringPage:
     async def _deadman(self) -> None:
         interval = 0.05
         last = time.monotonic()
+        skipped = False
         while True:
             await asyncio.sleep(interval)
             now = time.monotonic()
-            stalled = now - last > 4 * interval
-            last = now
+            stalled = now - last > 4 * interval and not skipped
+            last, skipped = now, stalled
             if stalled:
                 # This loop was starved (the control loop held the interpreter): heartbeats that
-                # arrived meanwhile are still unread. Read them before judging the page silent.
+                # arrived meanwhile are still unread. Read them (one round) before judging the page.
                 continue
             for c in self._clients:
                 if c.controller and now - c.last_heartbeat > self.deadman_s and self._held:
@@ -420,6 +515,18 @@ class SteeringPage:
     def _wake_all(self) -> None:
         for c in self._clients:
             c.wake.set()
+
+    async def _jpegs(self, seq: int) -> list[tuple[int, bytes]]:
+        """The newest frames as JPEGs, encoded once (in a worker thread) whichever page asks first."""
+        async with self._encode_lock:
+            if self._encoded[0] != seq:
+                with self._lock:
+                    raw, seq = self._raw_frames, self._frame_seq
+                jpegs = await asyncio.get_running_loop().run_in_executor(
+                    None, lambda: [(i, self._jpeg(img)) for i, img in enumerate(raw)]
+                )
+                self._encoded = (seq, jpegs)
+            return self._encoded[1]
 
     async def _sender(self, client: _Client) -> None:
         """Sends each page the newest status and frames only: a slow page skips frames, never
@@ -431,8 +538,8 @@ class SteeringPage:
                 with self._lock:
                     status_seq, frame_seq = self._status_seq, self._frame_seq
                     status = dict(self._status)
-                    frames = list(self._frames) if frame_seq != client.sent_frames else []
                     held = sorted(self._held)
+                frames = await self._jpegs(frame_seq) if frame_seq != client.sent_frames else []
                 page = {
                     "type": "status",
                     "role": "controller" if client.controller else "viewer",
@@ -453,6 +560,10 @@ async def _no_content(request):
     from aiohttp import web
 
     return web.Response(status=204)
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number a page may send")
 
 
 def _jsonable(v):

@@ -334,12 +334,20 @@ def test_the_steering_settings_change_on_the_page(browser):
         set_number("perturb_steps", 3)
         Select(browser.find_element(By.ID, "mode")).select_by_visible_text("add")
         Select(browser.find_element(By.ID, "key_frame")).select_by_value("camera")
+        browser.execute_script(
+            "const el = document.getElementById('speed'); el.value = 0.15;"
+            "el.dispatchEvent(new Event('change'));"
+        )
 
         def applied():
             session.tick()  # paused: applies the page's commands, advances nothing
             st = session.policy.config.steering
             return (
-                st.tau == 12 and st.perturb_steps == 3 and st.mode == "add" and session.key_frame == "camera"
+                st.tau == 12
+                and st.perturb_steps == 3
+                and st.mode == "add"
+                and session.key_frame == "camera"
+                and abs(session.steering.speed - 0.15) < 1e-9
             )
 
         _wait(applied, timeout=10, what="the settings applied")
@@ -351,7 +359,9 @@ def test_the_steering_settings_change_on_the_page(browser):
         assert v[:2] @ look[:2] > 0.95 * np.linalg.norm(v[:2]) * np.linalg.norm(look[:2])
         # Out-of-range values are refused with a log line; the settings stay.
         session.page._commands.append({"command": "settings", "tau": 999, "speed": -1})
+        session.page._commands.append({"command": "settings", "perturb_steps": float("inf")})
         session.tick()
-        assert session.policy.config.steering.tau == 12 and session.steering.speed > 0
+        st = session.policy.config.steering
+        assert st.tau == 12 and st.perturb_steps == 3 and abs(session.steering.speed - 0.15) < 1e-9
     finally:
         session.close()

@@ -207,3 +207,26 @@ def test_the_teleop_acts_in_the_checkpoint_s_space(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"type": "smallflow_fc"}))
     assert policy_action_space(str(tmp_path)) == "joint_velocity"
     assert policy_action_space(str(tmp_path), EE_DELTA) == EE_DELTA
+
+
+def test_an_unset_action_space_follows_the_action_width(tmp_path):
+    """A policy trained on ee_delta demos without --policy.keyboard_action_space: its 7-D actions
+    fit only ee_delta on the Panda, so it steers in ee_delta; a width that fits no space names the flag."""
+    from types import SimpleNamespace
+
+    from lerobot_flowcontrol.policies.common import policy_action_space_for
+    from lerobot_flowcontrol.teleoperators.flowcontrol_keyboard import policy_action_space
+
+    def cfg(dim, space=None):
+        return SimpleNamespace(
+            keyboard_action_space=space, output_features={"action": PolicyFeature(FeatureType.ACTION, (dim,))}
+        )
+
+    assert policy_action_space_for(PANDA, cfg(7)) == EE_DELTA
+    assert policy_action_space_for(PANDA, cfg(8)) == "joint_velocity"
+    assert policy_action_space_for(PANDA, cfg(8, "joint_position")) == "joint_position"
+    with pytest.raises(EmbodimentMismatchError, match="--policy.keyboard_action_space"):
+        policy_action_space_for(PANDA, cfg(5))
+    saved = {"type": "smallflow_fc", "output_features": {"action": {"type": "ACTION", "shape": [7]}}}
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    assert policy_action_space(str(tmp_path)) == EE_DELTA

@@ -216,3 +216,54 @@ def test_browser_key_source_specs():
 
     with pytest.raises(SteeringInputError, match="browser:PORT"):
         parse_browser_spec("browser:http")
+
+
+def test_only_the_servers_own_page_connects_on_loopback():
+    """Browsers apply no CORS to websockets: another site's page (its Origin) or a rebound DNS name
+    (its Host) is refused, the server's own page is not."""
+    with SteeringPage("127.0.0.1", 0) as page:
+
+        async def connect(http, url, headers):
+            import aiohttp
+
+            try:
+                ws = await http.ws_connect(url, headers=headers)
+            except aiohttp.WSServerHandshakeError as e:
+                return e.status
+            await ws.close()
+            return 101
+
+        own = f"http://127.0.0.1:{page.port}"
+        cases = [
+            {"Origin": own},
+            {"Origin": "https://evil.example"},
+            {"Host": f"evil.example:{page.port}"},
+        ]
+        got = [_run(_ws_url(page), lambda http, url, h=h: connect(http, url, h)) for h in cases]
+        assert got == [101, 403, 403]
+        req = urllib.request.Request(page.url, headers={"Host": f"rebound.example:{page.port}"})
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(req, timeout=5)
+        assert e.value.code == 403
+
+
+def test_a_key_release_passes_the_rate_limit():
+    with SteeringPage("127.0.0.1", 0, rate=5.0) as page:
+
+        async def flood_then_release(http, url):
+            ws = await http.ws_connect(url)
+            await _first_status(ws)
+            await ws.send_str(json.dumps({"type": "key", "code": "ArrowLeft", "down": True}))
+            for _ in range(50):
+                await ws.send_str(json.dumps({"type": "hb"}))
+            await ws.send_str(json.dumps({"type": "key", "code": "ArrowLeft", "down": False}))
+            await asyncio.sleep(0.2)
+            held = page.held_keys()
+            await ws.send_str(json.dumps({"type": "key", "code": "ArrowLeft", "down": True, "t": 1e400}))
+            await asyncio.sleep(0.1)
+            await ws.close()
+            return held, page.take_keydown()
+
+        held, keydown = _run(_ws_url(page), flood_then_release)
+    assert page.dropped >= 30 and held == set()
+    assert keydown is None or np.isfinite(keydown)

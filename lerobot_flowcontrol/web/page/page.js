@@ -108,7 +108,9 @@ function onStatus(s) {
 }
 
 function onKey(ev, isDown) {
-  if (ev.target && ev.target.tagName === "INPUT" && ev.target.type === "number") return;
+  // Typing a number steers nothing, but a key held before the field took focus still lets go.
+  const typing = ev.target && ev.target.tagName === "INPUT" && ev.target.type === "number";
+  if (typing && (isDown || !down.has(ev.code))) return;
   if (CAPTURED.has(ev.code)) ev.preventDefault();
   if (ev.repeat) return; // a held key is one press, however long
   if (role !== "controller") return;
@@ -119,6 +121,7 @@ function onKey(ev, isDown) {
 window.addEventListener("keydown", (ev) => onKey(ev, true));
 window.addEventListener("keyup", (ev) => onKey(ev, false));
 window.addEventListener("blur", () => releaseAll("lost focus"));
+document.addEventListener("focusin", (ev) => { if (ev.target.tagName === "INPUT" || ev.target.tagName === "SELECT") releaseAll("a setting took the focus"); });
 document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll("was hidden"); });
 window.addEventListener("pagehide", () => releaseAll("was closed"));
 setInterval(() => send({ type: "hb" }), 100);
