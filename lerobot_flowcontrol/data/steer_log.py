@@ -189,10 +189,32 @@ def show_steering(entry: dict, mode: str = "rerun") -> None:
 
         for k, v in values.items():
             rr.log(k, rr.Scalars(v))
+        _add_steering_view(list(values))
     else:
         from lerobot.utils.visualization_utils import log_visualization_data
 
         log_visualization_data(mode, observation=values)
+
+
+_EXTENDED_BLUEPRINT = None
+
+
+def _add_steering_view(paths: list[str]) -> None:
+    """LeRobot's rerun display sends a blueprint listing only the observation, action and camera
+    entities: add a "steering" time series to it, once it exists (its first logged frame)."""
+    global _EXTENDED_BLUEPRINT
+    from lerobot.utils import rerun_visualization
+
+    sent = getattr(rerun_visualization.log_rerun_data, "blueprint", None)
+    if sent is None or sent is _EXTENDED_BLUEPRINT:
+        return
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    views = [*sent.root_container.contents, rrb.TimeSeriesView(name="steering", contents=paths)]
+    _EXTENDED_BLUEPRINT = rrb.Blueprint(rrb.Grid(*views))
+    rerun_visualization.log_rerun_data.blueprint = _EXTENDED_BLUEPRINT
+    rr.send_blueprint(_EXTENDED_BLUEPRINT)
 
 
 def _pushes_to_hub() -> bool:

@@ -184,6 +184,9 @@ class SteeringPage:
         return f"http://{host}:{self.port}{query}"
 
     def held_keys(self) -> set[str]:
+        """The keys held on the controlling page; none once the server has stopped (or died)."""
+        if self._thread is None or not self._thread.is_alive():
+            return set()
         with self._lock:
             return set(self._held)
 

@@ -246,6 +246,9 @@ def test_the_steering_log_shows_in_lerobots_live_display(tmp_path):
     rr.init("steer-display-test")
     rrd = tmp_path / "live.rrd"
     rr.save(str(rrd))
+    from lerobot.utils.rerun_visualization import log_rerun_data
+
+    log_rerun_data(observation={"joint1.pos": 0.1}, action={"joint1.vel": 0.2})  # LeRobot's blueprint
     rec = SteerRecorder(PANDA.action_dim, root=str(tmp_path / "ds"))
     rec.display = "rerun"
     inp = KeyboardSteering(PANDA).user_action(np.asarray(PANDA.home), 0.0, KeyState(frozenset({"left"})), 8)
@@ -258,4 +261,7 @@ def test_the_steering_log_shows_in_lerobots_live_display(tmp_path):
         c.entity_path for c in rr.experimental.RrdReader(str(rrd)).store().schema().component_columns()
     }
     assert {"/steer.active", "/steer.keys", "/steer.cartesian", "/steer.user_action"} <= entities
+    # ... and LeRobot's display lays them out in a view of their own.
+    names = [v.name for v in log_rerun_data.blueprint.root_container.contents]
+    assert names == ["observation", "action", "steering"]
     rec.finish()  # nothing recorded there: a warning, nothing attached
