@@ -32,17 +32,26 @@ def main() -> None:
     )
     p.add_argument("--policy", default="two_block", help="a shipped checkpoint name (default: two_block)")
     p.add_argument("--out", default="outputs/rtc", help="output directory (default: outputs/rtc)")
+    p.add_argument(
+        "--chunk-time-only",
+        action="store_true",
+        help="only time chunks with and without RTC (interleaved calls), no episodes",
+    )
     a = p.parse_args()
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy
-    from lerobot_flowcontrol.experiments.rtc import run_rtc_episode
+    from lerobot_flowcontrol.experiments.rtc import chunk_time_ratio, run_rtc_episode
     from lerobot_flowcontrol.plugin import register
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 
     register()
     policy, pre, post = load_policy(str(checkpoint_path(a.policy)))
     env = FlowControlPandaEnv("two_block", obs_images=False)
+    if a.chunk_time_only:
+        t = chunk_time_ratio(policy, pre, env, delay=a.delay, max_guidance_weight=a.max_guidance)
+        print(f"chunk time: RTC off {t['off_ms']:.1f} ms, on {t['on_ms']:.1f} ms, ratio {t['ratio']:.2f}")
+        return
     rows = []
     for rtc in (False, True):
         for key in (None, "left"):
@@ -84,12 +93,16 @@ def main() -> None:
             f"{'on' if r['rtc'] else 'off':<4} {r['key'] or '-':<5} {r['reached_left']:>9} {r['placed_left']:>8} "
             f"{r['success']:>7} {r['jump_mean']:>9.3f} {r['jump_p95']:>8.3f}"
         )
+    timing = chunk_time_ratio(policy, pre, env, delay=a.delay, max_guidance_weight=a.max_guidance)
+    print(
+        f"chunk time (median of {timing['repeats']} interleaved calls): RTC off {timing['off_ms']:.1f} ms, "
+        f"on {timing['on_ms']:.1f} ms, ratio {timing['ratio']:.2f}"
+    )
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"rtc_guidance{a.max_guidance:g}"
-    (out / f"{stem}.json").write_text(
-        json.dumps({"delay": a.delay, "max_guidance_weight": a.max_guidance, "rows": rows}, indent=2)
-    )
+    payload = {"delay": a.delay, "max_guidance_weight": a.max_guidance, "rows": rows, "chunk_time": timing}
+    (out / f"{stem}.json").write_text(json.dumps(payload, indent=2))
 
 
 if __name__ == "__main__":

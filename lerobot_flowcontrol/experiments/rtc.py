@@ -111,3 +111,55 @@ def run_rtc_episode(
         policy.init_rtc_processor()
         policy.clear_steering()
     return RTCEpisode(seed, bool(info["is_success"]), info.get("reached", ""), info.get("placed", ""), jumps)
+
+
+def chunk_time_ratio(
+    policy,
+    pre,
+    env,
+    *,
+    delay: int = 2,
+    horizon: int = 8,
+    max_guidance_weight: float = 10.0,
+    repeats: int = 50,
+) -> dict:
+    """What RTC's guidance costs per chunk: ``predict_action_chunk`` with RTC (the previous chunk's
+    rest given, as in :func:`run_rtc_episode`) against without, calls interleaved on one model and
+    one observation (seed 0's start), medians and their ratio."""
+    import time
+
+    from lerobot.policies.rtc.configuration_rtc import RTCConfig
+
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    batch = pre(observation_batch(obs, env))
+    policy.observe(batch)
+    hist = policy.history_batch(batch)
+    before = getattr(policy.config, "rtc_config", None)
+    times: dict[bool, list[float]] = {False: [], True: []}
+    try:
+        with torch.no_grad():
+            rest = policy.predict_action_chunk(hist)[:, policy.config.n_action_steps - delay :]
+        for i in range(2 * repeats + 4):
+            rtc = bool(i % 2)
+            policy.config.rtc_config = (
+                RTCConfig(enabled=True, execution_horizon=horizon, max_guidance_weight=max_guidance_weight)
+                if rtc
+                else None
+            )
+            policy.init_rtc_processor()
+            t = time.perf_counter()
+            with torch.no_grad():
+                policy.predict_action_chunk(
+                    hist,
+                    inference_delay=delay,
+                    prev_chunk_left_over=rest if rtc else None,
+                    execution_horizon=horizon,
+                )
+            if i >= 4:  # the first calls warm up
+                times[rtc].append(time.perf_counter() - t)
+    finally:
+        policy.config.rtc_config = before
+        policy.init_rtc_processor()
+    off, on = (1e3 * float(np.median(times[k])) for k in (False, True))
+    return {"off_ms": off, "on_ms": on, "ratio": on / off, "repeats": repeats}

@@ -230,3 +230,37 @@ def test_an_unset_action_space_follows_the_action_width(tmp_path):
     saved = {"type": "smallflow_fc", "output_features": {"action": {"type": "ACTION", "shape": [7]}}}
     (tmp_path / "config.json").write_text(json.dumps(saved))
     assert policy_action_space(str(tmp_path)) == EE_DELTA
+
+
+SHIPPED_EE_SEEDS = range(500000, 500008)
+SHIPPED_EE_AUTONOMOUS_SUCCESS = 8  # measured on the shipped weights; re-measure when retrained
+
+
+@pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
+def test_the_shipped_ee_delta_policy_succeeds_and_follows_a_left_press():
+    """The shipped ``two_block_ee`` checkpoint (smallflow_fc on ee_delta demos): its seeded autonomous
+    success count, and a left press (at 0.2 m/s: at the Panda's 0.1 m/s this policy follows less,
+    docs/smallflow-model-card.md) reaching left where it alone goes right."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import (
+        load_policy,
+        press_left_until_near_left_block,
+        run_episode,
+    )
+
+    torch.set_num_threads(1)
+    policy, pre, post = load_policy(str(checkpoint_path("two_block_ee")))
+    assert policy.action_layout.space == EE_DELTA
+    env = FlowControlPandaEnv("two_block", obs_images=False, action_mode=EE_DELTA)
+    res = [run_episode(policy, pre, post, env, s) for s in SHIPPED_EE_SEEDS]
+    assert sum(r.success for r in res) == SHIPPED_EE_AUTONOMOUS_SUCCESS, [(r.seed, r.success) for r in res]
+    policy.config.steering.tau = 8
+    steering = KeyboardSteering(PANDA, KeyboardSteeringConfig(action_space=EE_DELTA, speed=0.2))
+    seeds = range(500100, 500106)
+    alone = [run_episode(policy, pre, post, env, s) for s in seeds]
+    left = [
+        run_episode(policy, pre, post, env, s, operator=press_left_until_near_left_block(), steering=steering)
+        for s in seeds
+    ]
+    n_alone, n_left = (sum(r.reached == "block_left" for r in rs) for rs in (alone, left))
+    assert n_left >= 4 and n_left > n_alone, (n_alone, n_left)
