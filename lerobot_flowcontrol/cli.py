@@ -195,6 +195,7 @@ def cmd_play(args: argparse.Namespace) -> int:
             next_episode_s=args.next_episode_s,
             keymap=args.keymap,
             device=args.device,
+            threads=args.threads or None,
         )
     )
     print(f"chosen with steering: {stats.counts_steered}; without: {stats.counts_unsteered}")
@@ -512,6 +513,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--keymap", choices=["arrows", "ijkl"], default="arrows", help="key map (default: arrows)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads for the policy (default: 1, fastest for the shipped small policies; 0: torch's default)",
+    )
     p.set_defaults(func=cmd_play)
     return parser
 

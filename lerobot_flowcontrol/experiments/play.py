@@ -55,6 +55,9 @@ class PlayConfig:
     next_episode_s: float = 3.0
     keymap: str = "arrows"
     device: str = "cpu"
+    # Torch threads for the policy; None: torch's default. One is fastest for the shipped small
+    # policies and leaves the other core to the browser and the page's server.
+    threads: int | None = 1
 
 
 def resolve_policy(policy: str | None, robot: str, task: str) -> str:
@@ -108,6 +111,8 @@ class PlaySession:
                 f"the simulated {cfg.robot} has the tasks {robot.tasks}; got {cfg.task!r}"
             )
         self.cfg = cfg
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
         self.path = resolve_policy(cfg.policy, cfg.robot, cfg.task)
         self.policy, self.pre, self.post = load_policy(self.path, device=cfg.device)
         space = self.policy.action_layout.space

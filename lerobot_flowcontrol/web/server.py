@@ -143,7 +143,7 @@ class SteeringPage:
         flag: str = "--port",
         deadman_s: float = 0.5,
         rate: float = 60.0,
-        max_fps: float = 15.0,
+        max_fps: float = 30.0,
         jpeg_quality: int = 80,
         title: str = "flow control",
         keymap: Mapping[str, str] | None = None,
