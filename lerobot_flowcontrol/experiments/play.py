@@ -17,6 +17,8 @@ real-time pacing): what the tests use on a shared CPU, asserting outcomes in sim
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -317,9 +319,13 @@ def play(cfg: PlayConfig) -> PlayStats:
         f"flow control: open {session.page.url} to steer the {cfg.robot} ({cfg.task}); Ctrl-C stops",
         flush=True,
     )
+    # Ctrl-C and SIGTERM end the loop between ticks. Installed explicitly: a process started in the
+    # background by a shell inherits SIGINT ignored, and Python then raises no KeyboardInterrupt.
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        return session.run()
-    except KeyboardInterrupt:
-        return session.stats
+        return session.run(should_stop=stop.is_set)
     finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         session.close()
