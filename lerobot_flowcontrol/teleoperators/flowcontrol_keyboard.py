@@ -89,6 +89,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
             policy_action_space(config.policy_path, config.action_space)
         )
         self._connected = False
+        self._checked_names: list[str] | None = None
         self._phases = watch_record_phases()
         self._seen_starts = 0
         # The teleop's log wins over the robot's: it sees the keys it acted on.
@@ -214,12 +215,15 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 "use a policy trained on this robot"
             )
         robot_names = pub.extras.get("action_names")
-        if robot_names is not None and set(robot_names) != set(self.layout.names):
-            raise EmbodimentMismatchError(
-                f"{self.config.policy_path} acts in {self.action_space} ({list(self.layout.names)}), but the "
-                f"robot takes {list(robot_names)}: give the robot the policy's action space "
-                f"(e.g. --robot.action_mode={self.action_space})"
-            )
+        # Compared with the list checked last (equal every tick), not rebuilt into sets each tick.
+        if robot_names is not None and robot_names != self._checked_names:
+            if set(robot_names) != set(self.layout.names):
+                raise EmbodimentMismatchError(
+                    f"{self.config.policy_path} acts in {self.action_space} ({list(self.layout.names)}), but the "
+                    f"robot takes {list(robot_names)}: give the robot the policy's action space "
+                    f"(e.g. --robot.action_mode={self.action_space})"
+                )
+            self._checked_names = list(robot_names)
         if self._phases.episode_starts > self._seen_starts:
             # A new lerobot-record episode: the policy's queue is dropped, its scripted keys restart.
             self._seen_starts = self._phases.episode_starts

@@ -117,7 +117,6 @@ class _Client:
     last_refill: float = 0.0
     last_drop_log: dict = field(default_factory=dict)  # kind of drop -> when it was last logged
     wake: asyncio.Event = field(default_factory=asyncio.Event)
-    sent_status: int = -1
     sent_frames: int = -1
 
 
@@ -162,7 +161,6 @@ class SteeringPage:
         self._commands: list[dict] = []
         self._settings: dict = {}
         self._status: dict = {}
-        self._status_seq = 0
         self._raw_frames: list[np.ndarray] = []
         self._frame_seq = 0
         self._encoded: tuple[int, list[tuple[int, bytes]]] = (0, [])  # (frame seq, JPEGs)
@@ -207,14 +205,6 @@ class SteeringPage:
             out, self._commands = self._commands, []
         return out
 
-    @property
-    def has_viewers(self) -> bool:
-        return bool(self._clients)
-
-    @property
-    def controller_connected(self) -> bool:
-        return any(c.controller for c in self._clients)
-
     def publish(self, status: Mapping | None = None, frames: Mapping[str, np.ndarray] | None = None) -> None:
         """Hand the pages a status dict and camera frames (HxWx3 uint8, by camera name), at most
         ``max_fps`` frames a second and only while a page is connected. The frames are copied here
@@ -227,8 +217,7 @@ class SteeringPage:
             names = list(frames)
         with self._lock:
             if status is not None:
-                self._status = {**dict(status)}
-                self._status_seq += 1
+                self._status = dict(status)
             if raw is not None:
                 self._raw_frames = raw
                 self._frame_seq += 1
@@ -422,7 +411,6 @@ class SteeringPage:
             first.controller = True
             first.last_heartbeat = time.monotonic()
         for c in self._clients:
-            c.sent_status = -1  # everyone hears their role again
             c.wake.set()
 
     def _drop(self, client: _Client, what: str, kind: str | None = None) -> None:
@@ -539,7 +527,7 @@ class SteeringPage:
                 await client.wake.wait()
                 client.wake.clear()
                 with self._lock:
-                    status_seq, frame_seq = self._status_seq, self._frame_seq
+                    frame_seq = self._frame_seq
                     status = dict(self._status)
                     held = sorted(self._held)
                 frames = await self._jpegs(frame_seq) if frame_seq != client.sent_frames else []
@@ -551,7 +539,6 @@ class SteeringPage:
                     **status,
                 }
                 await client.ws.send_str(json.dumps(page, default=_jsonable))
-                client.sent_status = status_seq
                 for i, jpeg in frames:
                     await client.ws.send_bytes(bytes([i]) + jpeg)
                 client.sent_frames = frame_seq

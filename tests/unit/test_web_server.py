@@ -17,15 +17,6 @@ from lerobot_flowcontrol.web.key_source import BrowserKeySource, parse_browser_s
 from lerobot_flowcontrol.web.server import PortInUseError, SteeringPage
 
 
-def _wait(cond, timeout=5.0):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return False
-
-
 async def _session(url, coro):
     import aiohttp
 
