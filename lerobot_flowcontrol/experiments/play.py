@@ -33,7 +33,7 @@ from lerobot_flowcontrol.teleop.keymaps import get_keymap, map_keys
 from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
 from lerobot_flowcontrol.web.server import SteeringPage
 
-from .rollouts import load_policy, observation_batch
+from .rollouts import load_policy, observation_batch, steer_with_keys
 
 log = logging.getLogger(__name__)
 
@@ -220,15 +220,11 @@ class PlaySession:
             self._publish()
             return False
         keys = map_keys(self.page.held_keys(), self.keymap)
-        tau = max(1, self.policy.config.steering.tau)
-        inp = self.steering.user_action(self.env.q, self.env.gripper, keys, tau)
-        if inp is None:
-            self.policy.clear_steering()
-            if not keys.held:
-                self.page.clear_keydown()  # a press that steered nothing: nothing to time
-        else:
-            self.policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+        inp = steer_with_keys(self.policy, self.steering, self.env, keys)
+        if inp is not None:
             ep.steered_steps += 1
+        elif not keys.held:
+            self.page.clear_keydown()  # a press that steered nothing: nothing to time
         self._fresh.clear()
         with torch.no_grad():
             action = self.post(self.policy.select_action(self.pre(observation_batch(self._obs, self.env))))

@@ -118,6 +118,17 @@ class SampleDistanceProbe:
         self._observing.__exit__(*exc)
 
 
+def steer_with_keys(policy, steering: KeyboardSteering, env, keys: KeyState, tau: int | None = None):
+    """One tick of the keyboard path in the sim: the keys' user action at the env's joint state,
+    set on the policy (or steering cleared when no key acts). Returns the input, or None."""
+    inp = steering.user_action(env.q, env.gripper, keys, tau or max(1, policy.config.steering.tau))
+    if inp is None:
+        policy.clear_steering()
+    else:
+        policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+    return inp
+
+
 def observation_batch(obs, env) -> dict:
     """A sim observation as the policy batch the pre-processor takes (state-only policies)."""
     return {
@@ -206,12 +217,7 @@ def run_episode(
         while not (terminated or truncated):
             fresh.clear()
             if operator is not None:
-                keys = operator(env, steps)
-                inp = steering.user_action(env.q, env.gripper, keys, tau)
-                if inp is None:
-                    policy.clear_steering()
-                else:
-                    policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+                if steer_with_keys(policy, steering, env, operator(env, steps), tau) is not None:
                     steered += 1
             elif joint_input is not None:
                 policy.set_steering(

@@ -23,7 +23,7 @@ import torch
 
 from lerobot_flowcontrol.teleop import KeyboardSteering, KeyboardSteeringConfig, KeyState
 
-from .rollouts import observation_batch
+from .rollouts import observation_batch, steer_with_keys
 
 
 @dataclass
@@ -79,11 +79,7 @@ def run_rtc_episode(
             policy.observe(batch)
             if len(queue) <= delay:
                 held = frozenset({key}) if key and steps < press_s * emb.control_hz else frozenset()
-                inp = steering.user_action(env.q, env.gripper, KeyState(held), policy.config.steering.tau)
-                if inp is None:
-                    policy.clear_steering()
-                else:
-                    policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+                steer_with_keys(policy, steering, env, KeyState(held), policy.config.steering.tau)
                 rest = [a for a, _ in queue] + beyond
                 left = torch.stack(rest, dim=1) if (rtc and rest) else None
                 with torch.no_grad():
