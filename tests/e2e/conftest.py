@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 
 import pytest
 
@@ -15,6 +16,18 @@ def _cli_env(**extra) -> dict[str, str]:
     return env
 
 
+def _free_port() -> int:
+    """A TCP port free on 127.0.0.1 now (for a CLI's server)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 @pytest.fixture
 def cli_env():
     return _cli_env
+
+
+@pytest.fixture
+def free_port():
+    return _free_port

@@ -4,7 +4,6 @@ is made at the client (keys -> IK) and travels with the observation; the server 
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -16,15 +15,9 @@ from lerobot_flowcontrol.checkpoints import checkpoint_path
 BIN = Path(sys.executable).parent
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
-def server(cli_env, tmp_path):
-    port = _free_port()
+def server(cli_env, tmp_path, free_port):
+    port = free_port()
     proc = subprocess.Popen(
         [str(BIN / "lerobot-flowcontrol"), "policy-server", "--host=127.0.0.1", f"--port={port}", "--fps=15"],
         stdout=subprocess.PIPE,
@@ -70,13 +63,15 @@ def test_a_held_key_at_the_client_takes_the_arm_to_the_left_block(cli_env, tmp_p
     assert "key-to-action latency over 2 key changes" in out, out[-3000:]  # the press and the release
 
 
-def test_a_client_without_a_server_is_a_clear_error(cli_env, tmp_path):
-    r = _client(cli_env, tmp_path, _free_port(), "--duration_s=2")
+def test_a_client_without_a_server_is_a_clear_error(cli_env, tmp_path, free_port):
+    r = _client(cli_env, tmp_path, free_port(), "--duration_s=2")
     assert r.returncode != 0
     assert "did not take the session" in r.stdout + r.stderr, (r.stdout + r.stderr)[-2000:]
 
 
-def test_a_steering_client_refuses_a_policy_that_cannot_be_steered_before_connecting(cli_env, tmp_path):
-    r = _client(cli_env, tmp_path, _free_port(), "--key_source=scripted:", "--policy_type=act")
+def test_a_steering_client_refuses_a_policy_that_cannot_be_steered_before_connecting(
+    cli_env, tmp_path, free_port
+):
+    r = _client(cli_env, tmp_path, free_port(), "--key_source=scripted:", "--policy_type=act")
     assert r.returncode != 0
     assert "--policy_type=act" in r.stderr and "smallflow_fc" in r.stderr, r.stderr[-2000:]

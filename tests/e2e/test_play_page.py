@@ -77,6 +77,21 @@ def _frames(d) -> int:
     return int(_text(d, "frames-shown") or 0)
 
 
+def _printed_url(proc, pattern: str, timeout: float = 120.0) -> str:
+    """The URL a CLI prints (``pattern``'s group 1) once it serves its page; fails with its output."""
+    lines = []
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = re.search(pattern, line)
+        if m:
+            return m.group(1)
+    raise AssertionError("no URL printed:\n" + "".join(lines[-30:]))
+
+
 def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block(browser, cli_env):
     """Through the real CLI: the page shows frames; ArrowLeft held by real key events moves the TCP
     toward +y and the left block is reached on a seed where the policy alone goes right; after the
@@ -99,17 +114,7 @@ def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block
     cmd += ["--seed", str(SEED), "--image-size", "96", "--next-episode-s", "0"]
     proc = subprocess.Popen(cmd, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        url = None
-        lines = []
-        t0 = time.monotonic()
-        while url is None and time.monotonic() - t0 < 120:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            m = re.search(r"open (http://\S+) to steer", line)
-            url = m.group(1) if m else None
-        assert url, "".join(lines[-30:])
+        url = _printed_url(proc, r"open (http://\S+) to steer")
         browser.get(url)
         _wait(lambda: _frames(browser) >= 2, what="camera frames on the page")
         assert "you control" in _text(browser, "role")
@@ -235,15 +240,7 @@ def test_the_browser_key_source_shows_the_robots_cameras_and_feeds_the_keyboard_
         BUS.clear()
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env, tmp_path):
+def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env, tmp_path, free_port):
     """``lerobot-rollout --policy.key_source=browser:PORT`` on the simulated Panda: the page shows the
     robot's camera, the key held on it reaches the policy, and the episodic recording carries it
     in ``steer.*``."""
@@ -252,7 +249,7 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
 
-    port, root = _free_port(), tmp_path / "rollout_browser"
+    port, root = free_port(), tmp_path / "rollout_browser"
     cmd = [
         str(BIN / "lerobot-rollout"),
         f"--policy.path={checkpoint_path('two_block')}",
@@ -277,16 +274,8 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
         cmd, env=cli_env(), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
     try:
-        lines, url = [], None
-        t0 = time.monotonic()
-        while url is None and time.monotonic() - t0 < 120:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            m = re.search(r"steer from (http://\S+)", line)
-            url = m.group(1) if m else None
-        assert url == f"http://127.0.0.1:{port}/", "".join(lines[-30:])
+        url = _printed_url(proc, r"steer from (http://\S+)")
+        assert url == f"http://127.0.0.1:{port}/"
         browser.get(url)
         _wait(lambda: _frames(browser) >= 1, what="the robot's camera on the page")
         assert _text(browser, "cameras").strip() == "scene"
@@ -298,7 +287,7 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, ("".join(lines) + (out or ""))[-3000:]
+    assert proc.returncode == 0, (out or "")[-3000:]
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/rollout_browser", root=root, video_backend="pyav")
