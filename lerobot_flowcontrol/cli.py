@@ -462,7 +462,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         default=None,
-        help="a smallflow_fc checkpoint (default: the robot's shipped two_block / so101_two_block)",
+        help="a steerable two_block policy: a shipped checkpoint's name (two_block, pi05_two_block, ...; "
+        "`lerobot-flowcontrol checkpoint` lists them) or a checkpoint directory (default: the robot's "
+        "shipped two_block / so101_two_block)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument(

@@ -7,13 +7,15 @@ policies ``pi05_fc``, ``pi0_fc``, ``smolvla_fc``, ``smallflow_fc``; robots ``flo
 ``flowcontrol_so101_sim``, ``flowcontrol_tap``; teleoperator ``flowcontrol_keyboard``; envs
 ``flowcontrol_panda``, ``flowcontrol_so101``.
 :func:`register` then fills the package's own registries (key sources for ``--policy.key_source``,
-the browser and simulated operator key sources, the gymnasium ids) and, when ``FLOWCONTROL_TINY_PI`` is set,
+the browser and simulated operator key sources, the gymnasium ids, the processor steps saved
+pipelines name) and, when ``FLOWCONTROL_TINY_PI`` is set,
 shrinks LeRobot's pi0 / pi0.5 to the tests' tiny size.
 """
 
 from __future__ import annotations
 
 from lerobot_flowcontrol import policies, robots, teleop, teleoperators, web
+from lerobot_flowcontrol.policies.common import register_processor_steps
 from lerobot_flowcontrol.policies.tiny import maybe_apply_tiny_from_env
 from lerobot_flowcontrol.sim import lerobot_env, operators, register_gym_envs
 
@@ -31,6 +33,7 @@ def register() -> None:
     if _registered:
         return
     _registered = True
+    register_processor_steps()
     teleop.register()
     web.register()
     operators.register()

@@ -61,14 +61,15 @@ def main() -> None:
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments import two_block as tb
-    from lerobot_flowcontrol.experiments.rollouts import load_policy
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, policy_env_kwargs
     from lerobot_flowcontrol.sim.robots import sim_robot
 
     torch.set_num_threads(a.threads)
     path = a.policy or str(checkpoint_path("two_block" if a.robot == "panda" else "so101_two_block"))
     policy, pre, post = load_policy(path, device=a.device)
-    space = policy.action_layout.space  # the env acts in the policy's action space
-    env = sim_robot(a.robot).make_env("two_block", obs_images=False, action_mode=space)
+    space = policy.action_layout.space
+    # The env acts in the policy's action space and renders the policy's cameras, if it has any.
+    env = sim_robot(a.robot).make_env("two_block", **policy_env_kwargs(policy))
     if a.joint_taus is None:
         a.joint_taus = [2, 4, 6, 8] if space == "joint_velocity" else []
     elif a.joint_taus and space != "joint_velocity":

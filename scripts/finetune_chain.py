@@ -2,14 +2,22 @@
 """pi0.5-FC in simulation, end to end, with the real LeRobot CLIs:
 
   1. lerobot-eval     the base policy, autonomous (new seeds)
-  2. lerobot-record   steered episodes: the flowcontrol_keyboard teleop runs the base policy and a
+  2. lerobot-eval     the base policy steered by the simulated operator (--policy.key_source),
+                      same seeds (--no-steered-evals skips this and step 7)
+  3. lerobot-record   steered episodes: the flowcontrol_keyboard teleop runs the base policy and a
                       simulated operator (knows the goal, reacts with a delay) presses the keys
-  3. select-successful keep the successful episodes, with the base policy's normalisation stats
-  4. lerobot-flowcontrol train (= lerobot-train + in-memory reader) fine-tunes the base on them
-  5. lerobot-eval     the fine-tuned policy, autonomous, on the same seeds as step 1
+  4. select-successful keep the successful episodes, with the base policy's normalisation stats
+  5. lerobot-flowcontrol train (= lerobot-train + in-memory reader) fine-tunes the base on them
+  6. lerobot-eval     the fine-tuned policy, autonomous, on the same seeds as step 1
+  7. lerobot-eval     the fine-tuned policy steered by the operator, same seeds
 
     python scripts/finetune_chain.py                        # marker_bowl, the shipped base policy
+    python scripts/finetune_chain.py --task two_block --target left --policy pi05_two_block \
+        --finetune-config configs/pi05_fc_finetune.json    # pi0.5-FC on the shipped small pi0.5
     python scripts/finetune_chain.py --smoke                # a few episodes and steps (CI)
+
+A base policy with cameras gets them in every stage, at its own image size. ``--target`` (two_block)
+is the intent: the operator steers to that block and success counts only that block.
 
 Writes ``summary.json`` and ``summary.png`` to --out and prints a table. lerobot-record runs in
 real time (15 Hz): recording N episodes takes about N x --episode-time-s seconds.
@@ -51,18 +59,49 @@ def _run(cmd: list[str], log: Path, desc: str) -> None:
         raise SystemExit(f"{desc} failed (exit {p.returncode}); last lines of {log}:\n{tail}")
 
 
-def evaluate(policy: str, task: str, episodes: int, seed: int, out: Path, log: Path, desc: str) -> dict:
+def policy_cameras(policy: str) -> tuple[list[str], int | None]:
+    """The base policy's cameras (from its config.json) and their size: each stage renders them."""
+    feats = json.loads((Path(policy) / "config.json").read_text()).get("input_features", {})
+    cams = [k.removeprefix("observation.images.") for k in feats if k.startswith("observation.images.")]
+    sizes = {tuple(feats[f"observation.images.{c}"]["shape"][1:]) for c in cams}
+    if len(sizes) > 1 or any(h != w for h, w in sizes):
+        raise SystemExit(f"the policy's cameras {cams} must share one square size, not {sorted(sizes)}")
+    return cams, (sizes.pop()[0] if sizes else None)
+
+
+def evaluate(
+    policy: str,
+    task: str,
+    episodes: int,
+    seed: int,
+    out: Path,
+    log: Path,
+    desc: str,
+    target: str | None = None,
+    key_source: str | None = None,
+) -> dict:
     if out.exists():
         shutil.rmtree(out)
+    cams, size = policy_cameras(policy)
+    env = [f"--env.target={target}"] if target else []
+    env += (
+        [f"--env.cameras=[{','.join(cams)}]", f"--env.image_size={size}"]
+        if cams
+        else ["--env.obs_images=false"]
+    )
+    # One key source watches one env: a steered run is one env at a time.
+    steer = [f"--policy.key_source={key_source}"] if key_source else []
+    batch = 1 if key_source else min(episodes, 10)
     _run(
         [
             str(BIN / "lerobot-eval"),
             f"--policy.path={policy}",
             "--env.type=flowcontrol_panda",
             f"--env.task={task}",
-            "--env.obs_images=false",
+            *env,
+            *steer,
             f"--eval.n_episodes={episodes}",
-            f"--eval.batch_size={min(episodes, 10)}",
+            f"--eval.batch_size={batch}",
             "--policy.device=cpu",
             f"--seed={seed}",
             f"--output_dir={out}",
@@ -81,7 +120,15 @@ def main() -> None:
         "--task", default="marker_bowl", choices=["marker_bowl", "cup_stack", "two_block", "five_block"]
     )
     p.add_argument(
-        "--policy", default=None, help="base smallflow_fc checkpoint (default: the shipped one for --task)"
+        "--policy",
+        default=None,
+        help="base policy: a shipped checkpoint's name or a directory (default: the shipped one for --task)",
+    )
+    p.add_argument(
+        "--target",
+        default=None,
+        choices=["left", "right"],
+        help="two_block: the intended block (the operator's goal and the only success; default: any)",
     )
     p.add_argument("--eval-episodes", type=int, default=50)
     p.add_argument("--eval-seed", type=int, default=300000, help="first env seed of both evaluations")
@@ -91,6 +138,12 @@ def main() -> None:
     p.add_argument("--operator", default="average", help="simulated operator skill: expert, average, novice")
     p.add_argument("--finetune-config", default=str(ROOT / "configs" / "smallflow_fc_finetune.json"))
     p.add_argument("--finetune-steps", type=int, default=None, help="override the config's steps")
+    p.add_argument("--finetune-lr", type=float, default=None, help="override the config's peak learning rate")
+    p.add_argument(
+        "--no-steered-evals",
+        action="store_true",
+        help="skip the operator-steered evaluations of the base and the fine-tuned policy",
+    )
     p.add_argument("--out", default="outputs/finetune_chain")
     p.add_argument("--smoke", action="store_true", help="tiny counts: checks the chain works (CI)")
     a = p.parse_args()
@@ -98,17 +151,23 @@ def main() -> None:
         a.eval_episodes, a.record_episodes, a.finetune_steps = 2, 3, a.finetune_steps or 4
     out = Path(a.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    from lerobot_flowcontrol.checkpoints import checkpoint_path, policy_path
     from lerobot_flowcontrol.data.steer_log import EPISODES_FILE
 
-    if a.policy is None:
-        from lerobot_flowcontrol.checkpoints import checkpoint_path
-
-        a.policy = str(checkpoint_path(a.task))
-    summary: dict = {"task": a.task, "base_policy": a.policy, "operator": a.operator}
-    stages = 5
+    if a.target and a.task != "two_block":
+        p.error("--target is two_block's")
+    a.policy = policy_path(a.policy) if a.policy else str(checkpoint_path(a.task))
+    summary: dict = {"task": a.task, "target": a.target, "base_policy": a.policy, "operator": a.operator}
+    steered = not a.no_steered_evals
+    stages = 7 if steered else 5
+    stage = iter(range(1, stages + 1))
     t_start = time.time()
+    operator = f"operator:{a.operator}" + (f",target={a.target}" if a.target else "")
+    cams, size = policy_cameras(a.policy)
 
-    print(f"[1/{stages}] base policy, autonomous ({a.eval_episodes} episodes, seeds {a.eval_seed}+)")
+    print(
+        f"[{next(stage)}/{stages}] base policy, autonomous ({a.eval_episodes} episodes, seeds {a.eval_seed}+)"
+    )
     summary["base"] = evaluate(
         a.policy,
         a.task,
@@ -117,25 +176,48 @@ def main() -> None:
         out / "eval_base",
         out / "eval_base.log",
         "lerobot-eval base",
+        target=a.target,
     )
     print(f"      success {summary['base']['success_pct']:.0f}%")
+    if steered:
+        print(f"[{next(stage)}/{stages}] base policy + flow control ({a.operator} operator, same seeds)")
+        summary["base_steered"] = evaluate(
+            a.policy,
+            a.task,
+            a.eval_episodes,
+            a.eval_seed,
+            out / "eval_base_fc",
+            out / "eval_base_fc.log",
+            "lerobot-eval base + flow control",
+            target=a.target,
+            key_source=f"{operator},seed={a.eval_seed}",
+        )
+        print(f"      success {summary['base_steered']['success_pct']:.0f}%")
 
     rec = out / "recorded"
     if rec.exists():
         shutil.rmtree(rec)
     print(
-        f"[2/{stages}] recording {a.record_episodes} steered episodes with lerobot-record (operator: {a.operator})"
+        f"[{next(stage)}/{stages}] recording {a.record_episodes} steered episodes with lerobot-record "
+        f"(operator: {a.operator})"
+    )
+    # Frames stored as images: small, exact (no video codec between record and fine-tune), and
+    # read by the in-memory reader.
+    robot_cams = (
+        [f"--robot.camera_names=[{','.join(cams)}]", f"--robot.image_size={size}", "--dataset.video=false"]
+        if cams
+        else ["--robot.camera_names=[]"]
     )
     _run(
         [
             str(BIN / "lerobot-record"),
             "--robot.type=flowcontrol_panda_sim",
             f"--robot.task={a.task}",
-            "--robot.camera_names=[]",
+            *robot_cams,
             f"--robot.seed={a.record_seed}",
             "--teleop.type=flowcontrol_keyboard",
             f"--teleop.policy_path={a.policy}",
-            f"--teleop.key_source=operator:{a.operator},seed={a.record_seed}",
+            f"--teleop.key_source={operator},seed={a.record_seed}",
             "--dataset.repo_id=local/flowcontrol_steered",
             f"--dataset.root={rec}",
             f"--dataset.num_episodes={a.record_episodes}",
@@ -162,7 +244,7 @@ def main() -> None:
     print(f"      {len(ok)}/{len(recs)} successful")
 
     sel = out / "successful"
-    print(f"[3/{stages}] selecting the successful episodes (base policy's normalisation)")
+    print(f"[{next(stage)}/{stages}] selecting the successful episodes (base policy's normalisation)")
     _run(
         [
             str(BIN / "lerobot-flowcontrol"),
@@ -181,7 +263,7 @@ def main() -> None:
     ft_dir = out / "finetune"
     if ft_dir.exists():
         shutil.rmtree(ft_dir)
-    print(f"[4/{stages}] fine-tuning ({a.finetune_config})")
+    print(f"[{next(stage)}/{stages}] fine-tuning ({a.finetune_config})")
     cmd = [
         str(BIN / "lerobot-flowcontrol"),
         "train",
@@ -193,11 +275,13 @@ def main() -> None:
     ]
     if a.finetune_steps:
         cmd += [f"--steps={a.finetune_steps}", f"--save_freq={a.finetune_steps}"]
+    if a.finetune_lr:
+        cmd += [f"--policy.optimizer_lr={a.finetune_lr}", f"--policy.scheduler_decay_lr={a.finetune_lr / 10}"]
     _run(cmd, out / "finetune.log", "fine-tune")
     ft = ft_dir / "checkpoints" / "last" / "pretrained_model"
     summary["finetuned_policy"] = str(ft)
 
-    print(f"[5/{stages}] fine-tuned policy, autonomous (same seeds as step 1)")
+    print(f"[{next(stage)}/{stages}] fine-tuned policy, autonomous (same seeds as step 1)")
     summary["finetuned"] = evaluate(
         str(ft),
         a.task,
@@ -206,37 +290,54 @@ def main() -> None:
         out / "eval_ft",
         out / "eval_ft.log",
         "lerobot-eval fine-tuned",
+        target=a.target,
     )
+    print(f"      success {summary['finetuned']['success_pct']:.0f}%")
+    if steered:
+        print(
+            f"[{next(stage)}/{stages}] fine-tuned policy + flow control ({a.operator} operator, same seeds)"
+        )
+        summary["finetuned_steered"] = evaluate(
+            str(ft),
+            a.task,
+            a.eval_episodes,
+            a.eval_seed,
+            out / "eval_ft_fc",
+            out / "eval_ft_fc.log",
+            "lerobot-eval fine-tuned + flow control",
+            target=a.target,
+            key_source=f"{operator},seed={a.eval_seed}",
+        )
+        print(f"      success {summary['finetuned_steered']['success_pct']:.0f}%")
     summary["minutes"] = (time.time() - t_start) / 60
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(
-        f"\n| {a.task} | episodes | success |\n|---|---|---|\n"
-        f"| base, autonomous | {summary['base']['episodes']} | {summary['base']['success_pct']:.0f}% |\n"
-        f"| base + flow control ({a.operator} operator) | {summary['recorded']['episodes']} | "
-        f"{summary['recorded']['success_pct']:.0f}% |\n"
-        f"| fine-tuned on {summary['selected']['successful']} successful, autonomous | {summary['finetuned']['episodes']} | "
-        f"{summary['finetuned']['success_pct']:.0f}% |"
-    )
+    rows = [("base, autonomous", "base")]
+    if steered:
+        rows.append((f"base + flow control ({a.operator} operator, lerobot-eval)", "base_steered"))
+    rows.append((f"base + flow control ({a.operator} operator, lerobot-record)", "recorded"))
+    rows.append((f"fine-tuned on {summary['selected']['successful']} successful, autonomous", "finetuned"))
+    if steered:
+        rows.append(("fine-tuned + flow control", "finetuned_steered"))
+    goal = f"{a.task}, success = {a.target} block placed" if a.target else a.task
+    print(f"\n| {goal} | episodes | success |\n|---|---|---|")
+    for label, key in rows:
+        print(f"| {label} | {summary[key]['episodes']} | {summary[key]['success_pct']:.0f}% |")
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(5, 3.2))
-        vals = [
-            summary["base"]["success_pct"],
-            summary["recorded"]["success_pct"],
-            summary["finetuned"]["success_pct"],
-        ]
+        fig, ax = plt.subplots(figsize=(1.3 * len(rows) + 1, 3.2))
         ax.bar(
-            ["base\nautonomous", "base +\nflow control", "fine-tuned\nautonomous"],
-            vals,
-            color=["#999", "#4a8", "#47c"],
+            [label.split(" (")[0].replace(" on ", "\non ").replace(" + ", " +\n") for label, _ in rows],
+            [summary[key]["success_pct"] for _, key in rows],
+            color=["#999", "#4a8", "#6b9", "#47c", "#2a6"][: len(rows)],
         )
         ax.set_ylabel("success %")
         ax.set_ylim(0, 105)
-        ax.set_title(f"{a.task}: fine-tuning on successful steered episodes")
+        ax.tick_params(axis="x", labelsize=7)
+        ax.set_title(f"{goal}: fine-tuning on successful steered episodes", fontsize=9)
         fig.tight_layout()
         fig.savefig(out / "summary.png", dpi=120)
     except Exception as e:  # a missing plot must not lose the numbers

@@ -21,3 +21,15 @@ def checkpoint_path(name: str) -> Path:
         have = ", ".join(available_checkpoints()) or "none"
         raise InputNotFoundError(f"no shipped checkpoint named {name!r} (shipped: {have})")
     return path
+
+
+def policy_path(name_or_path: str) -> str:
+    """A checkpoint directory, or a shipped checkpoint's name, as a directory path."""
+    if Path(name_or_path).is_dir():
+        return str(name_or_path)
+    if name_or_path in available_checkpoints():
+        return str(checkpoint_path(name_or_path))
+    raise InputNotFoundError(
+        f"--policy {name_or_path!r} is neither a checkpoint directory nor a shipped checkpoint "
+        f"({', '.join(available_checkpoints())})"
+    )

@@ -1,4 +1,4 @@
-"""A faster frame reader for small state-only LeRobotDatasets, used by ``lerobot-flowcontrol train``.
+"""A faster frame reader for small LeRobotDatasets, used by ``lerobot-flowcontrol train``.
 
 LeRobot reads every training item through Hugging Face ``datasets`` column views; each view
 deep-copies the feature schema, which costs milliseconds per item with an action chunk and an
@@ -6,7 +6,10 @@ observation history (docs/benchmarks.md). A 1 M parameter policy trains in a fra
 plain ``lerobot-train`` run spends most of its time in the reader. Here the parquet frames are loaded once into torch tensors and served through
 the same three access patterns LeRobot's ``DatasetReader`` uses (row, column, list of rows); the
 items that come out are the same tensors, dtypes included (``tests/unit/test_smallflow.py`` checks it).
-Datasets with cameras keep LeRobot's reader: their frames do not fit in memory as tensors.
+Camera frames stored as images (``make-demos --images image``) are decoded once and kept as
+uint8, and turned into LeRobot's float [0, 1] CHW tensors per item, up to
+:data:`MAX_IMAGE_BYTES`; datasets with videos, or with more image bytes than that, keep LeRobot's
+reader.
 """
 
 from __future__ import annotations
@@ -14,17 +17,34 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 
 from lerobot_flowcontrol.core.errors import InvalidInputError, InvalidTypeError
 
 log = logging.getLogger(__name__)
 
+#: Decoded uint8 camera frames kept in memory at most (a 32 px two-camera frame is 6 KB).
+MAX_IMAGE_BYTES = 4 * 2**30
+
+
+class _Images:
+    """uint8 (N, C, H, W) frames served as LeRobot serves decoded images: float32 in [0, 1]."""
+
+    def __init__(self, frames: torch.Tensor):
+        self.frames = frames
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, idx):
+        return self.frames[idx].float().div(255)
+
 
 class InMemoryFrames:
     """The frames of a LeRobotDataset as one tensor per column, indexed like ``datasets.Dataset``."""
 
-    def __init__(self, columns: dict[str, torch.Tensor | list]):
+    def __init__(self, columns: dict[str, torch.Tensor | list | _Images]):
         lengths = {len(v) for v in columns.values()}
         if len(lengths) != 1:
             raise InvalidInputError(f"columns have different lengths: {sorted(lengths)}")
@@ -33,11 +53,19 @@ class InMemoryFrames:
 
     @classmethod
     def from_hf(cls, hf_dataset) -> InMemoryFrames:
+        from datasets import Image
+
         whole = hf_dataset.with_format("torch")[:]
-        columns: dict[str, torch.Tensor | list] = {}
+        columns: dict[str, torch.Tensor | list | _Images] = {}
         for name in hf_dataset.column_names:
             v = whole[name]
-            columns[name] = v if torch.is_tensor(v) else list(v)
+            if isinstance(hf_dataset.features[name], Image):
+                v = v if torch.is_tensor(v) else torch.stack(list(v))
+                if v.shape[1] not in (1, 3):  # older `datasets` give HWC; LeRobot serves CHW
+                    v = v.permute(0, 3, 1, 2)
+                columns[name] = _Images(v.contiguous())
+            else:
+                columns[name] = v if torch.is_tensor(v) else list(v)
         frames = cls(columns)
         # Arrow's torch format and LeRobot's per-row transform must agree; check on real rows.
         for i in {0, len(frames) // 2, len(frames) - 1}:
@@ -73,7 +101,8 @@ class InMemoryFrames:
         if isinstance(key, Sequence) or torch.is_tensor(key):
             idx = list(key) if not torch.is_tensor(key) else key.tolist()
             return {
-                k: (v[idx] if torch.is_tensor(v) else [v[i] for i in idx]) for k, v in self.columns.items()
+                k: (v[idx] if torch.is_tensor(v) or isinstance(v, _Images) else [v[i] for i in idx])
+                for k, v in self.columns.items()
             }
         raise InvalidTypeError(f"cannot index frames with {type(key).__name__}")
 
@@ -91,7 +120,7 @@ class _Column:
         if isinstance(idx, int):
             return self.values[idx]
         idx = list(idx)
-        if torch.is_tensor(self.values):
+        if torch.is_tensor(self.values) or isinstance(self.values, _Images):
             return list(self.values[idx].unbind(0))
         return [self.values[i] for i in idx]
 
@@ -102,8 +131,12 @@ def preload(dataset) -> bool:
     reader = getattr(dataset, "reader", None)
     if meta is None or reader is None or getattr(reader, "hf_dataset", None) is None:
         return False
-    if meta.camera_keys:
-        log.info("dataset has cameras %s: keeping LeRobot's reader", meta.camera_keys)
+    if meta.video_keys:
+        log.info("dataset has videos %s: keeping LeRobot's reader", meta.video_keys)
+        return False
+    image_bytes = meta.total_frames * sum(int(np.prod(meta.features[k]["shape"])) for k in meta.camera_keys)
+    if image_bytes > MAX_IMAGE_BYTES:
+        log.info("dataset's images take %.1f GB decoded: keeping LeRobot's reader", image_bytes / 2**30)
         return False
     reader.hf_dataset = InMemoryFrames.from_hf(reader.hf_dataset)
     log.info("preloaded %d frames into memory", len(reader.hf_dataset))

@@ -21,13 +21,13 @@ from pathlib import Path
 
 import torch
 
-from lerobot_flowcontrol.checkpoints import checkpoint_path
+from lerobot_flowcontrol.checkpoints import checkpoint_path, policy_path as resolve_policy_path
 from lerobot_flowcontrol.core.config import SteeringConfig
 from lerobot_flowcontrol.policies.tiny import tiny_observation, tiny_pi_models
 from lerobot_flowcontrol.sim.robots import sim_robot
 
 from . import two_block as tb
-from .rollouts import load_policy, press_left_until_near_left_block, run_episode
+from .rollouts import load_policy, policy_env_kwargs, press_left_until_near_left_block, run_episode
 from .tiny_pi05 import load_tiny_pi05_fc
 
 
@@ -42,18 +42,18 @@ def run_demo(
 ) -> int:
     """Files: ``two_block_sweep.{json,png}`` and ``two_block_strip.png``, prefixed ``so101_`` for the SO-101."""
     t0 = time.perf_counter()
-    torch.set_num_threads(1)  # a 1 M-parameter policy: threads cost more than they give
+    torch.set_num_threads(1)  # a policy of a few M parameters: threads cost more than they give
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = "two_block" if robot == "panda" else f"{robot}_two_block"
     sim = sim_robot(robot)
-    path = policy_path or str(checkpoint_path(name))
+    path = resolve_policy_path(policy_path) if policy_path else str(checkpoint_path(name))
     policy, pre, post = load_policy(path, device=device)
-    env = sim.make_env("two_block", obs_images=False)
+    env = sim.make_env("two_block", **policy_env_kwargs(policy))
     conds = tb.conditions(keyboard_taus=taus, joint_taus=(), handover=False)
     seeds = range(seed, seed + episodes)
     print(
-        f"flow control on the {robot}'s shipped two_block policy ({path}); "
+        f"flow control on the {robot}'s two_block policy {policy.name} ({path}); "
         f"{episodes} paired episodes per condition"
     )
     rows, eps = tb.sweep(policy, pre, post, env, conds, seeds)
@@ -78,7 +78,8 @@ def run_demo(
         seed,
     )
     policy.config.steering.tau = best_tau
-    env_img = sim.make_env("two_block", image_size=160, obs_images=False)
+    env_img = sim.make_env("two_block", **policy_env_kwargs(policy))
+    env_img.view_size = (160, 160)  # the strip's pictures, whatever the policy's camera size
     a = run_episode(policy, pre, post, env_img, pick, frame_every=5)
     s = run_episode(
         policy, pre, post, env_img, pick, operator=press_left_until_near_left_block(), frame_every=5

@@ -21,19 +21,18 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from lerobot_flowcontrol.checkpoints import available_checkpoints, checkpoint_path
+from lerobot_flowcontrol.checkpoints import available_checkpoints, policy_path
 from lerobot_flowcontrol.core.errors import InputNotFoundError, InvalidInputError
 from lerobot_flowcontrol.sim.robots import SIM_ROBOTS, sim_robot
 from lerobot_flowcontrol.teleop.keymaps import get_keymap, map_keys
 from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
 from lerobot_flowcontrol.web.server import SteeringPage
 
-from .rollouts import load_policy, observation_batch, steer_with_keys
+from .rollouts import load_policy, observation_batch, policy_env_kwargs, steer_with_keys
 
 log = logging.getLogger(__name__)
 
@@ -72,14 +71,7 @@ def resolve_policy(policy: str | None, robot: str, task: str) -> str:
                 f"no shipped checkpoint for the {robot}'s {task} (shipped: {', '.join(available_checkpoints())}): "
                 "pass --policy NAME_OR_PATH"
             )
-    if Path(policy).is_dir():
-        return str(policy)
-    if policy in available_checkpoints():
-        return str(checkpoint_path(policy))
-    raise InputNotFoundError(
-        f"--policy {policy!r} is neither a checkpoint directory nor a shipped checkpoint "
-        f"({', '.join(available_checkpoints())})"
-    )
+    return policy_path(policy)
 
 
 @dataclass
@@ -118,7 +110,15 @@ class PlaySession:
         self.path = resolve_policy(cfg.policy, cfg.robot, cfg.task)
         self.policy, self.pre, self.post = load_policy(self.path, device=cfg.device)
         space = self.policy.action_layout.space
-        self.env = robot.make_env(cfg.task, image_size=cfg.image_size, action_mode=space)
+        env_kwargs = policy_env_kwargs(self.policy)
+        # A policy with cameras sees them at its own size; the page then shows the scene camera
+        # rendered at --image-size beside them.
+        self.page_view = env_kwargs["obs_images"] and tuple(env_kwargs["image_size"]) != (cfg.image_size,) * 2
+        if not env_kwargs["obs_images"]:
+            env_kwargs = {"action_mode": space, "image_size": cfg.image_size}
+        self.env = robot.make_env(cfg.task, **env_kwargs)
+        if self.page_view:
+            self.env.view_size = (cfg.image_size, cfg.image_size)
         self.embodiment = self.env.embodiment
         self.keymap = get_keymap(cfg.keymap)
         self.steering = KeyboardSteering(self.embodiment, KeyboardSteeringConfig(action_space=space))
@@ -272,6 +272,8 @@ class PlaySession:
 
     def _publish(self) -> None:
         pixels = self._obs.get("pixels", {}) if self._obs is not None else {}
+        if self.page_view and self._obs is not None:
+            pixels = {self.env.scene_camera: self.env.render()}
         self.page.publish(self.status(), pixels)
 
     def run(self, should_stop=lambda: False, max_episodes: int | None = None) -> PlayStats:

@@ -47,6 +47,9 @@ def load_policy(path: str, device: str = "cpu"):
     from lerobot.configs import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+    from lerobot_flowcontrol.policies.common import register_processor_steps
+
+    register_processor_steps()  # the steps a saved pipeline of the plugin's may name
     cfg = PreTrainedConfig.from_pretrained(path)
     cfg.device = device
     policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg).eval()
@@ -130,12 +133,32 @@ def steer_with_keys(policy, steering: KeyboardSteering, env, keys: KeyState, tau
 
 
 def observation_batch(obs, env) -> dict:
-    """A sim observation as the policy batch the pre-processor takes (state-only policies)."""
-    return {
+    """A sim observation as the policy batch the pre-processor takes: the state, the object poses,
+    the task and, when the env renders them, each camera as ``observation.images.<cam>`` (float
+    CHW in [0, 1], as LeRobot's datasets give frames)."""
+    batch = {
         "observation.state": torch.from_numpy(obs["agent_pos"])[None],
         "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
         "task": [env.task_description],
     }
+    for cam, img in obs.get("pixels", {}).items():
+        batch[f"observation.images.{cam}"] = (
+            torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).float().div_(255.0)[None]
+        )
+    return batch
+
+
+def policy_env_kwargs(policy) -> dict:
+    """The env keywords that give ``policy`` its inputs: its action space and, for a policy with
+    cameras, those cameras rendered at its image size (a state-only policy gets no rendering)."""
+    kwargs = {"action_mode": policy.action_layout.space}
+    cams = [k.removeprefix("observation.images.") for k in policy.config.image_features]
+    if not cams:
+        return {**kwargs, "obs_images": False}
+    sizes = {tuple(policy.config.input_features[f"observation.images.{c}"].shape[1:]) for c in cams}
+    if len(sizes) != 1:
+        raise InvalidInputError(f"the policy's cameras {cams} have different sizes {sorted(sizes)}")
+    return {**kwargs, "obs_images": True, "cameras": tuple(cams), "image_size": sizes.pop()}
 
 
 def run_episode(

@@ -20,7 +20,14 @@ from tqdm import tqdm
 from lerobot_flowcontrol.embodiment import EE_DELTA, JOINT_VELOCITY
 from lerobot_flowcontrol.sim.robots import sim_robot_of
 
-from .rollouts import EpisodeResult, JointInput, press_left_until_near_left_block, run_episode, summarize
+from .rollouts import (
+    EpisodeResult,
+    JointInput,
+    observation_batch,
+    press_left_until_near_left_block,
+    run_episode,
+    summarize,
+)
 
 
 @dataclass(frozen=True)
@@ -117,11 +124,8 @@ def decision_dims(policy, pre, env, seeds, samples: int = 200, window_s: float =
         policy.reset()
         torch.manual_seed(seed)
         b = {
-            "observation.state": torch.from_numpy(obs["agent_pos"])[None].repeat(samples, 1),
-            "observation.environment_state": torch.from_numpy(obs["environment_state"])[None].repeat(
-                samples, 1
-            ),
-            "task": [env.task_description] * samples,
+            k: v * samples if isinstance(v, list) else v.repeat(samples, *([1] * (v.dim() - 1)))
+            for k, v in observation_batch(obs, env).items()
         }
         chunk = policy.predict_action_chunk(pre(b))  # normalised
         raw = policy.action_normalizer.unnormalize(chunk)

@@ -1,117 +1,36 @@
 """Tiny but real pi0 / pi0.5 / SmolVLA models and local tokenizers, for CPUs without the Hugging Face hub.
 
 LeRobot's PI0/PI05 classes only know the 2B/300M Gemma variants and hard-code a 2048-wide SigLIP
-projection and the hub tokenizer ``google/paligemma-3b-pt-224``. :func:`tiny_pi_models` shrinks
-the Gemma and SigLIP configs *inside* LeRobot's own modules for the duration of a ``with`` block
-(the classes, their forward passes and the Euler loop stay LeRobot's), and
-:func:`make_local_tokenizer` writes a small word-level tokenizer directory that
-``AutoTokenizer.from_pretrained`` loads offline. SmolVLA needs no patch: its VLM may be a local
-directory, which :func:`make_tiny_smolvlm` writes. Used by the tests, the demo and the benchmarks.
+projection and the hub tokenizer ``google/paligemma-3b-pt-224``. :func:`tiny_pi_models` builds
+LeRobot's own models at :data:`TinySpec`'s sizes for the duration of a ``with`` block, through the
+same swap a config's ``backbone`` makes (:mod:`lerobot_flowcontrol.policies.backbone`), for
+*parent-type* ``pi05`` / ``pi0`` checkpoints, whose configs cannot carry sizes; and
+:func:`make_local_tokenizer` writes the package's word-level tokenizer (``flowcontrol:words``) to a
+directory that ``AutoTokenizer.from_pretrained`` loads offline. SmolVLA needs no patch: its VLM may
+be a local directory, which :func:`make_tiny_smolvlm` writes. Used by the tests, the demo and the
+benchmarks.
 
 Nothing is patched on import: only :func:`tiny_pi_models` / :func:`apply_tiny_patches` do it, when
 called. Setting ``FLOWCONTROL_TINY_PI=1`` makes the plugin entry module (``lerobot_policy_flowcontrol``,
 which LeRobot's CLIs import) call :func:`maybe_apply_tiny_from_env`, so ``lerobot-train`` and
-``lerobot-eval`` can build and load tiny checkpoints in the tests' subprocesses.
+``lerobot-eval`` can build and load tiny parent-type checkpoints in the tests' subprocesses.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment import PANDA
+
+from .backbone import BackboneConfig, backbone_swaps
 
 TINY_ENV_VAR = "FLOWCONTROL_TINY_PI"
 
 
-@dataclass(frozen=True)
-class TinySpec:
-    width: int = 64
-    depth: int = 2
-    mlp_dim: int = 128
-    num_heads: int = 8  # the training path hard-codes 8 heads
-    num_kv_heads: int = 1
-    head_dim: int = 16
-    vision_width: int = 32
-    vision_depth: int = 1
-    vision_heads: int = 2
-    vision_mlp: int = 64
-    patch_size: int = 8
-
-
-def _gemma_config_fn(module, spec: TinySpec):
-    gemma_cls = module.GemmaConfig
-
-    def get_gemma_config(variant: str):
-        # Both variants shrink to the same size; the expert must match the VLM's head layout.
-        if variant not in ("gemma_300m", "gemma_2b"):
-            raise InvalidInputError(f"Unknown variant: {variant}")
-        return gemma_cls(
-            width=spec.width,
-            depth=spec.depth,
-            mlp_dim=spec.mlp_dim,
-            num_heads=spec.num_heads,
-            num_kv_heads=spec.num_kv_heads,
-            head_dim=spec.head_dim,
-        )
-
-    return get_gemma_config
-
-
-_PINNED_CLASS = None
-_PINNED_VALUES: dict = {}
-
-
-def _pinned_siglip_class():
-    """A SiglipVisionConfig whose size fields ignore LeRobot's hard-coded overwrites."""
-    global _PINNED_CLASS
-    if _PINNED_CLASS is None:
-        from transformers import AutoModel
-        from transformers.models.siglip.configuration_siglip import SiglipVisionConfig
-        from transformers.models.siglip.modeling_siglip import SiglipVisionModel
-
-        class PinnedSiglipVisionConfig(SiglipVisionConfig):
-            def __setattr__(self, key, value):
-                super().__setattr__(key, _PINNED_VALUES.get(key, value))
-
-        class PinnedSiglipVisionModel(SiglipVisionModel):
-            config_class = PinnedSiglipVisionConfig
-
-        AutoModel.register(PinnedSiglipVisionConfig, PinnedSiglipVisionModel, exist_ok=True)
-        _PINNED_CLASS = PinnedSiglipVisionConfig
-    return _PINNED_CLASS
-
-
-def _config_mapping(real_mapping, spec: TinySpec):
-    pinned = {
-        "hidden_size": spec.vision_width,
-        "num_hidden_layers": spec.vision_depth,
-        "num_attention_heads": spec.vision_heads,
-        "intermediate_size": spec.vision_mlp,
-        "patch_size": spec.patch_size,
-        # The projector must land in the text width; LeRobot overwrites it with 2048.
-        "projection_dim": spec.width,
-    }
-    pinned_cls = _pinned_siglip_class()
-
-    class Mapping(dict):
-        def __getitem__(self, key):
-            if key == "paligemma":
-
-                def make():
-                    cfg = real_mapping["paligemma"]()
-                    _PINNED_VALUES.clear()
-                    _PINNED_VALUES.update(pinned)
-                    cfg.vision_config = pinned_cls(**cfg.vision_config.to_dict())
-                    return cfg
-
-                return make
-            return real_mapping[key]
-
-    return Mapping()
+#: The tiny models' sizes (about 17 M parameters, most of them PaliGemma's vocabulary).
+TinySpec = BackboneConfig
 
 
 def _targets():
@@ -121,20 +40,20 @@ def _targets():
     return (modeling_pi0, modeling_pi05)
 
 
-def apply_tiny_patches(spec: TinySpec = TinySpec()) -> list[tuple[object, str, object]]:
+def apply_tiny_patches(spec: TinySpec | None = None) -> list[tuple[object, str, object]]:
     """Shrink LeRobot's PI0/PI05 model configs; returns what to restore (see :func:`tiny_pi_models`)."""
     saved = []
     for module in _targets():
-        saved.append((module, "get_gemma_config", module.get_gemma_config))
-        saved.append((module, "CONFIG_MAPPING", module.CONFIG_MAPPING))
-        module.get_gemma_config = _gemma_config_fn(module, spec)
-        module.CONFIG_MAPPING = _config_mapping(module.CONFIG_MAPPING, spec)
+        for name, value in backbone_swaps(module, spec or TinySpec()).items():
+            saved.append((module, name, getattr(module, name)))
+            setattr(module, name, value)
     return saved
 
 
 @contextlib.contextmanager
-def tiny_pi_models(spec: TinySpec = TinySpec()):
+def tiny_pi_models(spec: TinySpec | None = None):
     """Within this block, PI0/PI05 models built by LeRobot are tiny (about 17 M parameters)."""
+    spec = spec or TinySpec()
     saved = apply_tiny_patches(spec)
     try:
         yield spec
@@ -198,12 +117,13 @@ def make_local_tokenizer(out_dir: str | Path) -> Path:
     if (out_dir / "tokenizer.json").exists():
         return out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
-    _word_level_tokenizer().save_pretrained(str(out_dir))
+    word_level_tokenizer().save_pretrained(str(out_dir))
     return out_dir
 
 
-def _word_level_tokenizer(extra_special_tokens: dict[str, str] | None = None):
-    """Words, numbers 0-255 and punctuation; ``extra_special_tokens`` (name -> token) join the
+def word_level_tokenizer(extra_special_tokens: dict[str, str] | None = None):
+    """The package's word-level tokenizer (``flowcontrol:words``; shipped checkpoints' token ids
+    depend on this vocabulary and its order: leave both as they are). Words, numbers 0-255 and punctuation; ``extra_special_tokens`` (name -> token) join the
     vocabulary after the four specials and become the tokenizer's ``<name>_id`` attributes."""
     from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
     from transformers import PreTrainedTokenizerFast
@@ -245,7 +165,7 @@ def make_tiny_smolvlm(out_dir: str | Path, image_size: int = 64) -> Path:
     out_dir = Path(out_dir)
     if (out_dir / "processor_config.json").exists():
         return out_dir
-    fast = _word_level_tokenizer(
+    fast = word_level_tokenizer(
         {
             "image_token": "<image>",
             "fake_image_token": "<fake_token_around_image>",
@@ -395,10 +315,9 @@ def make_tiny_config(
         chunk_size=chunk_size,
         n_action_steps=n_action_steps,
         image_resolution=(image_size, image_size),
-        tokenizer_max_length=48,
         device="cpu",
         **extra,
-        **kwargs,
+        **{"tokenizer_max_length": 48, **kwargs},
     )
 
 

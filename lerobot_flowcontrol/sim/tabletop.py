@@ -102,9 +102,23 @@ class TabletopEnv(gym.Env):
         return self._renderer.render().copy()
 
     def render(self):
-        return self.render_camera(self.scene_camera)
+        """The scene camera, at ``view_size`` (h, w) when set (a picture for people, apart from the
+        policy's camera size), else at the observation's size."""
+        view = getattr(self, "view_size", None)
+        if view is None or tuple(view) == tuple(self.image_hw):
+            return self.render_camera(self.scene_camera)
+        viewer = getattr(self, "_viewer", None)
+        if viewer is None or (viewer.height, viewer.width) != tuple(view):
+            if viewer is not None:
+                viewer.close()
+            viewer = self._viewer = mujoco.Renderer(self.model, height=view[0], width=view[1])
+        viewer.update_scene(self.data, camera=self.scene_camera)
+        return viewer.render().copy()
 
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if getattr(self, "_viewer", None) is not None:
+            self._viewer.close()
+            self._viewer = None

@@ -2,17 +2,33 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pi05.configuration_pi05 import PI05Config
 
+from ..backbone import BackboneConfig
 from ..common import FlowControlFields
 
 
 @PreTrainedConfig.register_subclass("pi05_fc")
 @dataclass
 class PI05FCConfig(PI05Config, FlowControlFields):
+    """Attributes (besides :class:`~lerobot_flowcontrol.policies.common.FlowControlFields`):
+    backbone: the Gemma / SigLIP sizes and vocabulary of a model smaller than PaliGemma
+        (``--policy.backbone.*``; :mod:`lerobot_flowcontrol.policies.backbone`); None: the
+        ``paligemma_variant`` / ``action_expert_variant`` LeRobot builds.
+    prompt_state_features: observation features whose normalised values follow
+        ``observation.state`` in pi0.5's state prompt (one token per dim), e.g.
+        ``["observation.environment_state"]``, the simulation's object poses, for a model trained
+        from scratch that cannot yet find objects in its cameras. Empty: pi0.5's own prompt.
+    """
+
+    backbone: BackboneConfig | None = None
+    prompt_state_features: list[str] = field(default_factory=list)
+
     def __post_init__(self):
         super().__post_init__()
         self.validate_flow_control()
+        if self.backbone is not None:
+            self.backbone.validate()

@@ -7,12 +7,23 @@ from dataclasses import dataclass
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pi0.configuration_pi0 import PI0Config
 
+from ..backbone import BackboneConfig
 from ..common import FlowControlFields
 
 
 @PreTrainedConfig.register_subclass("pi0_fc")
 @dataclass
 class PI0FCConfig(PI0Config, FlowControlFields):
+    """Attributes (besides :class:`~lerobot_flowcontrol.policies.common.FlowControlFields`):
+    backbone: the Gemma / SigLIP sizes and vocabulary of a model smaller than PaliGemma
+        (``--policy.backbone.*``; :mod:`lerobot_flowcontrol.policies.backbone`); None: the
+        ``paligemma_variant`` / ``action_expert_variant`` LeRobot builds.
+    """
+
+    backbone: BackboneConfig | None = None
+
     def __post_init__(self):
         super().__post_init__()
         self.validate_flow_control()
+        if self.backbone is not None:
+            self.backbone.validate()

@@ -1,0 +1,159 @@
+"""A small pi0.5 described by its config alone: backbone sizes, the packaged tokenizer, the state
+prompt with object poses, and the in-memory reader for image datasets."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature
+from lerobot.policies.factory import make_pre_post_processors
+from lerobot.policies.pi05 import modeling_pi05
+from lerobot.utils.constants import OBS_STATE
+
+from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
+from lerobot_flowcontrol.plugin import register
+from lerobot_flowcontrol.policies.backbone import BackboneConfig
+from lerobot_flowcontrol.policies.common import packaged_tokenizer
+from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
+from lerobot_flowcontrol.policies.tiny import make_tiny_config, tiny_observation, tiny_stats
+
+ENV_DIM = 6
+VOCAB = len(packaged_tokenizer("flowcontrol:words"))
+
+
+def _config(**kwargs):
+    cfg = make_tiny_config(
+        "pi05_fc",
+        tokenizer_name="flowcontrol:words",
+        backbone=BackboneConfig(
+            width=96, depth=3, mlp_dim=160, head_dim=12, vision_width=16, vocab_size=VOCAB
+        ),
+        tokenizer_max_length=64,
+        **kwargs,
+    )
+    cfg.input_features["observation.environment_state"] = PolicyFeature(
+        type=FeatureType.ENV, shape=(ENV_DIM,)
+    )
+    cfg.normalization_mapping = {**cfg.normalization_mapping, "ENV": NormalizationMode.QUANTILES}
+    return cfg
+
+
+def _stats():
+    stats = tiny_stats()
+    stats["observation.environment_state"] = {
+        k: v[:1].expand(ENV_DIM).clone() for k, v in stats[OBS_STATE].items()
+    }
+    return stats
+
+
+def _obs(seed=0):
+    obs = tiny_observation(batch_size=2, seed=seed)
+    obs["observation.environment_state"] = torch.linspace(-0.9, 0.9, ENV_DIM).repeat(2, 1)
+    return obs
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    register()
+    out = tmp_path_factory.mktemp("small_pi05")
+    cfg = _config(prompt_state_features=["observation.environment_state"])
+    torch.manual_seed(0)
+    policy = PI05FCPolicy(cfg)
+    pre, post = make_pre_post_processors(cfg, dataset_stats=_stats())
+    policy.save_pretrained(out)
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+    return policy, pre, out
+
+
+def test_backbone_sizes_are_built_and_restored(saved):
+    policy, _, _ = saved
+    vlm = policy.model.paligemma_with_expert.paligemma
+    assert vlm.model.language_model.embed_tokens.weight.shape == (VOCAB, 96)
+    assert vlm.lm_head.weight.shape == (VOCAB, 96)
+    assert vlm.model.vision_tower.config.hidden_size == 16
+    assert vlm.model.multi_modal_projector.linear.out_features == 96
+    assert len(vlm.model.language_model.layers) == 3
+    assert sum(p.numel() for p in policy.parameters()) < 2_000_000
+    # Outside the policy's __init__ LeRobot's own sizes are back.
+    assert modeling_pi05.get_gemma_config("gemma_300m").width == 1024
+
+
+def test_config_alone_loads_the_small_model(saved):
+    """No patch is active here: config.json's backbone is all that builds the right sizes."""
+    policy, pre, path = saved
+    loaded = PI05FCPolicy.from_pretrained(path)
+    assert loaded.config.backbone == policy.config.backbone
+    for (name, a), (_, b) in zip(policy.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+    pre2, _ = make_pre_post_processors(loaded.config, pretrained_path=str(path))
+    batch, batch2 = pre(_obs()), pre2(_obs())
+    assert torch.equal(batch["observation.language.tokens"], batch2["observation.language.tokens"])
+    noise = torch.randn(2, 16, 32, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        a = policy.predict_action_chunk(batch, noise=noise.clone())
+        b = loaded.predict_action_chunk(batch2, noise=noise.clone())
+    assert torch.equal(a, b)
+
+
+def test_state_prompt_holds_the_object_poses(saved):
+    _, pre, _ = saved
+    obs = _obs()
+    batch = pre(obs)
+    tok = packaged_tokenizer("flowcontrol:words")
+    ids = batch["observation.language.tokens"][0][batch["observation.language.attention_mask"][0]]
+    text = tok.decode(ids.tolist())
+    state = text.split("state :")[1].split(";")[0].split()
+    assert len(state) == 8 + ENV_DIM  # one token per robot-state dim, then per object-pose dim
+    # The env features enter normalised: -0.9..0.9 over [-1, 1] quantiles spread over the bins.
+    env_bins = [int(s) for s in state[8:]]
+    assert env_bins == sorted(env_bins) and env_bins[0] < 40 and env_bins[-1] > 215
+    # observation.state itself stays the robot's (8-D, normalised), as steering reads it.
+    assert batch[OBS_STATE].shape == (2, 8)
+    # Another object pose gives another prompt.
+    obs2 = _obs()
+    obs2["observation.environment_state"] = -obs2["observation.environment_state"]
+    assert not torch.equal(batch["observation.language.tokens"], pre(obs2)["observation.language.tokens"])
+
+
+def test_state_prompt_errors_name_what_to_do(saved):
+    _, pre, _ = saved
+    obs = _obs()
+    del obs["observation.environment_state"]
+    with pytest.raises(MissingInputError, match="observation.environment_state"):
+        pre(obs)
+    cfg = _config(prompt_state_features=["observation.environment_state"])
+    cfg.tokenizer_max_length = 24
+    with pytest.raises(InvalidInputError, match="tokenizer_max_length"):
+        make_pre_post_processors(cfg, dataset_stats=_stats())
+    cfg = _config(prompt_state_features=["observation.nothing"])
+    with pytest.raises(InvalidInputError, match="observation.nothing"):
+        make_pre_post_processors(cfg, dataset_stats=_stats())
+
+
+def test_backbone_validation():
+    with pytest.raises(InvalidInputError, match="vocab_size"):
+        BackboneConfig(vocab_size=2).validate()
+    with pytest.raises(InvalidInputError, match="num_kv_heads"):
+        BackboneConfig(num_heads=8, num_kv_heads=3).validate()
+
+
+def test_in_memory_frames_with_images_give_lerobots_items(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.data.frame_reader import preload
+    from lerobot_flowcontrol.policies.tiny import make_tiny_dataset
+
+    make_tiny_dataset(tmp_path / "d", episodes=2, frames=10)
+    dt = {"action": [i / 15 for i in range(8)]}
+    ref = LeRobotDataset("local/tiny_fc", root=tmp_path / "d", delta_timestamps=dt)
+    fast = LeRobotDataset("local/tiny_fc", root=tmp_path / "d", delta_timestamps=dt)
+    assert ref.meta.camera_keys and preload(fast)
+    for i in (0, 3, 9, 10, 19):
+        a, b = ref[i], fast[i]
+        assert a.keys() == b.keys()
+        for k in a:
+            if torch.is_tensor(a[k]):
+                assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), (i, k)
+            else:
+                assert a[k] == b[k], (i, k)
