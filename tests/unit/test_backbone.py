@@ -116,6 +116,33 @@ def test_state_prompt_holds_the_object_poses(saved):
     assert not torch.equal(batch["observation.language.tokens"], pre(obs2)["observation.language.tokens"])
 
 
+def test_state_prompt_with_the_tcp():
+    """tcp_features: three more prompt tokens, the TCP by forward kinematics of the raw joints."""
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    cfg = _config(prompt_state_features=["observation.environment_state"], tcp_features=True)
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=_stats())
+    tok = packaged_tokenizer("flowcontrol:words")
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+
+    def tcp_bins(seed):
+        env.reset(seed=seed)
+        obs = _obs()
+        obs[OBS_STATE] = torch.from_numpy(env.q.astype("float32")).new_zeros(2, 8)
+        obs[OBS_STATE][:, :7] = torch.from_numpy(env.q).float()
+        batch = pre(obs)
+        ids = batch["observation.language.tokens"][0][batch["observation.language.attention_mask"][0]]
+        state = tok.decode(ids.tolist()).split("state :")[1].split(";")[0].split()
+        assert len(state) == 8 + ENV_DIM + 3
+        return [int(s) for s in state[-3:]]
+
+    home = tcp_bins(0)
+    x, y, z = env.tcp_pos  # (p - workspace centre) / 0.25 m over 256 bins of [-1, 1]
+    centre = env.embodiment.workspace_center
+    want = [int((v - c) / 0.25 * 128 + 128) for v, c in zip((x, y, z), centre, strict=True)]
+    assert all(abs(a - b) <= 1 for a, b in zip(home, want, strict=True)), (home, want)
+
+
 def test_state_prompt_errors_name_what_to_do(saved):
     _, pre, _ = saved
     obs = _obs()

@@ -22,10 +22,15 @@ class PI05FCConfig(PI05Config, FlowControlFields):
         ``observation.state`` in pi0.5's state prompt (one token per dim), e.g.
         ``["observation.environment_state"]``, the simulation's object poses, for a model trained
         from scratch that cannot yet find objects in its cameras. Empty: pi0.5's own prompt.
+    tcp_features: also put the TCP's position in the state prompt: forward kinematics of the
+        embodiment (Pinocchio) of the raw joints, centred on its workspace, 25 cm per unit (2 mm
+        per prompt bin). A policy acting in joint space must place objects given in Cartesian
+        coordinates; learning forward kinematics from discretised joint tokens is imprecise.
     """
 
     backbone: BackboneConfig | None = None
     prompt_state_features: list[str] = field(default_factory=list)
+    tcp_features: bool = False
 
     def __post_init__(self):
         super().__post_init__()

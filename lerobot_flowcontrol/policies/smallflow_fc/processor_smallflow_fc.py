@@ -31,7 +31,7 @@ TCP_SCALE = 0.1
 class TCPPositionProcessorStep(ObservationProcessorStep):
     """Adds ``observation.tcp_pos``: the end effector's position (forward kinematics of the
     ``embodiment``, Pinocchio) of the raw joint state, any leading shape (history frames too), centred on the embodiment's
-    ``workspace_center`` and scaled by ``TCP_SCALE``. Runs before the normaliser, which leaves this key alone (not in its stats).
+    ``workspace_center`` and divided by ``scale`` (metres per unit, default ``TCP_SCALE``). Runs before the normaliser, which leaves this key alone (not in its stats).
 
     Why: the policy acts in joint velocities but must grasp and place to within a centimetre of
     objects given in Cartesian coordinates; learned implicitly, forward kinematics is the
@@ -39,6 +39,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
 
     state_key: str = "observation.state"
     embodiment: str = DEFAULT_EMBODIMENT
+    scale: float = TCP_SCALE  # metres per unit
     _emb: object = field(default=None, init=False, repr=False)
     _kin: object = field(default=None, init=False, repr=False)
 
@@ -52,7 +53,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
             q.detach().reshape(-1, q.shape[-1])[:, : emb.n_joints].double().cpu().numpy()
         )
         pos = torch.from_numpy(np.stack([self._kin.fk(row)[0] for row in flat])).float()
-        pos = (pos - torch.tensor(emb.workspace_center)) / TCP_SCALE
+        pos = (pos - torch.tensor(emb.workspace_center)) / self.scale
         out = dict(observation)
         out[OBS_TCP] = pos.reshape(*q.shape[:-1], 3).to(q.device)
         return out
@@ -62,7 +63,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
         return features
 
     def get_config(self) -> dict:
-        return {"state_key": self.state_key, "embodiment": self.embodiment}
+        return {"state_key": self.state_key, "embodiment": self.embodiment, "scale": self.scale}
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
