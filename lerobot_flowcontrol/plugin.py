@@ -15,7 +15,7 @@ shrinks LeRobot's pi0 / pi0.5 to the tests' tiny size.
 from __future__ import annotations
 
 from lerobot_flowcontrol import policies, robots, teleop, teleoperators, web
-from lerobot_flowcontrol.policies.common import register_processor_steps
+from lerobot_flowcontrol.policies.registry import register_processor_steps
 from lerobot_flowcontrol.policies.tiny import maybe_apply_tiny_from_env
 from lerobot_flowcontrol.sim import lerobot_env, operators, register_gym_envs
 

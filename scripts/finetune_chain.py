@@ -272,6 +272,7 @@ def main() -> None:
         "--dataset.repo_id=local/flowcontrol_successful",
         f"--dataset.root={sel}",
         f"--output_dir={ft_dir}",
+        "--num_workers=0",  # the in-memory reader serves frames faster than worker processes start
     ]
     if a.finetune_steps:
         cmd += [f"--steps={a.finetune_steps}", f"--save_freq={a.finetune_steps}"]

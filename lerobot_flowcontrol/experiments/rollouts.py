@@ -47,7 +47,7 @@ def load_policy(path: str, device: str = "cpu"):
     from lerobot.configs import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-    from lerobot_flowcontrol.policies.common import register_processor_steps
+    from lerobot_flowcontrol.policies.registry import register_processor_steps
 
     register_processor_steps()  # the steps a saved pipeline of the plugin's may name
     cfg = PreTrainedConfig.from_pretrained(path)

@@ -6,8 +6,10 @@ import contextlib
 from dataclasses import dataclass, field
 
 from lerobot_flowcontrol.core.config import SteeringConfig
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
+
+from .tokenizers import PACKAGED_TOKENIZER_PREFIX, _packaged_tokenizer_step_class
 
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 
@@ -75,53 +77,6 @@ def policy_action_space_for(embodiment, config) -> str:
         f"the policy's actions have {shape[0]} dims, which fit {fits or 'none'} of the {embodiment.name} "
         f"embodiment's action spaces {list(embodiment.action_spaces)}: set --policy.keyboard_action_space"
     )
-
-
-#: Tokenizers that ship with the package, by the name a preprocessor saves: a checkpoint trained
-#: with one loads in any process and on any machine, with no directory to carry.
-PACKAGED_TOKENIZER_PREFIX = "flowcontrol:"
-PACKAGED_TOKENIZERS = ("flowcontrol:words",)
-
-
-def packaged_tokenizer(name: str):
-    """The tokenizer a packaged name stands for (``flowcontrol:words``: the word-level tokenizer
-    of :func:`lerobot_flowcontrol.policies.tiny.make_local_tokenizer`)."""
-    if name not in PACKAGED_TOKENIZERS:
-        raise InvalidInputError(
-            f"no packaged tokenizer {name!r}: the package ships {list(PACKAGED_TOKENIZERS)}"
-        )
-    from .tiny import word_level_tokenizer
-
-    return word_level_tokenizer()
-
-
-def _packaged_tokenizer_step_class():
-    from lerobot.processor import ProcessorStepRegistry
-    from lerobot.processor.tokenizer_processor import TokenizerProcessorStep
-
-    name = "flowcontrol_tokenizer_processor"
-    if name in ProcessorStepRegistry.list():
-        return ProcessorStepRegistry.get(name)
-
-    @ProcessorStepRegistry.register(name=name)
-    @dataclass
-    class PackagedTokenizerProcessorStep(TokenizerProcessorStep):
-        """LeRobot's tokenizer step that also knows the package's tokenizers by name."""
-
-        def __post_init__(self):
-            if self.tokenizer is None and (self.tokenizer_name or "").startswith(PACKAGED_TOKENIZER_PREFIX):
-                self.input_tokenizer = packaged_tokenizer(self.tokenizer_name)
-            else:
-                super().__post_init__()
-
-    return PackagedTokenizerProcessorStep
-
-
-def register_processor_steps() -> None:
-    """Register the package's processor steps, so saved pipelines that name them load."""
-    from .pi05_fc import processor_pi05_fc  # noqa: F401  (defines flowcontrol_pi05_prompt_state)
-
-    _packaged_tokenizer_step_class()
 
 
 @contextlib.contextmanager

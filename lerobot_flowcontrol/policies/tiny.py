@@ -25,6 +25,7 @@ from pathlib import Path
 from lerobot_flowcontrol.embodiment import PANDA
 
 from .backbone import BackboneConfig, backbone_swaps
+from .tokenizers import word_level_tokenizer
 
 TINY_ENV_VAR = "FLOWCONTROL_TINY_PI"
 
@@ -67,46 +68,6 @@ def maybe_apply_tiny_from_env() -> None:
         apply_tiny_patches()
 
 
-_WORDS = [
-    "task",
-    "state",
-    "action",
-    "put",
-    "the",
-    "block",
-    "in",
-    "hole",
-    "pick",
-    "place",
-    "red",
-    "black",
-    "yellow",
-    "blue",
-    "green",
-    "marker",
-    "bowl",
-    "stack",
-    "cups",
-    "cup",
-    "left",
-    "right",
-    "up",
-    "down",
-    "move",
-    "grasp",
-    "open",
-    "close",
-    "gripper",
-    "robot",
-    "arm",
-    "and",
-    "a",
-    "to",
-    "of",
-    "on",
-]
-
-
 def make_local_tokenizer(out_dir: str | Path) -> Path:
     """Write a word-level tokenizer (words, numbers 0-255, punctuation) that loads offline.
 
@@ -119,36 +80,6 @@ def make_local_tokenizer(out_dir: str | Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     word_level_tokenizer().save_pretrained(str(out_dir))
     return out_dir
-
-
-def word_level_tokenizer(extra_special_tokens: dict[str, str] | None = None):
-    """The package's word-level tokenizer (``flowcontrol:words``; shipped checkpoints' token ids
-    depend on this vocabulary and its order: leave both as they are). Words, numbers 0-255 and punctuation; ``extra_special_tokens`` (name -> token) join the
-    vocabulary after the four specials and become the tokenizer's ``<name>_id`` attributes."""
-    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
-    from transformers import PreTrainedTokenizerFast
-
-    specials = ["<pad>", "<eos>", "<bos>", "<unk>", *(extra_special_tokens or {}).values()]
-    vocab_list = specials + [str(i) for i in range(256)] + _WORDS + list(",;:.!?\n")
-    vocab = {tok: i for i, tok in enumerate(dict.fromkeys(vocab_list))}
-    tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
-    tok.normalizer = normalizers.Lowercase()
-    tok.pre_tokenizer = pre_tokenizers.Sequence(
-        [
-            pre_tokenizers.WhitespaceSplit(),
-            pre_tokenizers.Punctuation(),
-            pre_tokenizers.Digits(individual_digits=False),
-        ]
-    )
-    extra = {"extra_special_tokens": extra_special_tokens} if extra_special_tokens else {}
-    return PreTrainedTokenizerFast(
-        tokenizer_object=tok,
-        pad_token="<pad>",
-        eos_token="<eos>",
-        bos_token="<bos>",
-        unk_token="<unk>",
-        **extra,
-    )
 
 
 def make_tiny_smolvlm(out_dir: str | Path, image_size: int = 64) -> Path:

@@ -111,6 +111,8 @@ class TabletopEnv(gym.Env):
         if viewer is None or (viewer.height, viewer.width) != tuple(view):
             if viewer is not None:
                 viewer.close()
+            vis = self.model.vis.global_  # the scene was built with a framebuffer for its own cameras
+            vis.offheight, vis.offwidth = max(vis.offheight, view[0]), max(vis.offwidth, view[1])
             viewer = self._viewer = mujoco.Renderer(self.model, height=view[0], width=view[1])
         viewer.update_scene(self.data, camera=self.scene_camera)
         return viewer.render().copy()

@@ -233,7 +233,81 @@ def test_finetune_chain_smoke(tmp_path):
     assert s["recorded"]["episodes"] == 3 and s["selected"]["successful"] >= 1
     assert s["recorded"]["label_sources"]  # labels came from the operator's keys or the sim
     assert s["finetuned"]["episodes"] == 2
+    assert s["base_steered"]["episodes"] == 2 and s["finetuned_steered"]["episodes"] == 2
     assert Path(s["finetuned_policy"], "model.safetensors").is_file()
+
+
+@pytest.mark.slow
+def test_pi05_record_then_finetune_through_the_clis(tmp_path):
+    """The shipped small pi0.5 through the real CLIs: lerobot-record with the keyboard teleop on it
+    and a simulated operator steering left (its cameras at the policy's size, the object poses and
+    the steer.* features recorded), then lerobot-train with configs/pi05_fc_finetune.json
+    (train_expert_only) on the recording: only the action expert's weights change."""
+    from safetensors.torch import load_file
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+
+    root = Path(__file__).parents[2]
+    base = checkpoint_path("pi05_two_block")
+    rec = tmp_path / "rec"
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-record"),
+            "--robot.type=flowcontrol_panda_sim",
+            "--robot.task=two_block",
+            "--robot.camera_names=[scene,wrist]",
+            "--robot.image_size=32",
+            "--teleop.type=flowcontrol_keyboard",
+            f"--teleop.policy_path={base}",
+            "--teleop.key_source=operator:average,target=left,seed=0",
+            "--dataset.repo_id=local/pi05_steered",
+            f"--dataset.root={rec}",
+            "--dataset.num_episodes=2",
+            "--dataset.episode_time_s=4",
+            "--dataset.reset_time_s=0",
+            "--dataset.single_task=put the block in the hole",
+            "--dataset.push_to_hub=false",
+            "--dataset.video=false",
+            "--dataset.fps=15",
+            "--play_sounds=false",
+            "--display_data=false",
+        ],
+        capture_output=True,
+        text=True,
+        env=dict(ENV, OMP_NUM_THREADS="1"),
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    feats = json.loads((rec / "meta" / "info.json").read_text())["features"]
+    assert feats["observation.images.scene"]["shape"] == [32, 32, 3]  # the policy's own camera size
+    assert feats["observation.environment_state"]["shape"] == [16] and "steer.active" in feats
+    assert len(_labels(rec)) == 2  # one label per episode
+    ft = tmp_path / "ft"
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "train",
+            f"--config_path={root / 'configs' / 'pi05_fc_finetune.json'}",
+            f"--policy.path={base}",
+            "--dataset.repo_id=local/pi05_steered",
+            f"--dataset.root={rec}",
+            f"--output_dir={ft}",
+            "--steps=2",
+            "--save_freq=2",
+            "--batch_size=4",
+            "--num_workers=0",
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    before = load_file(str(base / "model.safetensors"))
+    after = load_file(str(ft / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(".paligemma." not in k for k in changed), sorted(changed)[:5]  # expert only
+    assert any("gemma_expert" in k for k in changed)
 
 
 @pytest.mark.slow

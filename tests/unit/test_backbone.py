@@ -13,9 +13,9 @@ from lerobot.utils.constants import OBS_STATE
 from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
 from lerobot_flowcontrol.plugin import register
 from lerobot_flowcontrol.policies.backbone import BackboneConfig
-from lerobot_flowcontrol.policies.common import packaged_tokenizer
 from lerobot_flowcontrol.policies.pi05_fc.modeling_pi05_fc import PI05FCPolicy
 from lerobot_flowcontrol.policies.tiny import make_tiny_config, tiny_observation, tiny_stats
+from lerobot_flowcontrol.policies.tokenizers import packaged_tokenizer
 
 ENV_DIM = 6
 VOCAB = len(packaged_tokenizer("flowcontrol:words"))
