@@ -165,34 +165,28 @@ def main() -> None:
     operator = f"operator:{a.operator}" + (f",target={a.target}" if a.target else "")
     cams, size = policy_cameras(a.policy)
 
-    print(
-        f"[{next(stage)}/{stages}] base policy, autonomous ({a.eval_episodes} episodes, seeds {a.eval_seed}+)"
-    )
-    summary["base"] = evaluate(
-        a.policy,
-        a.task,
-        a.eval_episodes,
-        a.eval_seed,
-        out / "eval_base",
-        out / "eval_base.log",
-        "lerobot-eval base",
-        target=a.target,
-    )
-    print(f"      success {summary['base']['success_pct']:.0f}%")
-    if steered:
-        print(f"[{next(stage)}/{stages}] base policy + flow control ({a.operator} operator, same seeds)")
-        summary["base_steered"] = evaluate(
-            a.policy,
+    def eval_stage(key: str, policy: str, what: str, name: str, steer: bool = False) -> None:
+        """One evaluation on the shared seeds; ``steer``: the simulated operator presses the keys."""
+        how = f"+ flow control ({a.operator} operator, same seeds)" if steer else "autonomous"
+        print(
+            f"[{next(stage)}/{stages}] {what} policy, {how} ({a.eval_episodes} episodes, seeds {a.eval_seed}+)"
+        )
+        summary[key] = evaluate(
+            policy,
             a.task,
             a.eval_episodes,
             a.eval_seed,
-            out / "eval_base_fc",
-            out / "eval_base_fc.log",
-            "lerobot-eval base + flow control",
+            out / f"eval_{name}",
+            out / f"eval_{name}.log",
+            f"lerobot-eval {what}" + (" + flow control" if steer else ""),
             target=a.target,
-            key_source=f"{operator},seed={a.eval_seed}",
+            key_source=f"{operator},seed={a.eval_seed}" if steer else None,
         )
-        print(f"      success {summary['base_steered']['success_pct']:.0f}%")
+        print(f"      success {summary[key]['success_pct']:.0f}%")
+
+    eval_stage("base", a.policy, "base", "base")
+    if steered:
+        eval_stage("base_steered", a.policy, "base", "base_fc", steer=True)
 
     rec = out / "recorded"
     if rec.exists():
@@ -282,34 +276,9 @@ def main() -> None:
     ft = ft_dir / "checkpoints" / "last" / "pretrained_model"
     summary["finetuned_policy"] = str(ft)
 
-    print(f"[{next(stage)}/{stages}] fine-tuned policy, autonomous (same seeds as step 1)")
-    summary["finetuned"] = evaluate(
-        str(ft),
-        a.task,
-        a.eval_episodes,
-        a.eval_seed,
-        out / "eval_ft",
-        out / "eval_ft.log",
-        "lerobot-eval fine-tuned",
-        target=a.target,
-    )
-    print(f"      success {summary['finetuned']['success_pct']:.0f}%")
+    eval_stage("finetuned", str(ft), "fine-tuned", "ft")
     if steered:
-        print(
-            f"[{next(stage)}/{stages}] fine-tuned policy + flow control ({a.operator} operator, same seeds)"
-        )
-        summary["finetuned_steered"] = evaluate(
-            str(ft),
-            a.task,
-            a.eval_episodes,
-            a.eval_seed,
-            out / "eval_ft_fc",
-            out / "eval_ft_fc.log",
-            "lerobot-eval fine-tuned + flow control",
-            target=a.target,
-            key_source=f"{operator},seed={a.eval_seed}",
-        )
-        print(f"      success {summary['finetuned_steered']['success_pct']:.0f}%")
+        eval_stage("finetuned_steered", str(ft), "fine-tuned", "ft_fc", steer=True)
     summary["minutes"] = (time.time() - t_start) / 60
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     rows = [("base, autonomous", "base")]

@@ -9,7 +9,7 @@ from lerobot_flowcontrol.core.config import SteeringConfig
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
-from .tokenizers import PACKAGED_TOKENIZER_PREFIX, _packaged_tokenizer_step_class
+from .tokenizers import PACKAGED_TOKENIZER_PREFIX, packaged_tokenizer_step
 
 PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"
 
@@ -88,9 +88,7 @@ def tokenizer_override(processor_module, tokenizer_name: str):
     name (``flowcontrol:words``) builds the package's tokenizer step, which saves that name.
     """
     original = processor_module.TokenizerProcessorStep
-    step = (
-        _packaged_tokenizer_step_class() if tokenizer_name.startswith(PACKAGED_TOKENIZER_PREFIX) else original
-    )
+    step = packaged_tokenizer_step() if tokenizer_name.startswith(PACKAGED_TOKENIZER_PREFIX) else original
 
     def make(*args, **kwargs):
         if kwargs.get("tokenizer_name") == PALIGEMMA_TOKENIZER:

@@ -7,6 +7,6 @@ def register_processor_steps() -> None:
     """Register the package's processor steps, so saved pipelines that name them load."""
     from .pi05_fc import processor_pi05_fc  # noqa: F401  (defines flowcontrol_pi05_prompt_state)
     from .smallflow_fc import processor_smallflow_fc  # noqa: F401  (flowcontrol_tcp_position)
-    from .tokenizers import _packaged_tokenizer_step_class
+    from .tokenizers import packaged_tokenizer_step
 
-    _packaged_tokenizer_step_class()
+    packaged_tokenizer_step()

@@ -97,7 +97,7 @@ def packaged_tokenizer(name: str):
     return word_level_tokenizer()
 
 
-def _packaged_tokenizer_step_class():
+def packaged_tokenizer_step():
     from lerobot.processor import ProcessorStepRegistry
     from lerobot.processor.tokenizer_processor import TokenizerProcessorStep
 

@@ -27,6 +27,8 @@ class TabletopEnv(gym.Env):
     scene_camera: str = "scene"  # what ``render()`` shows
     publish_to_bus: bool = False
     _published: int = 0  # observations published: the key sources' tick (see teleop.bus)
+    view_size: tuple[int, int] | None = None  # (h, w) of ``render()``'s picture; None: the cameras' size
+    _viewer = None  # the renderer at ``view_size``
 
     # -- state access ------------------------------------------------------------------------
     def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -104,10 +106,10 @@ class TabletopEnv(gym.Env):
     def render(self):
         """The scene camera, at ``view_size`` (h, w) when set (a picture for people, apart from the
         policy's camera size), else at the observation's size."""
-        view = getattr(self, "view_size", None)
+        view = self.view_size
         if view is None or tuple(view) == tuple(self.image_hw):
             return self.render_camera(self.scene_camera)
-        viewer = getattr(self, "_viewer", None)
+        viewer = self._viewer
         if viewer is None or (viewer.height, viewer.width) != tuple(view):
             if viewer is not None:
                 viewer.close()
@@ -121,6 +123,6 @@ class TabletopEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        if getattr(self, "_viewer", None) is not None:
+        if self._viewer is not None:
             self._viewer.close()
             self._viewer = None

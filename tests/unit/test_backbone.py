@@ -1,5 +1,5 @@
 """A small pi0.5 described by its config alone: backbone sizes, the packaged tokenizer, the state
-prompt with object poses, and the in-memory reader for image datasets."""
+prompt with object poses."""
 
 from __future__ import annotations
 
@@ -163,24 +163,3 @@ def test_backbone_validation():
         BackboneConfig(vocab_size=2).validate()
     with pytest.raises(InvalidInputError, match="num_kv_heads"):
         BackboneConfig(num_heads=8, num_kv_heads=3).validate()
-
-
-def test_in_memory_frames_with_images_give_lerobots_items(tmp_path):
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    from lerobot_flowcontrol.data.frame_reader import preload
-    from lerobot_flowcontrol.policies.tiny import make_tiny_dataset
-
-    make_tiny_dataset(tmp_path / "d", episodes=2, frames=10)
-    dt = {"action": [i / 15 for i in range(8)]}
-    ref = LeRobotDataset("local/tiny_fc", root=tmp_path / "d", delta_timestamps=dt)
-    fast = LeRobotDataset("local/tiny_fc", root=tmp_path / "d", delta_timestamps=dt)
-    assert ref.meta.camera_keys and preload(fast)
-    for i in (0, 3, 9, 10, 19):
-        a, b = ref[i], fast[i]
-        assert a.keys() == b.keys()
-        for k in a:
-            if torch.is_tensor(a[k]):
-                assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), (i, k)
-            else:
-                assert a[k] == b[k], (i, k)

@@ -285,7 +285,11 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
     fast = LeRobotDataset("local/t", root=tmp_path / "d", delta_timestamps=dt)
     assert preload(fast)
     n = len(ref)
-    for i in (0, 1, 7, n // 2, n - 3, n - 1):
+    _assert_same_items(ref, fast, (0, 1, 7, n // 2, n - 3, n - 1))
+
+
+def _assert_same_items(ref, fast, rows) -> None:
+    for i in rows:
         a, b = ref[i], fast[i]
         assert a.keys() == b.keys()
         for k in a:
@@ -293,6 +297,20 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
                 assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), (i, k)
             else:
                 assert a[k] == b[k], (i, k)
+
+
+def test_in_memory_frames_with_images_give_lerobots_items(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.data.frame_reader import preload
+    from lerobot_flowcontrol.policies.tiny import make_tiny_dataset
+
+    make_tiny_dataset(tmp_path / "d", episodes=2, frames=10)
+    dt = {"action": [i / 15 for i in range(8)]}
+    ref = LeRobotDataset("local/tiny_fc", root=tmp_path / "d", delta_timestamps=dt)
+    fast = LeRobotDataset("local/tiny_fc", root=tmp_path / "d", delta_timestamps=dt)
+    assert ref.meta.camera_keys and preload(fast)
+    _assert_same_items(ref, fast, (0, 3, 9, 10, 19))
 
 
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
