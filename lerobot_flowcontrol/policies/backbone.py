@@ -9,16 +9,28 @@ the parent class builds its model: it swaps, for that block only, the module's `
 and the two model classes it instantiates for ones that first set the sizes on the Hugging Face
 configs LeRobot made. Everything LeRobot builds stays its own class; a config with no
 ``backbone`` builds exactly the parent's model.
+
+``number_embedding="fourier"`` gives the prompt's number tokens (pi0.5's state bins 0-255) fixed
+Fourier-feature rows of their bin's value (:func:`fix_number_embeddings`). A pretrained VLM knows
+that 127 lies next to 128; a vocabulary learned from scratch treats the bins as unrelated symbols
+and must see every bin of every object's position to place it, which a few hundred demonstrations
+do not show.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
-__all__ = ["BackboneConfig", "backbone_sizes", "backbone_swaps"]
+__all__ = ["NUMBER_EMBEDDINGS", "BackboneConfig", "backbone_sizes", "backbone_swaps", "fix_number_embeddings"]
+
+#: ``learned``: the number tokens are rows like any other; ``fourier``: fixed rows of their value.
+NUMBER_EMBEDDINGS = ("learned", "fourier")
+#: pi0.5 discretises each normalised state dim into this many bins over [-1, 1] (``processor_pi05``).
+STATE_BINS = 256
 
 
 @dataclass
@@ -35,6 +47,9 @@ class BackboneConfig:
             lands in the VLM's width.
         vocab_size: the token embedding's rows; None keeps PaliGemma's 257,152. Set it to the
             tokenizer's size (``len(tokenizer)``) when the tokenizer is a small local one.
+        number_embedding: ``learned`` (every row trained) or ``fourier`` (the tokens "0"-"255" get
+            fixed rows of sines and cosines of their bin's value, so nearby bins embed nearby; needs
+            a tokenizer with one token per number, such as ``flowcontrol:words``).
     """
 
     width: int = 64
@@ -51,6 +66,7 @@ class BackboneConfig:
     vision_mlp: int = 64
     patch_size: int = 8
     vocab_size: int | None = None
+    number_embedding: str = "learned"
 
     def validate(self) -> None:
         for name in ("width", "depth", "mlp_dim", "num_heads", "num_kv_heads", "head_dim", "vision_width"):
@@ -67,6 +83,12 @@ class BackboneConfig:
                 f"--policy.backbone.vocab_size={self.vocab_size} is smaller than any tokenizer: set it to "
                 "len(tokenizer), or leave it out for PaliGemma's vocabulary"
             )
+        if self.number_embedding not in NUMBER_EMBEDDINGS:
+            raise InvalidInputError(
+                f"--policy.backbone.number_embedding={self.number_embedding!r}: choose one of {list(NUMBER_EMBEDDINGS)}"
+            )
+        if self.number_embedding == "fourier" and self.width % 2:
+            raise InvalidInputError("--policy.backbone.number_embedding=fourier needs an even width")
 
 
 def _gemma_config_fn(module, cfg: BackboneConfig):
@@ -147,3 +169,40 @@ def backbone_sizes(module, cfg: BackboneConfig | None):
     finally:
         for name, value in saved.items():
             setattr(module, name, value)
+
+
+def fourier_number_rows(width: int, bins: int = STATE_BINS):
+    """``bins x width`` rows: sines and cosines of each bin centre's value in [-1, 1], at
+    frequencies from a half period over the range up to one period per two bins, each row of unit
+    RMS (so a bin and its neighbour share most of their row, and the highest pair still tells
+    them apart)."""
+    import torch
+
+    values = (torch.arange(bins, dtype=torch.float64) + 0.5) * (2.0 / bins) - 1.0
+    pairs = width // 2
+    freqs = torch.logspace(math.log10(0.5), math.log10(bins / 4), pairs, dtype=torch.float64)
+    phase = math.pi * values[:, None] * freqs[None, :]
+    return torch.cat([phase.sin(), phase.cos()], dim=1).float()
+
+
+def fix_number_embeddings(embedding, token_ids: list[int]) -> None:
+    """Write :func:`fourier_number_rows` into ``embedding``'s rows ``token_ids`` (the tokens of the
+    bins 0..255, in order), scaled to the other rows' spread, and keep them out of training: their
+    gradient is zeroed, so an optimiser (AdamW's decay aside) leaves them where they are."""
+    import torch
+
+    weight = embedding.weight
+    ids = torch.as_tensor(token_ids, dtype=torch.long, device=weight.device)
+    if ids.numel() != STATE_BINS or int(ids.max()) >= weight.shape[0]:
+        raise InvalidInputError(
+            f"number_embedding=fourier needs the {STATE_BINS} ids of the tokens '0'-'{STATE_BINS - 1}' inside the "
+            f"vocabulary of {weight.shape[0]} rows, got {ids.numel()} ids"
+        )
+    others = torch.ones(weight.shape[0], dtype=torch.bool, device=weight.device)
+    others[ids] = False
+    scale = weight.detach()[others].std() if bool(others.any()) else weight.detach().std()
+    rows = fourier_number_rows(weight.shape[1]).to(weight.device, weight.dtype)
+    with torch.no_grad():
+        weight[ids] = rows * scale
+    mask = others.to(weight.dtype)[:, None]
+    weight.register_hook(lambda grad: grad * mask)

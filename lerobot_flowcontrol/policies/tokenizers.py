@@ -117,3 +117,25 @@ def packaged_tokenizer_step():
                 super().__post_init__()
 
     return PackagedTokenizerProcessorStep
+
+
+def number_token_ids(tokenizer_name: str, count: int) -> list[int]:
+    """The ids of the tokens "0" .. str(count - 1) in ``tokenizer_name`` (a packaged name or a local
+    directory), each of which must be a single token."""
+    if tokenizer_name.startswith(PACKAGED_TOKENIZER_PREFIX):
+        tokenizer = packaged_tokenizer(tokenizer_name)
+    else:
+        from transformers import AutoTokenizer
+
+        tokenizer = AutoTokenizer.from_pretrained(tokenizer_name)
+    ids = []
+    for number in range(count):
+        encoded = tokenizer.encode(str(number), add_special_tokens=False)
+        if len(encoded) != 1:
+            raise InvalidInputError(
+                f"the tokenizer {tokenizer_name!r} splits {number} into {len(encoded)} tokens; "
+                "--policy.backbone.number_embedding=fourier needs one token per number: use "
+                "--policy.tokenizer_name=flowcontrol:words, or number_embedding=learned"
+            )
+        ids.append(encoded[0])
+    return ids

@@ -114,30 +114,39 @@ def test_shipped_checkpoint_path_and_size(name):
 
 @pytest.mark.slow
 def test_shipped_checkpoint_acts_through_lerobot_eval(tmp_path):
+    """Vectorised: 2 envs in LeRobot's AsyncVectorEnv (one process each) and in its SyncVectorEnv
+    give the same episodes, since the policy's noise is drawn in the main process either way."""
     from lerobot_flowcontrol.checkpoints import checkpoint_path
 
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
-    r = subprocess.run(
-        [
-            str(BIN / "lerobot-eval"),
-            f"--policy.path={checkpoint_path('two_block')}",
-            "--env.type=flowcontrol_panda",
-            "--env.task=two_block",
-            "--env.obs_images=false",
-            "--eval.n_episodes=2",
-            "--eval.batch_size=2",
-            "--policy.device=cpu",
-            "--seed=500000",
-            f"--output_dir={tmp_path / 'eval'}",
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]
-    assert info["n_episodes"] == 2 and info["pc_success"] > 0  # a trained policy, not a random one
+    metrics = {}
+    for use_async in ("true", "false"):
+        out = tmp_path / f"eval_{use_async}"
+        r = subprocess.run(
+            [
+                str(BIN / "lerobot-eval"),
+                f"--policy.path={checkpoint_path('two_block')}",
+                "--env.type=flowcontrol_panda",
+                "--env.task=two_block",
+                "--env.obs_images=false",
+                "--eval.n_episodes=2",
+                "--eval.batch_size=2",
+                f"--eval.use_async_envs={use_async}",
+                "--policy.device=cpu",
+                "--seed=500000",
+                f"--output_dir={out}",
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=tmp_path,
+        )
+        assert r.returncode == 0, r.stderr[-3000:]
+        info = json.loads((out / "eval_info.json").read_text())
+        assert info["overall"]["n_episodes"] == 2 and info["overall"]["pc_success"] > 0  # trained, not random
+        metrics[use_async] = {k: v for k, v in info["per_task"][0]["metrics"].items() if k != "video_paths"}
+    assert set(metrics["true"]) >= {"sum_rewards", "max_rewards", "successes"}
+    assert metrics["true"] == metrics["false"]
 
 
 @pytest.mark.slow

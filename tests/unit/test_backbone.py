@@ -158,7 +158,40 @@ def test_state_prompt_errors_name_what_to_do(saved):
         make_pre_post_processors(cfg, dataset_stats=_stats())
 
 
+def test_fourier_number_rows_are_ordinal_and_stay_fixed_in_training(saved, tmp_path):
+    """number_embedding=fourier: the bin tokens' rows are a smooth function of the bin, survive an
+    optimiser step on the policy's loss (the other rows move), and come back from config.json."""
+    _, pre, _ = saved
+    cfg = _config(prompt_state_features=["observation.environment_state"])
+    cfg.backbone.number_embedding = "fourier"
+    torch.manual_seed(0)
+    policy = PI05FCPolicy(cfg)
+    emb = policy.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+    tok = packaged_tokenizer("flowcontrol:words")
+    ids = tok.convert_tokens_to_ids([str(i) for i in range(256)])
+    rows = torch.nn.functional.normalize(emb.detach()[ids], dim=1)
+    near, far = (rows[1:] * rows[:-1]).sum(1), (rows[:128] * rows[128:]).sum(1)
+    assert near.min() > 0.8 and far.abs().mean() < 0.3, (near.min(), far.abs().mean())
+    before = emb.detach().clone()
+    batch = pre(_obs())
+    batch["action"] = torch.randn(2, cfg.chunk_size, 8)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    optimizer.step()
+    assert torch.equal(emb.detach()[ids], before[ids])
+    others = [i for i in range(VOCAB) if i not in set(ids)]
+    assert not torch.equal(emb.detach()[others], before[others])
+    policy.save_pretrained(tmp_path)
+    loaded = PI05FCPolicy.from_pretrained(tmp_path)
+    assert loaded.config.backbone.number_embedding == "fourier"
+    loaded_emb = loaded.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+    assert torch.equal(loaded_emb.detach(), emb.detach())
+
+
 def test_backbone_validation():
+    with pytest.raises(InvalidInputError, match="number_embedding"):
+        BackboneConfig(number_embedding="sinusoid").validate()
     with pytest.raises(InvalidInputError, match="vocab_size"):
         BackboneConfig(vocab_size=2).validate()
     with pytest.raises(InvalidInputError, match="num_kv_heads"):

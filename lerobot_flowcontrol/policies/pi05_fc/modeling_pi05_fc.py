@@ -5,8 +5,9 @@ from __future__ import annotations
 from lerobot.policies.pi05 import modeling_pi05
 from lerobot.policies.pi05.modeling_pi05 import PI05Policy
 
-from ..backbone import backbone_sizes
+from ..backbone import STATE_BINS, backbone_sizes, fix_number_embeddings
 from ..steerable import FlowSteeringMixin
+from ..tokenizers import number_token_ids
 from .configuration_pi05_fc import PI05FCConfig
 
 
@@ -18,3 +19,8 @@ class PI05FCPolicy(FlowSteeringMixin, PI05Policy):
     def __init__(self, config: PI05FCConfig, **kwargs):
         with backbone_sizes(modeling_pi05, config.backbone):
             super().__init__(config, **kwargs)
+        if config.backbone is not None and config.backbone.number_embedding == "fourier":
+            fix_number_embeddings(
+                self.model.paligemma_with_expert.paligemma.model.language_model.get_input_embeddings(),
+                number_token_ids(config.tokenizer_name, STATE_BINS),
+            )

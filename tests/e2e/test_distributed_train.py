@@ -1,0 +1,125 @@
+"""Training with several processes through Hugging Face accelerate (LeRobot's own multi-GPU path),
+here as two CPU processes: ``torchrun --nproc_per_node 2`` gives accelerate's MULTI_CPU with gloo
+(``accelerate launch --cpu --num_processes 2`` starts a single process)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+BIN = Path(sys.executable).parent
+HERE = Path(__file__).parent
+
+
+def _torchrun(*args: str) -> list[str]:
+    return [str(BIN / "torchrun"), "--standalone", "--nproc_per_node", "2", *args]
+
+
+@pytest.fixture(scope="module")
+def camera_demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ddp") / "demos"
+    r = subprocess.run(
+        [str(BIN / "lerobot-flowcontrol"), "make-demos", "--task", "two_block", "--episodes", "3"]
+        + ["--out", str(out), "--images", "image", "--image-size", "32", "--seed", "7"],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl"),
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+def test_each_process_draws_its_own_shard_from_the_in_memory_reader(camera_demos, tmp_path, cli_env):
+    r = subprocess.run(
+        _torchrun(str(HERE / "ddp_shards.py"), str(camera_demos), str(tmp_path), "4", "3"),
+        capture_output=True,
+        text=True,
+        env=cli_env(OMP_NUM_THREADS="1"),
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    ranks = [json.loads((tmp_path / f"rank{i}.json").read_text()) for i in range(2)]
+    assert all(rank["world"] == 2 for rank in ranks)
+    a, b = (rank["indices"] for rank in ranks)
+    assert len(a) == len(b) == 12  # 3 steps of 4 on each process
+    assert not set(a) & set(b)  # disjoint shards of one permutation
+    assert ranks[0]["images"] == ["observation.images.scene", "observation.images.wrist"]
+
+
+def _train(
+    tmp_path: Path, demos: Path, policy_args: list[str], cli_env
+) -> tuple[subprocess.CompletedProcess, Path]:
+    out = tmp_path / "train"
+    r = subprocess.run(
+        _torchrun("--no-python", str(BIN / "lerobot-flowcontrol"), "train")
+        + [
+            "--dataset.repo_id=local/flowcontrol_two_block",
+            f"--dataset.root={demos}",
+            *policy_args,
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--steps=4",
+            "--save_freq=4",
+            "--batch_size=4",
+            "--num_workers=0",
+            "--log_freq=2",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+        ],
+        capture_output=True,
+        text=True,
+        env=cli_env(OMP_NUM_THREADS="1", FLOWCONTROL_TINY_PI="0"),
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Effective batch size: 4 x 2 = 8" in r.stderr
+    assert "preloaded" in r.stderr  # the package's reader, not LeRobot's
+    assert "smpl:32" in r.stderr  # 4 steps of the effective batch
+    return r, out / "checkpoints" / "last" / "pretrained_model"
+
+
+@pytest.mark.slow
+def test_two_process_training_of_the_small_policy(camera_demos, tmp_path, cli_env):
+    _, ckpt = _train(
+        tmp_path,
+        camera_demos,
+        ["--policy.type=smallflow_fc", "--policy.width=32", "--policy.depth=1"],
+        cli_env,
+    )
+    from lerobot_flowcontrol.policies.smallflow_fc.modeling_smallflow_fc import SmallFlowFCPolicy
+
+    policy = SmallFlowFCPolicy.from_pretrained(ckpt)
+    assert all(torch.isfinite(p).all() for p in policy.parameters())
+
+
+@pytest.mark.slow
+def test_two_process_training_of_a_small_pi05(camera_demos, tmp_path, cli_env):
+    from lerobot_flowcontrol.policies.tokenizers import packaged_tokenizer
+
+    vocab = len(packaged_tokenizer("flowcontrol:words"))
+    args = [
+        "--policy.type=pi05_fc",
+        "--policy.tokenizer_name=flowcontrol:words",
+        f"--policy.backbone.vocab_size={vocab}",
+        "--policy.backbone.width=32",
+        "--policy.backbone.depth=1",
+        "--policy.backbone.mlp_dim=64",
+        "--policy.backbone.head_dim=8",
+        "--policy.backbone.vision_width=16",
+        "--policy.image_resolution=[32,32]",
+        "--policy.chunk_size=8",
+        "--policy.n_action_steps=4",
+        "--policy.gradient_checkpointing=false",
+    ]
+    _, ckpt = _train(tmp_path, camera_demos, args, cli_env)
+    weights = load_file(str(ckpt / "model.safetensors"))
+    assert weights[
+        "model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
+    ].shape == (vocab, 32)
+    assert all(torch.isfinite(v).all() for v in weights.values())
