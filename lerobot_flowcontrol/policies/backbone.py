@@ -25,7 +25,15 @@ from dataclasses import dataclass
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
-__all__ = ["NUMBER_EMBEDDINGS", "BackboneConfig", "backbone_sizes", "backbone_swaps", "fix_number_embeddings"]
+__all__ = [
+    "NUMBER_EMBEDDINGS",
+    "STATE_BINS",
+    "BackboneConfig",
+    "backbone_sizes",
+    "backbone_swaps",
+    "fix_number_embeddings",
+    "fourier_number_rows",
+]
 
 #: ``learned``: the number tokens are rows like any other; ``fourier``: fixed rows of their value.
 NUMBER_EMBEDDINGS = ("learned", "fourier")
@@ -173,9 +181,9 @@ def backbone_sizes(module, cfg: BackboneConfig | None):
 
 def fourier_number_rows(width: int, bins: int = STATE_BINS):
     """``bins x width`` rows: sines and cosines of each bin centre's value in [-1, 1], at
-    frequencies from a half period over the range up to one period per two bins, each row of unit
-    RMS (so a bin and its neighbour share most of their row, and the highest pair still tells
-    them apart)."""
+    ``width / 2`` log-spaced frequencies from half a period over the range up to one period per four
+    bins; each sine-cosine pair has unit norm, so a row's RMS is 1/sqrt(2). A bin and its neighbour
+    share most of their row (cosine 0.88 at width 128), and the fastest pairs still tell them apart."""
     import torch
 
     values = (torch.arange(bins, dtype=torch.float64) + 0.5) * (2.0 / bins) - 1.0
@@ -187,16 +195,23 @@ def fourier_number_rows(width: int, bins: int = STATE_BINS):
 
 def fix_number_embeddings(embedding, token_ids: list[int]) -> None:
     """Write :func:`fourier_number_rows` into ``embedding``'s rows ``token_ids`` (the tokens of the
-    bins 0..255, in order), scaled to the other rows' spread, and keep them out of training: their
-    gradient is zeroed, so an optimiser (AdamW's decay aside) leaves them where they are."""
+    bins 0..255, in order), multiplied by the other rows' standard deviation, and keep them out of
+    training: their gradient is zeroed. AdamW's decoupled weight decay still shrinks them, all by the
+    same factor (pi0.5's preset: about 1% over 10,000 steps), so their directions stay as written.
+    A frozen embedding (``train_expert_only``) gets no gradient to zero."""
     import torch
 
     weight = embedding.weight
     ids = torch.as_tensor(token_ids, dtype=torch.long, device=weight.device)
-    if ids.numel() != STATE_BINS or int(ids.max()) >= weight.shape[0]:
+    if ids.numel() != STATE_BINS or len(set(token_ids)) != STATE_BINS:
         raise InvalidInputError(
-            f"number_embedding=fourier needs the {STATE_BINS} ids of the tokens '0'-'{STATE_BINS - 1}' inside the "
-            f"vocabulary of {weight.shape[0]} rows, got {ids.numel()} ids"
+            f"number_embedding=fourier needs {STATE_BINS} distinct ids, for the tokens '0'-'{STATE_BINS - 1}', "
+            f"got {ids.numel()} ({len(set(token_ids))} distinct)"
+        )
+    if int(ids.max()) >= weight.shape[0]:
+        raise InvalidInputError(
+            f"the token id {int(ids.max())} is outside the embedding's {weight.shape[0]} rows: set "
+            "--policy.backbone.vocab_size to len(tokenizer)"
         )
     others = torch.ones(weight.shape[0], dtype=torch.bool, device=weight.device)
     others[ids] = False
@@ -204,5 +219,6 @@ def fix_number_embeddings(embedding, token_ids: list[int]) -> None:
     rows = fourier_number_rows(weight.shape[1]).to(weight.device, weight.dtype)
     with torch.no_grad():
         weight[ids] = rows * scale
-    mask = others.to(weight.dtype)[:, None]
-    weight.register_hook(lambda grad: grad * mask)
+    if weight.requires_grad:
+        mask = others[:, None]
+        weight.register_hook(lambda grad: grad * mask.to(grad))

@@ -137,5 +137,10 @@ def number_token_ids(tokenizer_name: str, count: int) -> list[int]:
                 "--policy.backbone.number_embedding=fourier needs one token per number: use "
                 "--policy.tokenizer_name=flowcontrol:words, or number_embedding=learned"
             )
+        if encoded[0] == tokenizer.unk_token_id:
+            raise InvalidInputError(
+                f"the tokenizer {tokenizer_name!r} has no token for {number}; --policy.backbone."
+                "number_embedding=fourier needs the numbers 0-255 in its vocabulary (flowcontrol:words has them)"
+            )
         ids.append(encoded[0])
     return ids

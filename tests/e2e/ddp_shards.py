@@ -28,17 +28,25 @@ def main(root: str, out: str, batch_size: int, steps: int) -> None:
         seed=0,
         absolute_to_relative_idx=dataset.absolute_to_relative_idx,
     )
+    plain = torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, num_workers=0)
+    # What one process would draw: the same sampler, unsharded (the order is a function of the seed).
+    reference = [
+        batch["index"].tolist()
+        for _, batch in zip(range(steps * accelerator.num_processes), plain, strict=False)
+    ]
     loader = accelerator.prepare(
         torch.utils.data.DataLoader(dataset, batch_size=batch_size, sampler=sampler, num_workers=0)
     )
-    seen, images = [], []
-    for step, batch in enumerate(loader):
-        if step == steps:
-            break
-        seen += batch["index"].tolist()
-        images += [k for k in batch if k.startswith("observation.images.")]
+    batches, images = [], {}
+    for _, batch in zip(range(steps), loader, strict=False):
+        batches.append(batch["index"].tolist())
+        for key in (k for k in batch if k.startswith("observation.images.")):
+            frames = batch[key]
+            images[key] = [list(frames.shape), float(frames.min()), float(frames.max())]
     Path(out, f"rank{accelerator.process_index}.json").write_text(
-        json.dumps({"world": accelerator.num_processes, "indices": seen, "images": sorted(set(images))})
+        json.dumps(
+            {"world": accelerator.num_processes, "batches": batches, "reference": reference, "images": images}
+        )
     )
 
 

@@ -46,10 +46,17 @@ def test_each_process_draws_its_own_shard_from_the_in_memory_reader(camera_demos
     assert r.returncode == 0, r.stderr[-3000:]
     ranks = [json.loads((tmp_path / f"rank{i}.json").read_text()) for i in range(2)]
     assert all(rank["world"] == 2 for rank in ranks)
-    a, b = (rank["indices"] for rank in ranks)
-    assert len(a) == len(b) == 12  # 3 steps of 4 on each process
-    assert not set(a) & set(b)  # disjoint shards of one permutation
-    assert ranks[0]["images"] == ["observation.images.scene", "observation.images.wrist"]
+    first, second = (rank["batches"] for rank in ranks)
+    assert len(first) == len(second) == 3 and all(len(b) == 4 for b in first + second)
+    # Rank r gets the single-process batches r, r + 2, ...: one permutation, each its own share.
+    assert ranks[0]["reference"] == ranks[1]["reference"]
+    interleaved = [b for pair in zip(first, second, strict=True) for b in pair]
+    assert interleaved == ranks[0]["reference"]
+    assert not {i for b in first for i in b} & {i for b in second for i in b}
+    for rank in ranks:  # camera frames from the in-memory reader, as LeRobot serves them
+        assert set(rank["images"]) == {"observation.images.scene", "observation.images.wrist"}
+        for shape, lo, hi in rank["images"].values():
+            assert shape == [4, 3, 32, 32] and 0.0 <= lo < hi <= 1.0
 
 
 def _train(
@@ -79,7 +86,7 @@ def _train(
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "Effective batch size: 4 x 2 = 8" in r.stderr
-    assert "preloaded" in r.stderr  # the package's reader, not LeRobot's
+    assert "preloaded" in r.stderr  # the package's reader (LeRobot logs the main process only)
     assert "smpl:32" in r.stderr  # 4 steps of the effective batch
     return r, out / "checkpoints" / "last" / "pretrained_model"
 
@@ -112,6 +119,7 @@ def test_two_process_training_of_a_small_pi05(camera_demos, tmp_path, cli_env):
         "--policy.backbone.mlp_dim=64",
         "--policy.backbone.head_dim=8",
         "--policy.backbone.vision_width=16",
+        "--policy.backbone.number_embedding=fourier",
         "--policy.image_resolution=[32,32]",
         "--policy.chunk_size=8",
         "--policy.n_action_steps=4",
@@ -123,3 +131,8 @@ def test_two_process_training_of_a_small_pi05(camera_demos, tmp_path, cli_env):
         "model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
     ].shape == (vocab, 32)
     assert all(torch.isfinite(v).all() for v in weights.values())
+    from lerobot_flowcontrol.policies.backbone import fourier_number_rows
+
+    rows = weights["model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"][4:260]
+    ratio = rows / fourier_number_rows(32)  # the fixed rows came through DDP's all-reduce unchanged
+    assert float(ratio.std()) < 1e-5 * float(ratio.abs().mean())

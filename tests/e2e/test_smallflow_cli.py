@@ -144,7 +144,9 @@ def test_shipped_checkpoint_acts_through_lerobot_eval(tmp_path):
         assert r.returncode == 0, r.stderr[-3000:]
         info = json.loads((out / "eval_info.json").read_text())
         assert info["overall"]["n_episodes"] == 2 and info["overall"]["pc_success"] > 0  # trained, not random
-        metrics[use_async] = {k: v for k, v in info["per_task"][0]["metrics"].items() if k != "video_paths"}
+        metrics[use_async] = {
+            k: v for k, v in info["per_task"][0]["metrics"].items() if not k.endswith("video_paths")
+        }
     assert set(metrics["true"]) >= {"sum_rewards", "max_rewards", "successes"}
     assert metrics["true"] == metrics["false"]
 

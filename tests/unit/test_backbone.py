@@ -175,18 +175,42 @@ def test_fourier_number_rows_are_ordinal_and_stay_fixed_in_training(saved, tmp_p
     before = emb.detach().clone()
     batch = pre(_obs())
     batch["action"] = torch.randn(2, cfg.chunk_size, 8)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
-    loss, _ = policy.forward(batch)
-    loss.backward()
-    optimizer.step()
-    assert torch.equal(emb.detach()[ids], before[ids])
+    optimizer = cfg.get_optimizer_preset().build(policy.parameters())  # lerobot-train's AdamW
+    for _ in range(3):
+        loss, _ = policy.forward(batch)
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    # The gradient is zeroed; only AdamW's decoupled decay acts, the same factor on every row.
+    ratio = emb.detach()[ids] / before[ids]
+    assert float(ratio.std()) < 1e-6 and 0.99 < float(ratio.mean()) <= 1.0, (ratio.std(), ratio.mean())
     others = [i for i in range(VOCAB) if i not in set(ids)]
-    assert not torch.equal(emb.detach()[others], before[others])
+    assert not torch.allclose(emb.detach()[others], before[others] * ratio.mean())
     policy.save_pretrained(tmp_path)
     loaded = PI05FCPolicy.from_pretrained(tmp_path)
     assert loaded.config.backbone.number_embedding == "fourier"
     loaded_emb = loaded.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
     assert torch.equal(loaded_emb.detach(), emb.detach())
+
+
+def test_fourier_number_rows_with_a_frozen_vlm_and_their_errors():
+    """train_expert_only (the fine-tune config) freezes the embedding: the rows are written, no
+    hook is needed; pi0 has no number tokens to fix; a tokenizer without the numbers is refused."""
+    from lerobot_flowcontrol.policies.backbone import fix_number_embeddings
+    from lerobot_flowcontrol.policies.tokenizers import number_token_ids
+
+    cfg = _config(train_expert_only=True)
+    cfg.backbone.number_embedding = "fourier"
+    policy = PI05FCPolicy(cfg)
+    emb = policy.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+    assert not emb.requires_grad
+    assert number_token_ids("flowcontrol:words", 256) == list(range(4, 260))
+    with pytest.raises(InvalidInputError, match="vocab_size"):
+        fix_number_embeddings(torch.nn.Embedding(100, 8), list(range(4, 260)))
+    with pytest.raises(InvalidInputError, match="distinct"):
+        fix_number_embeddings(torch.nn.Embedding(300, 8), [4] * 256)
+    with pytest.raises(InvalidInputError, match="pi05_fc"):
+        make_tiny_config("pi0_fc", backbone=BackboneConfig(number_embedding="fourier"))
 
 
 def test_backbone_validation():

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pi0.configuration_pi0 import PI0Config
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
+
 from ..backbone import BackboneConfig
 from ..common import FlowControlFields
 
@@ -27,3 +29,8 @@ class PI0FCConfig(PI0Config, FlowControlFields):
         self.validate_flow_control()
         if self.backbone is not None:
             self.backbone.validate()
+            if self.backbone.number_embedding != "learned":
+                raise InvalidInputError(
+                    "--policy.backbone.number_embedding is for pi05_fc, whose prompt holds the state as number "
+                    "tokens; pi0's state enters through a projection: leave it at 'learned'"
+                )
