@@ -39,11 +39,11 @@ def main() -> None:
     if dst.exists():
         p.error(f"{dst} exists")
     cfg = PreTrainedConfig.from_pretrained(src)
-    types = {f.name: f.type for f in dataclasses.fields(cfg)}
+    fields = {f.name for f in dataclasses.fields(cfg)}
     hints = typing.get_type_hints(type(cfg))
     for item in a.set:
         name, _, value = item.partition("=")
-        if name not in types:
+        if name not in fields:
             p.error(f"--set {item}: the {cfg.type} config has no field {name!r}")
         setattr(cfg, name, draccus.decode(hints[name], json.loads(value)))
     cfg.__post_init__()

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
+from .backbone import STATE_BINS
+
 _WORDS = [
     "task",
     "state",
@@ -59,7 +61,7 @@ def word_level_tokenizer(extra_special_tokens: dict[str, str] | None = None):
     from transformers import PreTrainedTokenizerFast
 
     specials = ["<pad>", "<eos>", "<bos>", "<unk>", *(extra_special_tokens or {}).values()]
-    vocab_list = specials + [str(i) for i in range(256)] + _WORDS + list(",;:.!?\n")
+    vocab_list = specials + [str(i) for i in range(STATE_BINS)] + _WORDS + list(",;:.!?\n")
     vocab = {tok: i for i, tok in enumerate(dict.fromkeys(vocab_list))}
     tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
     tok.normalizer = normalizers.Lowercase()

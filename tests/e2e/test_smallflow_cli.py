@@ -19,6 +19,30 @@ SHIPPED_AUTONOMOUS_SUCCESS = (
 )
 
 
+def _lerobot_eval_two_block(policy: Path | str, out: Path, env: dict, *flags: str) -> dict:
+    """``lerobot-eval`` of a state-only policy on two_block, 2 episodes in 2 envs; its eval_info.json."""
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={policy}",
+            "--env.type=flowcontrol_panda",
+            "--env.task=two_block",
+            "--env.obs_images=false",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--policy.device=cpu",
+            *flags,
+            f"--output_dir={out}",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=out.parent,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads((out / "eval_info.json").read_text())
+
+
 @pytest.mark.slow
 def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
@@ -80,26 +104,8 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
         env=env,
     )
     assert r.returncode == 0 and "averaged 2 checkpoints" in r.stdout, r.stdout + r.stderr[-2000:]
-    r = subprocess.run(
-        [
-            str(BIN / "lerobot-eval"),
-            f"--policy.path={ckpt}",
-            "--env.type=flowcontrol_panda",
-            "--env.task=two_block",
-            "--env.obs_images=false",
-            "--env.episode_length=20",
-            "--eval.n_episodes=2",
-            "--eval.batch_size=2",
-            "--policy.device=cpu",
-            f"--output_dir={tmp_path / 'eval'}",
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
+    info = _lerobot_eval_two_block(ckpt, tmp_path / "eval", env, "--env.episode_length=20")
+    assert info["overall"]["n_episodes"] == 2
 
 
 @pytest.mark.parametrize("name", ["two_block", "marker_bowl", "five_block", "so101_two_block"])
@@ -121,28 +127,13 @@ def test_shipped_checkpoint_acts_through_lerobot_eval(tmp_path):
     env = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl")
     metrics = {}
     for use_async in ("true", "false"):
-        out = tmp_path / f"eval_{use_async}"
-        r = subprocess.run(
-            [
-                str(BIN / "lerobot-eval"),
-                f"--policy.path={checkpoint_path('two_block')}",
-                "--env.type=flowcontrol_panda",
-                "--env.task=two_block",
-                "--env.obs_images=false",
-                "--eval.n_episodes=2",
-                "--eval.batch_size=2",
-                f"--eval.use_async_envs={use_async}",
-                "--policy.device=cpu",
-                "--seed=500000",
-                f"--output_dir={out}",
-            ],
-            capture_output=True,
-            text=True,
-            env=env,
-            cwd=tmp_path,
+        info = _lerobot_eval_two_block(
+            checkpoint_path("two_block"),
+            tmp_path / f"eval_{use_async}",
+            env,
+            f"--eval.use_async_envs={use_async}",
+            "--seed=500000",
         )
-        assert r.returncode == 0, r.stderr[-3000:]
-        info = json.loads((out / "eval_info.json").read_text())
         assert info["overall"]["n_episodes"] == 2 and info["overall"]["pc_success"] > 0  # trained, not random
         metrics[use_async] = {
             k: v for k, v in info["per_task"][0]["metrics"].items() if not k.endswith("video_paths")

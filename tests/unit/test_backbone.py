@@ -52,6 +52,10 @@ def _obs(seed=0):
     return obs
 
 
+def _token_embedding(policy):
+    return policy.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+
+
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory):
     register()
@@ -166,7 +170,7 @@ def test_fourier_number_rows_are_ordinal_and_stay_fixed_in_training(saved, tmp_p
     cfg.backbone.number_embedding = "fourier"
     torch.manual_seed(0)
     policy = PI05FCPolicy(cfg)
-    emb = policy.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+    emb = _token_embedding(policy)
     tok = packaged_tokenizer("flowcontrol:words")
     ids = tok.convert_tokens_to_ids([str(i) for i in range(256)])
     rows = torch.nn.functional.normalize(emb.detach()[ids], dim=1)
@@ -189,7 +193,7 @@ def test_fourier_number_rows_are_ordinal_and_stay_fixed_in_training(saved, tmp_p
     policy.save_pretrained(tmp_path)
     loaded = PI05FCPolicy.from_pretrained(tmp_path)
     assert loaded.config.backbone.number_embedding == "fourier"
-    loaded_emb = loaded.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+    loaded_emb = _token_embedding(loaded)
     assert torch.equal(loaded_emb.detach(), emb.detach())
 
 
@@ -202,7 +206,7 @@ def test_fourier_number_rows_with_a_frozen_vlm_and_their_errors():
     cfg = _config(train_expert_only=True)
     cfg.backbone.number_embedding = "fourier"
     policy = PI05FCPolicy(cfg)
-    emb = policy.model.paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight
+    emb = _token_embedding(policy)
     assert not emb.requires_grad
     assert number_token_ids("flowcontrol:words", 256) == list(range(4, 260))
     with pytest.raises(InvalidInputError, match="vocab_size"):
