@@ -429,6 +429,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     sub.add_parser(
+        "record-sim",
+        add_help=False,
+        help="lerobot-record faster than real time for the simulated robots (lerobot-record's arguments, "
+        "plus --end_after_success_s); the same dataset features and labels",
+    )
+
+    sub.add_parser(
         "policy-server",
         add_help=False,
         help="LeRobot's async-inference policy server, steering with the keys the client sends "
@@ -553,6 +560,15 @@ def main(argv: list[str] | None = None) -> int:
         from lerobot_flowcontrol.data.train import train_main
 
         train_main(argv[1:])
+        return 0
+    if argv[:1] == ["record-sim"]:
+        from lerobot_flowcontrol.experiments.sim_record import record_sim_main
+
+        try:
+            record_sim_main(argv[1:])
+        except FlowControlError as e:
+            print(f"lerobot-flowcontrol record-sim: error: {e}", file=sys.stderr)
+            return 1
         return 0
     if argv[:1] in (["policy-server"], ["robot-client"]):
         # LeRobot's async-inference flags (draccus), e.g. --port / --server_address --robot.type=...

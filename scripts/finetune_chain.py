@@ -4,8 +4,10 @@
   1. lerobot-eval     the base policy, autonomous (new seeds)
   2. lerobot-eval     the base policy steered by the simulated operator (--policy.key_source),
                       same seeds (--no-steered-evals skips this and step 7)
-  3. lerobot-record   steered episodes: the flowcontrol_keyboard teleop runs the base policy and a
-                      simulated operator (knows the goal, reacts with a delay) presses the keys
+  3. record          steered episodes: the flowcontrol_keyboard teleop runs the base policy and a
+                      simulated operator (knows the goal, reacts with a delay) presses the keys;
+                      through `lerobot-flowcontrol record-sim` (lerobot-record's own record(),
+                      faster than real time) or, with --recorder lerobot-record, the real-time CLI
   4. select-successful keep the successful episodes, with the base policy's normalisation stats
   5. lerobot-flowcontrol train (= lerobot-train + in-memory reader) fine-tunes the base on them
   6. lerobot-eval     the fine-tuned policy, autonomous, on the same seeds as step 1
@@ -20,7 +22,8 @@ A base policy with cameras gets them in every stage, at its own image size. ``--
 is the intent: the operator steers to that block and success counts only that block.
 
 Writes ``summary.json`` and ``summary.png`` to --out and prints a table. lerobot-record runs in
-real time (15 Hz): recording N episodes takes about N x --episode-time-s seconds.
+real time (15 Hz): recording N episodes takes about N x --episode-time-s seconds; record-sim as
+long as the policy and the simulation take.
 """
 
 from __future__ import annotations
@@ -135,6 +138,20 @@ def main() -> None:
     p.add_argument("--record-episodes", type=int, default=80, help="steered episodes to record")
     p.add_argument("--record-seed", type=int, default=400000)
     p.add_argument("--episode-time-s", type=float, default=14.0)
+    p.add_argument(
+        "--recorder",
+        choices=["record-sim", "lerobot-record"],
+        default="record-sim",
+        help="record-sim: lerobot-record's record() faster than real time (the same features and "
+        "labels); lerobot-record: the real-time CLI (default: record-sim)",
+    )
+    p.add_argument(
+        "--end-after-success-s",
+        type=float,
+        default=None,
+        help="record-sim: end an episode this long after the sim's success test passes, as a person "
+        "pressing the right arrow would (default: every episode runs --episode-time-s)",
+    )
     p.add_argument("--operator", default="average", help="simulated operator skill: expert, average, novice")
     p.add_argument("--finetune-config", default=str(ROOT / "configs" / "smallflow_fc_finetune.json"))
     p.add_argument("--finetune-steps", type=int, default=None, help="override the config's steps")
@@ -192,7 +209,7 @@ def main() -> None:
     if rec.exists():
         shutil.rmtree(rec)
     print(
-        f"[{next(stage)}/{stages}] recording {a.record_episodes} steered episodes with lerobot-record "
+        f"[{next(stage)}/{stages}] recording {a.record_episodes} steered episodes with {a.recorder} "
         f"(operator: {a.operator})"
     )
     # Frames stored as images: small, exact (no video codec between record and fine-tune), and
@@ -202,9 +219,16 @@ def main() -> None:
         if cams
         else ["--robot.camera_names=[]"]
     )
+    # record-sim is lerobot-record's own record() with a loop that counts frames instead of keeping
+    # the clock: the same dataset, as fast as the policy acts (cup episodes run up to 2 minutes).
+    recorder = [str(BIN / "lerobot-record")]
+    if a.recorder == "record-sim":
+        recorder = [str(BIN / "lerobot-flowcontrol"), "record-sim"]
+        if a.end_after_success_s is not None:
+            recorder.append(f"--end_after_success_s={a.end_after_success_s}")
     _run(
         [
-            str(BIN / "lerobot-record"),
+            *recorder,
             "--robot.type=flowcontrol_panda_sim",
             f"--robot.task={a.task}",
             *robot_cams,
@@ -224,7 +248,7 @@ def main() -> None:
             "--display_data=false",
         ],
         out / "record.log",
-        "lerobot-record",
+        a.recorder,
     )
     recs = [json.loads(x) for x in (rec / EPISODES_FILE).read_text().splitlines() if x.strip()]
     ok = [r for r in recs if r["success"]]
@@ -284,7 +308,7 @@ def main() -> None:
     rows = [("base, autonomous", "base")]
     if steered:
         rows.append((f"base + flow control ({a.operator} operator, lerobot-eval)", "base_steered"))
-    rows.append((f"base + flow control ({a.operator} operator, lerobot-record)", "recorded"))
+    rows.append((f"base + flow control ({a.operator} operator, {a.recorder})", "recorded"))
     rows.append((f"fine-tuned on {summary['selected']['successful']} successful, autonomous", "finetuned"))
     if steered:
         rows.append(("fine-tuned + flow control", "finetuned_steered"))

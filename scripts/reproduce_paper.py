@@ -179,10 +179,10 @@ def table1(a, *_):
 
     rows = []
     lines = [
-        "| marker_bowl | n | success | mean time s (successes) | steered steps |",
-        "|---|---|---|---|---|",
+        "| marker_bowl | n | success | reached red | picked red | mean time s (successes) | steered steps |",
+        "|---|---|---|---|---|---|---|",
     ]
-    policy, pre, post = load_policy(str(checkpoint_path("marker_bowl")), device=a.device)
+    policy, pre, post = load_policy(a.policy or str(checkpoint_path("marker_bowl")), device=a.device)
     policy.config.steering.tau = 16
     env = FlowControlPandaEnv("marker_bowl", obs_images=False)
     from tqdm import tqdm
@@ -199,10 +199,16 @@ def table1(a, *_):
             "success": len(ok),
             "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
             "mean_steered_steps": float(np.mean([r.steered_steps for r in res])),
+            # Choice against execution: the paper's base fails by the wrong marker, not the grasp.
+            "reached_red": sum(r.reached == "marker_red" for r in res),
+            "picked_red": sum("marker_red" in r.picked for r in res),
         }
         rows.append(row)
         t = "-" if row["mean_seconds_success"] is None else f"{row['mean_seconds_success']:.1f}"
-        lines.append(f"| {name} | {len(res)} | {len(ok)} | {t} | {row['mean_steered_steps']:.0f} |")
+        lines.append(
+            f"| {name} | {len(res)} | {len(ok)} | {row['reached_red']} | {row['picked_red']} | {t} | "
+            f"{row['mean_steered_steps']:.0f} |"
+        )
     return rows, "\n".join(lines)
 
 
@@ -220,6 +226,11 @@ def main() -> None:
         "--samples", type=int, default=8, help="own samples per chunk for the conformity distance (baselines)"
     )
     p.add_argument("--repeats", type=int, default=50, help="timed chunk calls per mode (baselines latency)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="table1: the marker_bowl policy, a shipped checkpoint's name or a directory (default: the shipped one)",
+    )
     p.add_argument("--out", default="docs/results")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--smoke", action="store_true", help="2 episodes, one value per sweep (CI)")
@@ -241,6 +252,10 @@ def main() -> None:
     a.out = Path(a.out)
     a.out.mkdir(parents=True, exist_ok=True)
     a.seeds = range(a.seed, a.seed + a.episodes)
+    if a.policy:
+        from lerobot_flowcontrol.checkpoints import policy_path
+
+        a.policy = policy_path(a.policy)
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments import two_block as tb
     from lerobot_flowcontrol.experiments.rollouts import load_policy

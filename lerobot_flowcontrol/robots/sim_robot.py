@@ -65,6 +65,11 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         returns, as a real robot returns the goal it actually sent)."""
         return np.array([float(action[n]) for n in self.action_features]), action
 
+    @property
+    def trial_success(self) -> bool:
+        """Whether the current trial's success test passed at the last step."""
+        return bool(self._info.get("is_success", False))
+
     # -- Robot ----------------------------------------------------------------------------------
     @property
     def is_connected(self) -> bool:

@@ -214,8 +214,9 @@ def test_pi05_fc_finetune_config_trains_the_expert_only_and_keeps_base_stats(pi0
 
 @pytest.mark.slow
 def test_finetune_chain_smoke(tmp_path):
-    """scripts/finetune_chain.py --smoke: lerobot-eval -> lerobot-record (simulated operator) ->
-    select-successful -> fine-tune -> lerobot-eval of the fine-tuned checkpoint (it loads and acts)."""
+    """scripts/finetune_chain.py --smoke: lerobot-eval -> record-sim (lerobot-record's record() with
+    a simulated operator) -> select-successful -> fine-tune -> lerobot-eval of the fine-tuned
+    checkpoint (it loads and acts)."""
     from lerobot_flowcontrol.checkpoints import available_checkpoints
 
     task = "marker_bowl" if "marker_bowl" in available_checkpoints() else "two_block"
