@@ -22,6 +22,10 @@ SHIPPED_SEEDS = range(500000, 500008)
 SHIPPED_AUTONOMOUS_SUCCESS = (
     8  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
 )
+# The shipped marker_bowl on Table 1's first seeds (100000-100007) at one thread: (successes,
+# first reached the red marker); re-measure when retrained.
+MARKER_BOWL_SEEDS = range(100000, 100008)
+MARKER_BOWL_AUTONOMOUS = (3, 4)
 
 
 def _policy(seed=0, **kw):
@@ -49,12 +53,12 @@ def _batch(b=4, hist=None, seed=0):
     }
 
 
-def _shipped():
+def _shipped(name: str = "two_block"):
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy
 
     torch.set_num_threads(1)
-    return load_policy(str(checkpoint_path("two_block")))
+    return load_policy(str(checkpoint_path(name)))
 
 
 def test_unsteered_matches_the_plain_policy_bit_for_bit():
@@ -324,6 +328,18 @@ def test_shipped_checkpoint_seeded_success_count():
     assert sum(r.success for r in res) == SHIPPED_AUTONOMOUS_SUCCESS, [
         (r.seed, r.success, r.reached) for r in res
     ]
+
+
+@pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
+def test_shipped_marker_bowl_seeded_success_count():
+    from lerobot_flowcontrol.experiments.rollouts import run_episode
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    policy, pre, post = _shipped("marker_bowl")
+    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+    res = [run_episode(policy, pre, post, env, s) for s in MARKER_BOWL_SEEDS]
+    counts = (sum(r.success for r in res), sum(r.reached == "marker_red" for r in res))
+    assert counts == MARKER_BOWL_AUTONOMOUS, [(r.seed, r.success, r.reached, r.picked) for r in res]
 
 
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
