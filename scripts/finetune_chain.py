@@ -173,8 +173,21 @@ def main() -> None:
 
     if a.target and a.task != "two_block":
         p.error("--target is two_block's")
+    if a.end_after_success_s is not None:
+        # Before the evaluations run: a bad value must not cost them.
+        if a.recorder != "record-sim":
+            p.error("--end-after-success-s is record-sim's (lerobot-record ends an episode at its time)")
+        if not a.end_after_success_s > 0:
+            p.error(f"--end-after-success-s takes seconds > 0, got {a.end_after_success_s}")
     a.policy = policy_path(a.policy) if a.policy else str(checkpoint_path(a.task))
-    summary: dict = {"task": a.task, "target": a.target, "base_policy": a.policy, "operator": a.operator}
+    summary: dict = {
+        "task": a.task,
+        "target": a.target,
+        "base_policy": a.policy,
+        "operator": a.operator,
+        "recorder": a.recorder,
+        "end_after_success_s": a.end_after_success_s,
+    }
     steered = not a.no_steered_evals
     stages = 7 if steered else 5
     stage = iter(range(1, stages + 1))

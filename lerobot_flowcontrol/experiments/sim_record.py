@@ -12,9 +12,11 @@ many as a loop that keeps time and keeps up gets, and the simulation runs as fas
 can act. A real robot cannot be made faster than real time: the command refuses any robot that is
 not one of the plugin's simulated robots.
 
-``--end_after_success_s S`` ends an episode once ``ceil(S * fps)`` of its frames have observed the
-simulation's success, as a person pressing the right arrow in ``lerobot-record`` would (default:
-run every episode for its full ``episode_time_s``, as ``lerobot-record`` does).
+``--end_after_success_s S`` ends an episode once ``ceil(S * fps)`` consecutive frames have observed
+the simulation's success, as a person pressing the right arrow in ``lerobot-record`` would
+(default: run every episode for its full ``episode_time_s``, as ``lerobot-record`` does). Nobody
+can steer faster than real time, so the keys come from a scripted key source or a simulated
+operator (both on the robot's ticks); a person's key source is refused.
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ from lerobot_flowcontrol.core.errors import InvalidInputError
 #: lerobot-record's name for a recording runner: the plugin's robots and teleop read their dataset
 #: root and flags from the command line under it (``teleop.runner_args``).
 RUNNER = "lerobot-record"
+SUCCESS_FLAG = "--end_after_success_s"
+#: Key sources on the robot's ticks rather than the wall clock: they act the same at any speed.
+CLOCK_FREE_KEY_SOURCES = ("scripted:", "operator:")
 
 
 def frames_per_episode(control_time_s: float, fps: int) -> int:
@@ -47,18 +52,38 @@ def _refuse_unsimulated(robot_type: str | None) -> None:
         )
 
 
-def make_counted_loop(end_after_success_s: float | None = None, progress=None):
+def _refuse_clocked_inputs(argv: list[str]) -> None:
+    """Inputs that keep the wall clock would see a faster-than-real-time episode differently than
+    ``lerobot-record`` does: a person at a key source, or a trial restarted after a timeout."""
+    keys = _flag(argv, "--teleop.key_source") or "auto"
+    if not keys.startswith(CLOCK_FREE_KEY_SOURCES):
+        raise InvalidInputError(
+            f"record-sim runs faster than real time, so a person cannot steer it: --teleop.key_source={keys} "
+            f"reads keys on the wall clock. Use a scripted key source or a simulated operator "
+            f"({' or '.join(p + '...' for p in CLOCK_FREE_KEY_SOURCES)}), or record a person with lerobot-record"
+        )
+    if _flag(argv, "--robot.hold_after_end_s") not in (None, "null", "None"):
+        raise InvalidInputError(
+            "--robot.hold_after_end_s restarts a trial after wall-clock seconds; record-sim starts one per "
+            "episode as lerobot-record does: leave it unset"
+        )
+
+
+def make_counted_loop(success_s: float | None = None, progress=None):
     """A drop-in for ``lerobot_record.record_loop`` that steps by frame count, not by the clock.
 
-    ``progress`` (a tqdm bar over episodes) advances once per recorded episode, with the
-    successes so far.
+    ``success_s``: end an episode once that many seconds of consecutive frames have observed the
+    sim's success. ``progress`` (a tqdm bar over episodes) advances once per recorded episode, with
+    the successes so far.
     """
+    from lerobot.datasets.image_writer import safe_stop_image_writer
     from lerobot.teleoperators.teleoperator import Teleoperator
     from lerobot.utils.constants import ACTION, OBS_STR
     from lerobot.utils.feature_utils import build_dataset_frame
 
     state = {"episodes": 0, "successes": 0}
 
+    @safe_stop_image_writer  # as LeRobot's loop: a failure stops the image writer at once
     def counted_loop(
         robot,
         events: dict,
@@ -84,27 +109,24 @@ def make_counted_loop(end_after_success_s: float | None = None, progress=None):
             )
         if display_data:
             from lerobot.utils.visualization_utils import log_visualization_data
-        hold = None if end_after_success_s is None else frames_per_episode(end_after_success_s, fps)
-        frames_after_success = 0
+        success_frames_needed = None if success_s is None else frames_per_episode(success_s, fps)
+        success_frames = 0
         for _ in range(frames_per_episode(control_time_s or 0.0, fps)):
             if events["exit_early"]:
                 events["exit_early"] = False
                 break
             obs = robot.get_observation()
-            # Counted on the observations (as the recorded next.success is): the episode keeps
-            # `hold` frames in which the success can be seen.
-            frames_after_success += int(robot.trial_success)
+            # Counted on the observations, as the recorded next.success is.
+            success_frames = success_frames + 1 if robot.trial_success else 0
             obs_processed = robot_observation_processor(obs)
+            if dataset is not None:
+                observation_frame = build_dataset_frame(dataset.features, obs_processed, prefix=OBS_STR)
             act = teleop.get_action()
             act_processed = teleop_action_processor((act, obs))
             robot.send_action(robot_action_processor((act_processed, obs)))
             if dataset is not None:
-                frame = {
-                    **build_dataset_frame(dataset.features, obs_processed, prefix=OBS_STR),
-                    **build_dataset_frame(dataset.features, act_processed, prefix=ACTION),
-                    "task": single_task,
-                }
-                dataset.add_frame(frame)
+                action_frame = build_dataset_frame(dataset.features, act_processed, prefix=ACTION)
+                dataset.add_frame({**observation_frame, **action_frame, "task": single_task})
             if display_data:
                 log_visualization_data(
                     display_mode,
@@ -112,16 +134,36 @@ def make_counted_loop(end_after_success_s: float | None = None, progress=None):
                     action=act_processed,
                     compress_images=display_compressed_images,
                 )
-            if hold is not None and dataset is not None and frames_after_success >= hold:
+            if dataset is not None and success_frames_needed and success_frames >= success_frames_needed:
                 break
         if dataset is not None:
             state["episodes"] += 1
-            state["successes"] += int(robot.trial_success)
+            state["successes"] += int(success_frames > 0)
             if progress is not None:
                 progress.update(1)
                 progress.set_postfix(sim_success=f"{state['successes']}/{state['episodes']}")
 
     return counted_loop
+
+
+def _success_seconds(argv: list[str]) -> tuple[float | None, list[str]]:
+    """``--end_after_success_s`` (seconds > 0) taken out of lerobot-record's arguments."""
+    value, rest = None, []
+    it = iter(argv)
+    for a in it:
+        if a == SUCCESS_FLAG:
+            a = f"{SUCCESS_FLAG}={next(it, '')}"
+        if not a.startswith(SUCCESS_FLAG + "="):
+            rest.append(a)
+            continue
+        raw = a.split("=", 1)[1]
+        try:
+            value = float(raw)
+        except ValueError:
+            value = float("nan")
+        if not math.isfinite(value) or value <= 0:
+            raise InvalidInputError(f"{SUCCESS_FLAG} takes seconds > 0, e.g. {SUCCESS_FLAG}=1.0; got {raw!r}")
+    return value, rest
 
 
 def record_sim_main(argv: list[str]) -> None:
@@ -132,35 +174,22 @@ def record_sim_main(argv: list[str]) -> None:
     from lerobot.utils.import_utils import register_third_party_plugins
     from tqdm import tqdm
 
-    extra_flag = "--end_after_success_s"
-    end_after = None
-    rest: list[str] = []
-    it = iter(argv)
-    for a in it:
-        if a == extra_flag:
-            a = f"{extra_flag}={next(it, '')}"
-        if a.startswith(extra_flag + "="):
-            value = a.split("=", 1)[1]
-            try:
-                end_after = float(value)
-            except ValueError:
-                raise InvalidInputError(
-                    f"{extra_flag} takes seconds, e.g. {extra_flag}=1.0; got {value!r}"
-                ) from None
-            if end_after < 0:
-                raise InvalidInputError(f"{extra_flag} must be >= 0 seconds; got {end_after}")
-            continue
-        rest.append(a)
+    success_s, rest = _success_seconds(argv)
     if any(a in ("-h", "--help") for a in rest):
         print(__doc__)
+        progress = None
     else:  # before anything connects
-        _refuse_unsimulated(_flag(rest, "--robot.type"))
-    episodes = _flag(rest, "--dataset.num_episodes")
-    progress = tqdm(
-        total=int(episodes) if episodes and episodes.isdigit() else None, unit="ep", desc="record-sim"
-    )
+        robot_type = _flag(rest, "--robot.type")
+        if robot_type is None:
+            raise InvalidInputError("record-sim needs --robot.type on the command line (a simulated robot)")
+        _refuse_unsimulated(robot_type)
+        _refuse_clocked_inputs(rest)
+        episodes = _flag(rest, "--dataset.num_episodes")
+        progress = tqdm(
+            total=int(episodes) if episodes and episodes.isdigit() else None, unit="ep", desc="record-sim"
+        )
     loop = lerobot_record.record_loop
-    lerobot_record.record_loop = make_counted_loop(end_after, progress)
+    lerobot_record.record_loop = make_counted_loop(success_s, progress)
     # Under lerobot-record's name: the plugin's robots and teleop find their dataset root there.
     old_argv, sys.argv = sys.argv, [RUNNER, *rest]
     try:
@@ -169,7 +198,8 @@ def record_sim_main(argv: list[str]) -> None:
     finally:
         lerobot_record.record_loop = loop
         sys.argv = old_argv
-        progress.close()
+        if progress is not None:
+            progress.close()
 
 
 def _flag(argv: list[str], flag: str) -> str | None:

@@ -131,16 +131,20 @@ def test_record_sim_ends_after_success_and_refuses_real_robots(cli_env, tmp_path
     # Half a second of observed success at 15 Hz: the last 8 frames, and only those.
     assert success[-8:].all() and int(success.sum()) == 8
 
-    bad = subprocess.run(
-        [
-            str(BIN / "lerobot-flowcontrol"),
-            "record-sim",
-            *[a.replace("flowcontrol_panda_sim", "so101_follower") for a in _args(tmp_path / "x", "x")],
-        ],
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
-    )
-    assert bad.returncode == 1 and "not simulated" in bad.stderr and "lerobot-record" in bad.stderr
-    assert not (tmp_path / "x").exists()
+    # Refused before anything connects or is created, each with what to use instead.
+    args = _args(tmp_path / "x", "x")
+    refusals = {
+        "not simulated": [a.replace("flowcontrol_panda_sim", "so101_follower") for a in args],
+        "a person cannot steer": [*args, "--teleop.key_source=terminal"],
+        "seconds > 0": ["--end_after_success_s=0", *args],
+    }
+    for message, argv in refusals.items():
+        bad = subprocess.run(
+            [str(BIN / "lerobot-flowcontrol"), "record-sim", *argv],
+            capture_output=True,
+            text=True,
+            env=cli_env(),
+            cwd=tmp_path,
+        )
+        assert bad.returncode == 1 and message in bad.stderr, (message, bad.stderr[-2000:])
+        assert not (tmp_path / "x").exists()
