@@ -117,6 +117,30 @@ def evaluate(
     return {"episodes": int(o["n_episodes"]), "success_pct": float(o["pc_success"])}
 
 
+def plot_summary(summary: dict, rows: list[tuple[str, str]], goal: str, path: Path) -> None:
+    """One bar per row. Bars sit at positions, not at their labels: two rows may read alike (the
+    steered base measured by lerobot-eval and by the recording) and must not share a bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [label.replace(" (", "\n(").replace(", ", ",\n").replace(" on ", "\non ") for label, _ in rows]
+    fig, ax = plt.subplots(figsize=(1.8 * len(rows) + 1, 3.6))
+    ax.bar(
+        range(len(rows)),
+        [summary[key]["success_pct"] for _, key in rows],
+        color=["#999", "#4a8", "#6b9", "#47c", "#2a6"][: len(rows)],
+    )
+    ax.set_xticks(range(len(rows)), labels)
+    ax.set_ylabel("success %")
+    ax.set_ylim(0, 105)
+    ax.tick_params(axis="x", labelsize=7)
+    ax.set_title(f"{goal}: fine-tuning on successful steered episodes", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
@@ -330,23 +354,7 @@ def main() -> None:
     for label, key in rows:
         print(f"| {label} | {summary[key]['episodes']} | {summary[key]['success_pct']:.0f}% |")
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(1.3 * len(rows) + 1, 3.2))
-        ax.bar(
-            [label.split(" (")[0].replace(" on ", "\non ").replace(" + ", " +\n") for label, _ in rows],
-            [summary[key]["success_pct"] for _, key in rows],
-            color=["#999", "#4a8", "#6b9", "#47c", "#2a6"][: len(rows)],
-        )
-        ax.set_ylabel("success %")
-        ax.set_ylim(0, 105)
-        ax.tick_params(axis="x", labelsize=7)
-        ax.set_title(f"{goal}: fine-tuning on successful steered episodes", fontsize=9)
-        fig.tight_layout()
-        fig.savefig(out / "summary.png", dpi=120)
+        plot_summary(summary, rows, goal, out / "summary.png")
     except Exception as e:  # a missing plot must not lose the numbers
         print(f"(plot skipped: {e})")
     print(f"\nwrote {out / 'summary.json'} and {out / 'summary.png'} ({summary['minutes']:.1f} min)")
