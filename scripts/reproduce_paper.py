@@ -173,7 +173,7 @@ def table1(a, *_):
     import numpy as np
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
-    from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode, summarize
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import SimulatedOperator
 
@@ -199,10 +199,10 @@ def table1(a, *_):
             "success": len(ok),
             "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
             "mean_steered_steps": float(np.mean([r.steered_steps for r in res])),
-            # Choice against execution: the paper's base fails by the wrong marker, not the grasp.
-            "reached_red": sum(r.reached == "marker_red" for r in res),
-            "picked_red": sum("marker_red" in r.picked for r in res),
         }
+        # Choice against execution: the paper's base fails by the wrong marker, not the grasp.
+        counts = summarize(res, objects=("marker_red",))
+        row["reached_red"], row["picked_red"] = counts["reached_marker_red"], counts["picked_marker_red"]
         rows.append(row)
         t = "-" if row["mean_seconds_success"] is None else f"{row['mean_seconds_success']:.1f}"
         lines.append(

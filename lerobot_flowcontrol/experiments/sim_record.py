@@ -101,7 +101,6 @@ def make_counted_loop(success_s: float | None = None, progress=None):
     ) -> None:
         if dataset is not None and dataset.fps != fps:
             raise ValueError(f"The dataset fps should be equal to requested fps ({dataset.fps} != {fps}).")
-        _refuse_unsimulated(robot.name)
         if not isinstance(teleop, Teleoperator):
             raise InvalidInputError(
                 "record-sim drives one teleoperator (e.g. --teleop.type=flowcontrol_keyboard); "

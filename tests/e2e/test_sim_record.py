@@ -48,6 +48,19 @@ def _args(
     ]
 
 
+RECORD_SIM = ("lerobot-flowcontrol", "record-sim")
+
+
+def _run(cli: tuple[str, ...], argv: list[str], cli_env, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(BIN / cli[0]), *cli[1:], *argv],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=cwd,
+    )
+
+
 def _labels(root: Path) -> list[dict]:
     return [json.loads(x) for x in (root / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()]
 
@@ -64,22 +77,9 @@ def test_record_sim_writes_what_lerobot_record_writes(cli_env, tmp_path):
     episode; record-sim's episodes have exactly episode_time_s * fps frames, and the frames
     lerobot-record got in real time are the same frames (same seeds, same policy noise)."""
     sim, real = tmp_path / "sim", tmp_path / "real"
-    r = subprocess.run(
-        [str(BIN / "lerobot-flowcontrol"), "record-sim", *_args(sim, "sim")],
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    r = subprocess.run(
-        [str(BIN / "lerobot-record"), *_args(real, "real")],
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
+    for cli, root in ((RECORD_SIM, sim), (("lerobot-record",), real)):
+        r = _run(cli, _args(root, root.name), cli_env, tmp_path)
+        assert r.returncode == 0, r.stderr[-3000:]
 
     info_sim, info_real = (json.loads((d / "meta" / "info.json").read_text()) for d in (sim, real))
     assert info_sim["features"] == info_real["features"]
@@ -110,18 +110,15 @@ def test_record_sim_writes_what_lerobot_record_writes(cli_env, tmp_path):
 
 def test_record_sim_ends_after_success_and_refuses_real_robots(cli_env, tmp_path):
     root = tmp_path / "sim"
-    r = subprocess.run(
+    r = _run(
+        RECORD_SIM,
         [
-            str(BIN / "lerobot-flowcontrol"),
-            "record-sim",
             "--end_after_success_s=0.5",
             # Scripted keys mark nothing: the labels are the sim's success test, frame by frame.
             *_args(root, "sim", episodes=1, seconds=20, keys="scripted:left_arrow@0.2-1.5"),
         ],
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
+        cli_env,
+        tmp_path,
     )
     assert r.returncode == 0, r.stderr[-3000:]
     (label,) = _labels(root)
@@ -139,12 +136,6 @@ def test_record_sim_ends_after_success_and_refuses_real_robots(cli_env, tmp_path
         "seconds > 0": ["--end_after_success_s=0", *args],
     }
     for message, argv in refusals.items():
-        bad = subprocess.run(
-            [str(BIN / "lerobot-flowcontrol"), "record-sim", *argv],
-            capture_output=True,
-            text=True,
-            env=cli_env(),
-            cwd=tmp_path,
-        )
+        bad = _run(RECORD_SIM, argv, cli_env, tmp_path)
         assert bad.returncode == 1 and message in bad.stderr, (message, bad.stderr[-2000:])
         assert not (tmp_path / "x").exists()
