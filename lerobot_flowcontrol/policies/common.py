@@ -6,7 +6,7 @@ import contextlib
 from dataclasses import dataclass, field
 
 from lerobot_flowcontrol.core.config import SteeringConfig
-from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
+from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
 from .tokenizers import PACKAGED_TOKENIZER_PREFIX, packaged_tokenizer_step
@@ -55,6 +55,32 @@ class FlowControlFields:
     def validate_flow_control(self) -> None:
         self.steering.validate()
         get_embodiment(self.embodiment).action_layout(self.keyboard_action_space)
+
+
+def validate_relative_positions(relative_positions, tcp_features: bool) -> None:
+    """``relative_positions``: ``[start, length]`` slices of ``observation.environment_state``,
+    each an object's or fixture's position (length 3: xyz, 2: xy), that the preprocessor turns into
+    position minus the TCP's (which ``tcp_features`` computes)."""
+    if not relative_positions:
+        return
+    if not tcp_features:
+        raise InvalidInputError(
+            "relative_positions are positions minus the TCP's: set --policy.tcp_features=true with them"
+        )
+    for sl in relative_positions:
+        if len(sl) != 2 or sl[0] < 0 or sl[1] not in (2, 3):
+            raise InvalidInputError(
+                f"each of relative_positions is [start, length] with start >= 0 and length 2 (xy) or 3 (xyz), got {sl}"
+            )
+
+
+def check_relative_positions_fit(relative_positions, env_dim: int) -> None:
+    end = max((a + n for a, n in relative_positions), default=0)
+    if end > env_dim:
+        raise InvalidInputError(
+            f"relative_positions {relative_positions} reach index {end - 1} of observation.environment_state, "
+            f"which has {env_dim} dims: give the slices of this dataset's object positions"
+        )
 
 
 def policy_action_space_for(embodiment, config) -> str:

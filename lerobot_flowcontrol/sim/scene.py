@@ -58,6 +58,12 @@ class SceneLayout:
     objects: list[FreeObject] = field(default_factory=list)
     fixtures: list[Fixture] = field(default_factory=list)
 
+    def position_slices(self) -> list[list[int]]:
+        """``[start, length]`` of every position in the env's ``environment_state`` (each object's
+        xyz, then each fixture's xy): the value a policy's ``relative_positions`` takes."""
+        n = len(self.objects)
+        return [[7 * i, 3] for i in range(n)] + [[7 * n + 2 * j, 2] for j in range(len(self.fixtures))]
+
 
 def _robot_spec() -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_string(urdf_text())

@@ -147,6 +147,42 @@ def test_state_prompt_with_the_tcp():
     assert all(abs(a - b) <= 1 for a, b in zip(home, want, strict=True)), (home, want)
 
 
+def test_state_prompt_with_relative_positions():
+    """relative_positions: after the TCP, each listed position of the env state minus the TCP, at
+    the TCP's scale (its own tokens: the raw env state, not its normalised value); refused without
+    the TCP or beyond the env state."""
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    cfg = _config(
+        prompt_state_features=["observation.environment_state"],
+        tcp_features=True,
+        relative_positions=[[0, 3], [3, 2]],
+    )
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=_stats())
+    tok = packaged_tokenizer("flowcontrol:words")
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    env.reset(seed=0)
+    obs = _obs()
+    obs[OBS_STATE] = torch.zeros(2, 8)
+    obs[OBS_STATE][:, :7] = torch.from_numpy(env.q).float()
+    target = torch.tensor([0.55, 0.1, 0.02, 0.50, -0.05])
+    obs["observation.environment_state"] = torch.cat([target, torch.zeros(ENV_DIM - 5)]).repeat(2, 1)
+    batch = pre(obs)
+    ids = batch["observation.language.tokens"][0][batch["observation.language.attention_mask"][0]]
+    state = tok.decode(ids.tolist()).split("state :")[1].split(";")[0].split()
+    assert len(state) == 8 + ENV_DIM + 3 + 5
+    tcp = torch.from_numpy(env.tcp_pos).float()
+    rel = torch.cat([target[:3] - tcp, target[3:] - tcp[:2]]) / 0.25
+    want = [int(v * 128 + 128) for v in rel.clamp(-1, 1).tolist()]
+    got = [int(s) for s in state[-5:]]
+    assert all(abs(a - b) <= 1 for a, b in zip(got, want, strict=True)), (got, want)
+    with pytest.raises(InvalidInputError, match="tcp_features"):
+        _config(relative_positions=[[0, 3]])
+    bad = _config(tcp_features=True, relative_positions=[[5, 3]])
+    with pytest.raises(InvalidInputError, match="6 dims"):
+        make_pre_post_processors(bad, dataset_stats=_stats())
+
+
 def test_state_prompt_errors_name_what_to_do(saved):
     _, pre, _ = saved
     obs = _obs()

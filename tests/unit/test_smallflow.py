@@ -491,3 +491,66 @@ def test_object_poses_come_from_the_simulated_robot_when_a_runner_does_not_pass_
     finally:
         robot.disconnect()
         BUS.clear()
+
+
+def test_relative_positions_are_object_minus_sim_tcp(tmp_path):
+    """relative_positions: the preprocessor adds each listed position of the env state minus the
+    TCP (the sim's own site, in the TCP feature's scale), for single frames and history stacks; the
+    model widens its input by them and a saved checkpoint's processor reloads them; a layout that
+    does not fit the env state, or no tcp_features, is refused with what to do."""
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_RELATIVE
+    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_SCALE
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    slices = env.layout.position_slices()
+    assert slices == [[0, 3], [7, 3], [14, 2]]  # two blocks' xyz, the hole's xy: 16 dims
+    plain = _policy(tcp_features=True)
+    fc = _policy(tcp_features=True, relative_positions=slices)
+    n_plain = sum(p.numel() for p in plain.model.parameters())
+    assert sum(p.numel() for p in fc.model.parameters()) > n_plain  # 8 more inputs per frame
+    stats = {
+        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
+        for k, f in fc.config.input_features.items()
+    }
+    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
+    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    obs, _ = env.reset(seed=4)
+    for _ in range(4):
+        obs, *_ = env.step(np.r_[np.full(7, -0.2), 0.0].astype(np.float32))
+    state = torch.from_numpy(obs["agent_pos"])[None]
+    es = torch.from_numpy(obs["environment_state"])[None]
+    tcp = torch.from_numpy(env.tcp_pos).float()
+    left, _ = env.object_pose("block_left")
+    hole = env.fixtures["hole"]
+    one = pre({"observation.state": state, "observation.environment_state": es})
+    rel = one[OBS_RELATIVE][0]
+    assert rel.shape == (8,)
+    assert torch.allclose(rel[:3], (torch.from_numpy(left).float() - tcp) / TCP_SCALE, atol=0.01)
+    assert torch.allclose(rel[6:], (torch.tensor(hole[:2]).float() - tcp[:2]) / TCP_SCALE, atol=0.01)
+    hist = pre(
+        {
+            "observation.state": state[:, None].expand(2, 3, 8),
+            "observation.environment_state": es[:, None].expand(2, 3, 16),
+        }
+    )
+    assert hist[OBS_RELATIVE].shape == (2, 3, 8) and torch.equal(hist[OBS_RELATIVE][1, 0], rel)
+    b = {k: v for k, v in one.items() if k.startswith("observation.")}
+    with pytest.raises(KeyError, match="relative_positions"):
+        fc.predict_action_chunk({k: v for k, v in b.items() if k != OBS_RELATIVE})
+    assert fc.predict_action_chunk(b).shape == (1, 16, 8)
+    pre.save_pretrained(tmp_path)
+    again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
+    assert torch.equal(
+        again({"observation.state": state, "observation.environment_state": es})[OBS_RELATIVE],
+        one[OBS_RELATIVE],
+    )
+    with pytest.raises(ValueError, match="tcp_features"):
+        _policy(relative_positions=slices)
+    with pytest.raises(ValueError, match="length 2"):
+        _policy(tcp_features=True, relative_positions=[[0, 4]])
+    with pytest.raises(ValueError, match="16 dims"):
+        _policy(tcp_features=True, relative_positions=[[14, 3]])

@@ -8,7 +8,7 @@ from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pi05.configuration_pi05 import PI05Config
 
 from ..backbone import BackboneConfig
-from ..common import FlowControlFields
+from ..common import FlowControlFields, validate_relative_positions
 
 
 @PreTrainedConfig.register_subclass("pi05_fc")
@@ -26,14 +26,21 @@ class PI05FCConfig(PI05Config, FlowControlFields):
         embodiment (Pinocchio) of the raw joints, centred on its workspace, 25 cm per unit (2 mm
         per prompt bin). A policy acting in joint space must place objects given in Cartesian
         coordinates; learning forward kinematics from discretised joint tokens is imprecise.
+    relative_positions: ``[start, length]`` slices of ``observation.environment_state`` (an
+        object's xyz or a fixture's xy; ``SceneLayout.position_slices()`` gives a task's), each put
+        in the prompt minus the TCP's position at the TCP's scale, after the TCP. Needs
+        ``tcp_features``. Placing to a centimetre is then reading one small number per axis, not
+        subtracting two prompt tokens.
     """
 
     backbone: BackboneConfig | None = None
     prompt_state_features: list[str] = field(default_factory=list)
     tcp_features: bool = False
+    relative_positions: list[list[int]] = field(default_factory=list)
 
     def __post_init__(self):
         super().__post_init__()
         self.validate_flow_control()
+        validate_relative_positions(self.relative_positions, self.tcp_features)
         if self.backbone is not None:
             self.backbone.validate()

@@ -13,9 +13,14 @@ from lerobot.utils.constants import OBS_STATE
 
 from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
 
-from ..common import tokenizer_override
+from ..common import check_relative_positions_fit, tokenizer_override
 from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
-from ..smallflow_fc.processor_smallflow_fc import OBS_TCP, TCPPositionProcessorStep
+from ..smallflow_fc.processor_smallflow_fc import (
+    OBS_RELATIVE,
+    OBS_TCP,
+    TCPPositionProcessorStep,
+    relative_dim,
+)
 from .configuration_pi05_fc import PI05FCConfig
 
 # "Task: <words>, State: <one token per dim>;\nAction: " beside the state tokens, with room for the task.
@@ -65,13 +70,21 @@ def prompt_state_dim(config: PI05FCConfig) -> int | None:
     keys = (OBS_STATE, *config.prompt_state_features)
     if not all(k in feats for k in keys):
         return None
-    return sum(feats[k].shape[0] for k in keys) + (3 if config.tcp_features else 0)
+    return (
+        sum(feats[k].shape[0] for k in keys)
+        + (3 if config.tcp_features else 0)
+        + relative_dim(config.relative_positions)
+    )
 
 
 def make_pi05_fc_pre_post_processors(config: PI05FCConfig, dataset_stats=None):
     with tokenizer_override(processor_pi05, config.tokenizer_name):
         pre, post = processor_pi05.make_pi05_pre_post_processors(config, dataset_stats=dataset_stats)
-    extra = list(config.prompt_state_features) + ([OBS_TCP] if config.tcp_features else [])
+    extra = (
+        list(config.prompt_state_features)
+        + ([OBS_TCP] if config.tcp_features else [])
+        + ([OBS_RELATIVE] if config.relative_positions else [])
+    )
     if not extra:
         return pre, post
     unknown = [k for k in config.prompt_state_features if k not in (config.input_features or {})]
@@ -80,6 +93,11 @@ def make_pi05_fc_pre_post_processors(config: PI05FCConfig, dataset_stats=None):
             f"--policy.prompt_state_features names {unknown}, which are not inputs of the policy "
             f"{sorted(config.input_features or {})}"
         )
+    if config.relative_positions:
+        env = (config.input_features or {}).get(OBS_ENV_STATE)
+        if env is None:
+            raise InvalidInputError(f"relative_positions need {OBS_ENV_STATE} among the policy's inputs")
+        check_relative_positions_fit(config.relative_positions, env.shape[0])
     n = prompt_state_dim(config)
     if n is not None and n + _PROMPT_WORDS > config.tokenizer_max_length:
         raise InvalidInputError(
@@ -89,10 +107,16 @@ def make_pi05_fc_pre_post_processors(config: PI05FCConfig, dataset_stats=None):
     steps = []
     for s in pre.steps:
         if isinstance(s, NormalizerProcessorStep):
-            if OBS_ENV_STATE in extra:  # for runners that cannot carry it (lerobot-rollout)
-                steps.append(EnvironmentStateProcessorStep())
+            if OBS_ENV_STATE in extra or config.relative_positions:  # for runners that cannot carry it
+                steps.append(EnvironmentStateProcessorStep())  # (lerobot-rollout)
             if config.tcp_features:  # from the raw joints, so before the normaliser
-                steps.append(TCPPositionProcessorStep(embodiment=config.embodiment, scale=PROMPT_TCP_SCALE))
+                steps.append(
+                    TCPPositionProcessorStep(
+                        embodiment=config.embodiment,
+                        scale=PROMPT_TCP_SCALE,
+                        relative_positions=config.relative_positions,
+                    )
+                )
         if isinstance(s, Pi05PrepareStateTokenizerProcessorStep):
             s = PromptStateProcessorStep(
                 max_state_dim=s.max_state_dim, task_key=s.task_key, extra_features=extra

@@ -20,9 +20,11 @@ from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
-from ..common import FlowControlFields
+from ..common import FlowControlFields, check_relative_positions_fit, validate_relative_positions
 
 OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`` (3-D)
+# ... and this, with ``relative_positions``: each listed position minus the TCP's
+OBS_RELATIVE = "observation.relative_pos"
 
 
 @PreTrainedConfig.register_subclass("smallflow_fc")
@@ -41,6 +43,12 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # preprocessor (``observation.tcp_pos``): grasps and places then see their Cartesian error
     # directly instead of through a learned FK (see processor_smallflow_fc).
     tcp_features: bool = False
+    # Also condition on objects' positions relative to the TCP: ``[start, length]`` slices of
+    # ``observation.environment_state`` (length 3: xyz, 2: a fixture's xy), each minus the TCP's
+    # position, in the TCP feature's scale. Why: grasping and placing are then a map from one small
+    # vector to a motion, not a difference the network must form between two absolute inputs.
+    # The slices are the task's state layout: ``env.layout.position_slices()`` (sim.scene.SceneLayout).
+    relative_positions: list[list[int]] = field(default_factory=list)
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
     # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
     # inference. Why: a component that is near-constant in the demos has a tiny std, so a small
@@ -88,6 +96,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
             raise InvalidInputError(
                 f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}"
             )
+        validate_relative_positions(self.relative_positions, self.tcp_features)
         if self.action_history < 0:
             raise InvalidInputError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:
@@ -98,6 +107,13 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
             raise InvalidInputError("smallflow_fc needs observation.state")
         if self.action_feature is None:
             raise InvalidInputError("smallflow_fc needs an action feature")
+        if self.relative_positions:
+            env = self.input_features.get("observation.environment_state")
+            if env is None:
+                raise InvalidInputError(
+                    "relative_positions need observation.environment_state among the inputs"
+                )
+            check_relative_positions_fit(self.relative_positions, env.shape[0])
         a = self.action_feature.shape[0]
         if a > self.max_action_dim:
             self.max_action_dim = a

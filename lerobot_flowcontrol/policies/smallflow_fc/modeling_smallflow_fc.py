@@ -15,7 +15,7 @@ from torch import Tensor, nn
 from lerobot_flowcontrol.core.errors import MissingInputError
 
 from ..steerable import FlowSteeringMixin
-from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
 OBS_KEYS = ("observation.state", "observation.environment_state")
 # The last executed (normalised) actions, and which of them do not exist yet (episode start).
@@ -135,6 +135,9 @@ class SmallFlowPolicy(PreTrainedPolicy):
         if config.tcp_features:
             self.obs_keys.append(OBS_TCP)
             obs_dim += 3
+        if config.relative_positions:
+            self.obs_keys.append(OBS_RELATIVE)
+            obs_dim += sum(n for _, n in config.relative_positions)
         self.model = SmallFlowModel(config, obs_dim, config.action_feature.shape[0])
         self.init_rtc_processor()
         self.reset()
@@ -165,6 +168,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
                     f"smallflow_fc needs {k!r} in its batch; run the policy's own preprocessor "
                     "(make_pre_post_processors) before it"
                     + (" (tcp_features adds it)" if k == OBS_TCP else "")
+                    + (" (relative_positions add it)" if k == OBS_RELATIVE else "")
                 )
             v = batch[k]
             if v.dim() == 2:  # no history given: the current frame stands for all of them

@@ -1,7 +1,8 @@
 """Processors of ``smallflow_fc``: LeRobot's default policy steps (normalise in, unnormalise out),
 plus the object poses from the simulated robot where a runner does not pass them
 (``lerobot-rollout``; :mod:`lerobot_flowcontrol.policies.observation_sources`) and, with
-``tcp_features``, the TCP position computed from the joints before normalisation."""
+``tcp_features``, the TCP position computed from the joints before normalisation (and, with
+``relative_positions``, objects' positions relative to it)."""
 
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ from lerobot.processor import (
     make_policy_processor_pipelines,
 )
 
+from lerobot_flowcontrol.core.errors import MissingInputError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
 from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
-from .configuration_smallflow_fc import OBS_TCP, SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
 # Metres -> about unit scale over a table workspace, so 1 cm is 0.1 of an input unit.
 TCP_SCALE = 0.1
@@ -35,11 +37,17 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
 
     Why: the policy acts in joint velocities but must grasp and place to within a centimetre of
     objects given in Cartesian coordinates; learned implicitly, forward kinematics is the
-    imprecise part of a 1 M-parameter policy (grasps 3 cm off after a steer)."""
+    imprecise part of a 1 M-parameter policy (grasps 3 cm off after a steer).
+
+    With ``relative_positions`` (``[start, length]`` slices of ``env_key``, length 3 for xyz or 2
+    for xy) it also adds ``observation.relative_pos``: each slice minus the TCP's position, divided
+    by ``scale``, concatenated in order."""
 
     state_key: str = "observation.state"
     embodiment: str = DEFAULT_EMBODIMENT
     scale: float = TCP_SCALE  # metres per unit
+    relative_positions: list[list[int]] = field(default_factory=list)
+    env_key: str = OBS_ENV_STATE
     _emb: object = field(default=None, init=False, repr=False)
     _kin: object = field(default=None, init=False, repr=False)
 
@@ -52,23 +60,49 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
         flat = emb.joints_to_rad(
             q.detach().reshape(-1, q.shape[-1])[:, : emb.n_joints].double().cpu().numpy()
         )
-        pos = torch.from_numpy(np.stack([self._kin.fk(row)[0] for row in flat])).float()
-        pos = (pos - torch.tensor(emb.workspace_center)) / self.scale
+        world = torch.from_numpy(np.stack([self._kin.fk(row)[0] for row in flat])).float()
+        world = world.reshape(*q.shape[:-1], 3).to(q.device)
         out = dict(observation)
-        out[OBS_TCP] = pos.reshape(*q.shape[:-1], 3).to(q.device)
+        out[OBS_TCP] = (world - torch.tensor(emb.workspace_center, device=q.device)) / self.scale
+        if self.relative_positions:
+            if self.env_key not in observation:
+                raise MissingInputError(
+                    f"relative_positions need {self.env_key!r} in the observation, which has {sorted(observation)}"
+                )
+            env = torch.as_tensor(observation[self.env_key]).float()
+            out[OBS_RELATIVE] = torch.cat(
+                [(env[..., a : a + n] - world[..., :n]) / self.scale for a, n in self.relative_positions],
+                dim=-1,
+            )
         return out
 
     def transform_features(self, features):
-        features[PipelineFeatureType.OBSERVATION][OBS_TCP] = PolicyFeature(type=FeatureType.STATE, shape=(3,))
+        obs = features[PipelineFeatureType.OBSERVATION]
+        obs[OBS_TCP] = PolicyFeature(type=FeatureType.STATE, shape=(3,))
+        if self.relative_positions:
+            obs[OBS_RELATIVE] = PolicyFeature(
+                type=FeatureType.STATE, shape=(relative_dim(self.relative_positions),)
+            )
         return features
 
     def get_config(self) -> dict:
-        return {"state_key": self.state_key, "embodiment": self.embodiment, "scale": self.scale}
+        cfg = {"state_key": self.state_key, "embodiment": self.embodiment, "scale": self.scale}
+        if self.relative_positions:  # absent otherwise, so earlier checkpoints' processors read the same
+            cfg |= {"relative_positions": self.relative_positions, "env_key": self.env_key}
+        return cfg
+
+
+def relative_dim(relative_positions) -> int:
+    return sum(n for _, n in relative_positions)
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
-    tcp = [TCPPositionProcessorStep(embodiment=config.embodiment)] if config.tcp_features else []
+    tcp = (
+        [TCPPositionProcessorStep(embodiment=config.embodiment, relative_positions=config.relative_positions)]
+        if config.tcp_features
+        else []
+    )
     env = [EnvironmentStateProcessorStep()] if OBS_ENV_STATE in config.input_features else []
     return make_policy_processor_pipelines(
         input_steps=[
