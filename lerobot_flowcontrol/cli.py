@@ -133,6 +133,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
         gap_cm=args.gap_cm,
         left_prob=args.left_prob,
         wrong_marker_prob=args.wrong_marker_prob,
+        cup_order=args.cup_order,
         keep_failed=args.keep_failed,
         careful_place=args.careful_place,
         action_mode=args.action_mode,
@@ -256,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     from lerobot_flowcontrol.data.demos import IMAGE_MODES, PHASES
     from lerobot_flowcontrol.embodiment import ACTION_SPACES
     from lerobot_flowcontrol.sim.robots import SIM_ROBOTS
-    from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, TASKS
+    from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, CUP_ORDERS, TASKS
 
     p = sub.add_parser(
         "make-demos",
@@ -310,6 +311,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.47,
         help="marker_bowl: share picking a wrong marker (default: 0.47)",
+    )
+    p.add_argument(
+        "--cup-order",
+        choices=CUP_ORDERS,
+        default="random",
+        help="cup_stack: random (a fresh base and order per episode) or index (cup_1 on cup_0, then "
+        "cup_2: the cups' order in observation.environment_state, so a state policy can tell which "
+        "cup the demo goes for) (default: random)",
     )
     p.add_argument(
         "--keep-failed", action="store_true", help="keep failed episodes too (labelled by next.success)"

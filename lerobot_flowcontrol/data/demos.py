@@ -51,6 +51,7 @@ class DemoConfig:
     gap_cm: int = 4
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
+    cup_order: str = "random"  # cup_stack: see experts.ExpertConfig.cup_order
     keep_failed: bool = False
     careful_place: bool = False  # blocks: the expert aims the held block at the hole and lowers slowly
     action_mode: str | None = None  # the env's (and the recorded action's) space; None: the robot's first
@@ -135,7 +136,10 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         env_kwargs["action_mode"] = cfg.action_mode
     env = robot.make_env(cfg.task, **env_kwargs)
     expert_cfg = robot.expert_config_class(
-        left_prob=cfg.left_prob, wrong_marker_prob=cfg.wrong_marker_prob, careful_place=cfg.careful_place
+        left_prob=cfg.left_prob,
+        wrong_marker_prob=cfg.wrong_marker_prob,
+        careful_place=cfg.careful_place,
+        cup_order=cfg.cup_order,
     )
     fps = env.embodiment.control_hz
 

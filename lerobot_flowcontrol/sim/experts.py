@@ -23,7 +23,7 @@ from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotatio
 from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
 from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
-from .tasks import HOLE_HEIGHT, MARKER_COLORS
+from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS
 
 
 @dataclass
@@ -38,11 +38,20 @@ class ExpertConfig:
     via_offset: float = 0.04  # max lateral detour in transit (m)
     grasp_jitter: float = 0.003
     cup_grasp_slip_prob: float = 0.0  # cup_stack: chance to grasp a cup badly (off-centre)
+    # cup_stack: which cup is the base and which goes on it first. "random": a fresh order per
+    # episode; "index": cup_1 on cup_0, then cup_2, the order the cups have in the observation.
+    # Why: the cups are identical, so under a random order nothing a state policy sees says which
+    # cup the demo goes for, and a policy trained on it aimed between the cups.
+    cup_order: str = "random"
     # Blocks: aim the held block (not the TCP) at the hole, lower slowly and release just above the
     # rim. The hole leaves 1 cm of play; a learned policy copies the expert's place only as precisely
     # as the demos show it, and a TCP-aimed place carries the grasp offset. No pause above the hole:
     # with one, the policy learnt to hover there until the episode ran out.
     careful_place: bool = False
+
+    def __post_init__(self) -> None:
+        if self.cup_order not in CUP_ORDERS:
+            raise InvalidInputError(f"cup_order must be one of {CUP_ORDERS}, got {self.cup_order!r}")
 
 
 @dataclass
@@ -110,7 +119,7 @@ class ScriptedExpert:
             self.choice = {"marker": color}
             self.plan = self._pick_place(f"marker_{color}", env.fixtures["bowl"], kind="marker")
         elif task == "cup_stack":
-            order = [f"cup_{i}" for i in rng.permutation(3)]
+            order = [f"cup_{i}" for i in (rng.permutation(3) if cfg.cup_order == "random" else range(3))]
             self.choice = {"order": order}
             base = env.object_pose(order[0])[0]
             self._cup_base = order[0]

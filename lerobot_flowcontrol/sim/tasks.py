@@ -37,6 +37,7 @@ TASKS = ("two_block", "five_block", "marker_bowl", "cup_stack")
 FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
 MARKER_COLORS = ("red", "black", "blue")
 ALLOWED_GAPS_CM = (0, 2, 4)
+CUP_ORDERS = ("random", "index")  # cup_stack demos: the scripted expert's stacking order
 TARGETS = ("any", "left", "right")  # two_block's: which placed block counts as success
 HOLE_INNER = 0.02  # inner half-width: 4 cm opening, 6 cm outside
 HOLE_HEIGHT = 0.02

@@ -14,7 +14,7 @@ import torch
 
 from lerobot_flowcontrol.embodiment import PANDA
 from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
-from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
+from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert, run_expert_episode
 from lerobot_flowcontrol.sim.lerobot_env import FlowControlPandaEnvConfig
 from lerobot_flowcontrol.sim.tasks import BOWL_HEIGHT, HOLE_HEIGHT, TASKS
 
@@ -74,6 +74,21 @@ def test_expert_choices_follow_the_config():
     env.reset(seed=5)
     r = run_expert_episode(env, seed=5)
     assert r["choice"]["block"] == env.facts["correct_color"] and r["success"]
+
+
+def test_cup_order_index_stacks_in_the_observations_order():
+    """cup_order="index": cup_1 on cup_0, then cup_2, on every seed; "random" draws the order."""
+    env = FlowControlPandaEnv("cup_stack", obs_images=False)
+    orders = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        idx = ScriptedExpert(env, ExpertConfig(cup_order="index"), seed=seed).reset()["order"]
+        assert idx == ["cup_0", "cup_1", "cup_2"]
+        env.reset(seed=seed)
+        orders.add(tuple(ScriptedExpert(env, ExpertConfig(), seed=seed).reset()["order"]))
+    assert len(orders) > 1
+    with pytest.raises(ValueError, match="cup_order"):
+        ExpertConfig(cup_order="nearest")
 
 
 def test_doing_nothing_or_the_wrong_thing_fails():
