@@ -5,7 +5,8 @@
     python scripts/reproduce_paper.py fig6 --episodes 60        # change of mind: press onset x K
     python scripts/reproduce_paper.py baselines --episodes 60   # flow control vs partial noising / inversion / override
     python scripts/reproduce_paper.py fig5 --episodes 60        # five_block precision at gaps 0 / 2 / 4 cm, and K = 7 at 0 cm
-    python scripts/reproduce_paper.py table1 --episodes 50      # marker_bowl: autonomous vs simulated operators
+    python scripts/reproduce_paper.py table1 --episodes 60      # marker_bowl: autonomous vs simulated operators
+    python scripts/reproduce_paper.py table1 --task cup_stack   # the same on cup_stack (table1_cup_stack.*)
     python scripts/reproduce_paper.py all --smoke               # everything at tiny counts (CI)
 
 Each writes ``<out>/<name>.json``, a markdown table ``<out>/<name>.md`` and a plot. Episode
@@ -170,6 +171,7 @@ def fig5(a, *_):
 
 
 def table1(a, *_):
+    """Table 1 on ``--task`` (marker_bowl or cup_stack): autonomous vs the simulated operators."""
     import numpy as np
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
@@ -177,21 +179,26 @@ def table1(a, *_):
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import SimulatedOperator
 
+    task, marker = a.task, a.task == "marker_bowl"
     rows = []
+    # Choice against execution: the paper's base fails marker_bowl by the wrong marker, not the
+    # grasp; cup_stack's partial progress is the number of cups nested.
+    extra = ["reached red", "picked red"] if marker else ["2+ cups nested"]
     lines = [
-        "| marker_bowl | n | success | reached red | picked red | mean time s (successes) | steered steps |",
-        "|---|---|---|---|---|---|---|",
+        f"| {task} | n | success | {' | '.join(extra)} | mean time s (successes) | steered steps |",
+        "|---|---|---|" + "---|" * len(extra) + "---|---|",
     ]
-    policy, pre, post = load_policy(a.policy or str(checkpoint_path("marker_bowl")), device=a.device)
+    policy, pre, post = load_policy(a.policy or str(checkpoint_path(task)), device=a.device)
     policy.config.steering.tau = 16
-    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+    env = FlowControlPandaEnv(task, obs_images=False)
     from tqdm import tqdm
 
-    for name in ["autonomous"] + [f"operator {s}" for s in ("expert", "average", "novice")]:
+    for name in ["autonomous"] + [f"operator {s}" for s in a.operators]:
         op = None if name == "autonomous" else SimulatedOperator(name.split()[1], seed=7)
-        res = [
-            run_episode(policy, pre, post, env, s, operator=op) for s in tqdm(a.seeds, desc=name, leave=False)
-        ]
+        res, nested = [], []
+        for s in tqdm(a.seeds, desc=name, leave=False):
+            res.append(run_episode(policy, pre, post, env, s, operator=op))
+            nested.append(env.evaluate().get("stacked", 0))
         ok = [r for r in res if r.success]
         row = {
             "condition": name,
@@ -200,13 +207,17 @@ def table1(a, *_):
             "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
             "mean_steered_steps": float(np.mean([r.steered_steps for r in res])),
         }
-        # Choice against execution: the paper's base fails by the wrong marker, not the grasp.
-        counts = summarize(res, objects=("marker_red",))
-        row["reached_red"], row["picked_red"] = counts["reached_marker_red"], counts["picked_marker_red"]
+        if marker:
+            counts = summarize(res, objects=("marker_red",))
+            row["reached_red"], row["picked_red"] = counts["reached_marker_red"], counts["picked_marker_red"]
+            cells = [row["reached_red"], row["picked_red"]]
+        else:
+            row["nested_2_or_more"] = sum(n >= 2 for n in nested)
+            cells = [row["nested_2_or_more"]]
         rows.append(row)
         t = "-" if row["mean_seconds_success"] is None else f"{row['mean_seconds_success']:.1f}"
         lines.append(
-            f"| {name} | {len(res)} | {len(ok)} | {row['reached_red']} | {row['picked_red']} | {t} | "
+            f"| {name} | {len(res)} | {len(ok)} | {' | '.join(map(str, cells))} | {t} | "
             f"{row['mean_steered_steps']:.0f} |"
         )
     return rows, "\n".join(lines)
@@ -229,7 +240,19 @@ def main() -> None:
     p.add_argument(
         "--policy",
         default=None,
-        help="table1: the marker_bowl policy, a shipped checkpoint's name or a directory (default: the shipped one)",
+        help="table1: the policy, a shipped checkpoint's name or a directory (default: the task's shipped one)",
+    )
+    p.add_argument(
+        "--task",
+        choices=["marker_bowl", "cup_stack"],
+        default="marker_bowl",
+        help="table1's task (default: marker_bowl)",
+    )
+    p.add_argument(
+        "--operators",
+        nargs="*",
+        default=["expert", "average", "novice"],
+        help="table1: the simulated operators' skills, after the autonomous row (default: expert average novice)",
     )
     p.add_argument("--out", default="docs/results")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
@@ -277,7 +300,10 @@ def main() -> None:
             "seeds": [a.seed, a.seed + a.episodes - 1],
             "seconds": time.time() - t0,
         }
-        _save(a.out, name, rows, f"### {name} ({a.episodes} paired episodes, seeds {a.seed}+)\n\n" + md, meta)
+        saved = name if name != "table1" or a.task == "marker_bowl" else f"table1_{a.task}"
+        _save(
+            a.out, saved, rows, f"### {name} ({a.episodes} paired episodes, seeds {a.seed}+)\n\n" + md, meta
+        )
 
 
 if __name__ == "__main__":
