@@ -135,6 +135,8 @@ class SimulatedOperator:
             if not held:
                 return None, False
             base = min((n for n in objs if n not in held), key=lambda n: objs[n][2], default=None)
+            if base is None:  # every cup is up by the hand (a lifted stack): nowhere to aim
+                return None, False
             stacked = [
                 n for n in objs if n not in held and np.linalg.norm(objs[n][:2] - objs[base][:2]) < 0.03
             ]

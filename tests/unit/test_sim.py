@@ -301,3 +301,18 @@ def test_careful_place_puts_the_block_on_the_hole_centre():
             offs.append(track[r["phases"].index("release")])
         err[careful] = float(np.mean(offs))
     assert err[True] < 0.002 and err[True] < 0.5 * err[False], err
+
+
+def test_cup_operator_with_every_cup_up_by_the_hand_presses_nothing():
+    """cup_stack: a lifted stack (every cup high and under the TCP) leaves the operator no base to
+    aim at; it holds no arrow instead of failing (it raised a KeyError mid-episode)."""
+    from lerobot_flowcontrol.sim.operators import SimulatedOperator
+
+    env = FlowControlPandaEnv("cup_stack", obs_images=False)
+    env.reset(seed=0)
+    tcp = env.tcp_pos
+    for i, name in enumerate(("cup_0", "cup_1", "cup_2")):
+        _place(env, name, (tcp[0], tcp[1], 0.08 + 0.036 * i))
+    op = SimulatedOperator("average", seed=1)
+    keys = [op(env, step) for step in range(20)]
+    assert not any(np.any(k.direction) for k in keys)  # (it may mark the success)
