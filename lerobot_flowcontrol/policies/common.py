@@ -74,8 +74,22 @@ def validate_relative_positions(relative_positions, tcp_features: bool) -> None:
             )
 
 
-def check_relative_positions_fit(relative_positions, env_dim: int) -> None:
-    end = max((a + n for a, n in relative_positions), default=0)
+def relative_dim(relative_positions) -> int:
+    """Width of ``observation.relative_pos``."""
+    return sum(n for _, n in relative_positions)
+
+
+def check_relative_positions_fit(relative_positions, input_features) -> None:
+    """The slices lie inside the policy's ``observation.environment_state`` input."""
+    if not relative_positions:
+        return
+    env = (input_features or {}).get("observation.environment_state")
+    if env is None:
+        raise InvalidInputError(
+            "relative_positions need observation.environment_state among the policy's inputs"
+        )
+    env_dim = env.shape[0]
+    end = max(a + n for a, n in relative_positions)
     if end > env_dim:
         raise InvalidInputError(
             f"relative_positions {relative_positions} reach index {end - 1} of observation.environment_state, "

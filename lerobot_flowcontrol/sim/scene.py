@@ -53,16 +53,27 @@ class Fixture:
     height: float
 
 
+# environment_state per object: position xyz + quaternion wxyz; per fixture: its xy.
+OBJECT_POSE_DIM = 7
+FIXTURE_XY_DIM = 2
+
+
 @dataclass
 class SceneLayout:
     objects: list[FreeObject] = field(default_factory=list)
     fixtures: list[Fixture] = field(default_factory=list)
 
+    @property
+    def environment_state_dim(self) -> int:
+        """Width of the env's ``environment_state``: each object's pose, then each fixture's xy."""
+        return OBJECT_POSE_DIM * len(self.objects) + FIXTURE_XY_DIM * len(self.fixtures)
+
     def position_slices(self) -> list[list[int]]:
         """``[start, length]`` of every position in the env's ``environment_state`` (each object's
         xyz, then each fixture's xy): the value a policy's ``relative_positions`` takes."""
-        n = len(self.objects)
-        return [[7 * i, 3] for i in range(n)] + [[7 * n + 2 * j, 2] for j in range(len(self.fixtures))]
+        n = OBJECT_POSE_DIM * len(self.objects)
+        objects = [[OBJECT_POSE_DIM * i, 3] for i in range(len(self.objects))]
+        return objects + [[n + FIXTURE_XY_DIM * j, FIXTURE_XY_DIM] for j in range(len(self.fixtures))]
 
 
 def _robot_spec() -> mujoco.MjSpec:

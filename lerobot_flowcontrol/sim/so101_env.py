@@ -110,7 +110,7 @@ class FlowControlSO101Env(TabletopEnv):
         if self.cameras:
             obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
         obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
-        n_env = 7 * len(self._obj_names) + 2 * len(self._fixture_names)
+        n_env = self.layout.environment_state_dim
         obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)
         self.observation_space = spaces.Dict(obs)
         lo_g, hi_g = EMBODIMENT.gripper_range

@@ -13,14 +13,9 @@ from lerobot.utils.constants import OBS_STATE
 
 from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
 
-from ..common import check_relative_positions_fit, tokenizer_override
+from ..common import check_relative_positions_fit, relative_dim, tokenizer_override
 from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
-from ..smallflow_fc.processor_smallflow_fc import (
-    OBS_RELATIVE,
-    OBS_TCP,
-    TCPPositionProcessorStep,
-    relative_dim,
-)
+from ..smallflow_fc.processor_smallflow_fc import OBS_RELATIVE, OBS_TCP, TCPPositionProcessorStep
 from .configuration_pi05_fc import PI05FCConfig
 
 # "Task: <words>, State: <one token per dim>;\nAction: " beside the state tokens, with room for the task.
@@ -93,11 +88,7 @@ def make_pi05_fc_pre_post_processors(config: PI05FCConfig, dataset_stats=None):
             f"--policy.prompt_state_features names {unknown}, which are not inputs of the policy "
             f"{sorted(config.input_features or {})}"
         )
-    if config.relative_positions:
-        env = (config.input_features or {}).get(OBS_ENV_STATE)
-        if env is None:
-            raise InvalidInputError(f"relative_positions need {OBS_ENV_STATE} among the policy's inputs")
-        check_relative_positions_fit(config.relative_positions, env.shape[0])
+    check_relative_positions_fit(config.relative_positions, config.input_features)
     n = prompt_state_dim(config)
     if n is not None and n + _PROMPT_WORDS > config.tokenizer_max_length:
         raise InvalidInputError(

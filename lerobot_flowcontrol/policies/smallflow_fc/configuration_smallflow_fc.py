@@ -107,13 +107,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
             raise InvalidInputError("smallflow_fc needs observation.state")
         if self.action_feature is None:
             raise InvalidInputError("smallflow_fc needs an action feature")
-        if self.relative_positions:
-            env = self.input_features.get("observation.environment_state")
-            if env is None:
-                raise InvalidInputError(
-                    "relative_positions need observation.environment_state among the inputs"
-                )
-            check_relative_positions_fit(self.relative_positions, env.shape[0])
+        check_relative_positions_fit(self.relative_positions, self.input_features)
         a = self.action_feature.shape[0]
         if a > self.max_action_dim:
             self.max_action_dim = a

@@ -14,6 +14,7 @@ from torch import Tensor, nn
 
 from lerobot_flowcontrol.core.errors import MissingInputError
 
+from ..common import relative_dim
 from ..steerable import FlowSteeringMixin
 from .configuration_smallflow_fc import OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
@@ -137,7 +138,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
             obs_dim += 3
         if config.relative_positions:
             self.obs_keys.append(OBS_RELATIVE)
-            obs_dim += sum(n for _, n in config.relative_positions)
+            obs_dim += relative_dim(config.relative_positions)
         self.model = SmallFlowModel(config, obs_dim, config.action_feature.shape[0])
         self.init_rtc_processor()
         self.reset()

@@ -21,6 +21,7 @@ from lerobot.processor import (
 from lerobot_flowcontrol.core.errors import MissingInputError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
+from ..common import relative_dim
 from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
 from .configuration_smallflow_fc import OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
@@ -39,7 +40,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
     objects given in Cartesian coordinates; learned implicitly, forward kinematics is the
     imprecise part of a 1 M-parameter policy (grasps 3 cm off after a steer).
 
-    With ``relative_positions`` (``[start, length]`` slices of ``env_key``, length 3 for xyz or 2
+    With ``relative_positions`` (``[start, length]`` slices of ``observation.environment_state``, length 3 for xyz or 2
     for xy) it also adds ``observation.relative_pos``: each slice minus the TCP's position, divided
     by ``scale``, concatenated in order."""
 
@@ -47,7 +48,6 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
     embodiment: str = DEFAULT_EMBODIMENT
     scale: float = TCP_SCALE  # metres per unit
     relative_positions: list[list[int]] = field(default_factory=list)
-    env_key: str = OBS_ENV_STATE
     _emb: object = field(default=None, init=False, repr=False)
     _kin: object = field(default=None, init=False, repr=False)
 
@@ -65,11 +65,11 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
         out = dict(observation)
         out[OBS_TCP] = (world - torch.tensor(emb.workspace_center, device=q.device)) / self.scale
         if self.relative_positions:
-            if self.env_key not in observation:
+            if OBS_ENV_STATE not in observation:
                 raise MissingInputError(
-                    f"relative_positions need {self.env_key!r} in the observation, which has {sorted(observation)}"
+                    f"relative_positions need {OBS_ENV_STATE!r} in the observation, which has {sorted(observation)}"
                 )
-            env = torch.as_tensor(observation[self.env_key]).float()
+            env = torch.as_tensor(observation[OBS_ENV_STATE]).float()
             out[OBS_RELATIVE] = torch.cat(
                 [(env[..., a : a + n] - world[..., :n]) / self.scale for a, n in self.relative_positions],
                 dim=-1,
@@ -88,12 +88,8 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
     def get_config(self) -> dict:
         cfg = {"state_key": self.state_key, "embodiment": self.embodiment, "scale": self.scale}
         if self.relative_positions:  # absent otherwise, so earlier checkpoints' processors read the same
-            cfg |= {"relative_positions": self.relative_positions, "env_key": self.env_key}
+            cfg["relative_positions"] = self.relative_positions
         return cfg
-
-
-def relative_dim(relative_positions) -> int:
-    return sum(n for _, n in relative_positions)
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
