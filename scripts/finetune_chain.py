@@ -177,6 +177,13 @@ def main() -> None:
         "pressing the right arrow would (default: every episode runs --episode-time-s)",
     )
     p.add_argument("--operator", default="average", help="simulated operator skill: expert, average, novice")
+    p.add_argument(
+        "--key-source",
+        default=None,
+        help="who presses the keys in the recording and the steered evaluations, as --teleop.key_source "
+        "takes it, e.g. scripted:left_arrow@0-1 (a 1 s press at the start, the paper's user protocol); "
+        "default: the simulated operator (--operator, --target), seeded per stage",
+    )
     p.add_argument("--finetune-config", default=str(ROOT / "configs" / "smallflow_fc_finetune.json"))
     p.add_argument("--finetune-steps", type=int, default=None, help="override the config's steps")
     p.add_argument("--finetune-lr", type=float, default=None, help="override the config's peak learning rate")
@@ -209,6 +216,7 @@ def main() -> None:
         "target": a.target,
         "base_policy": a.policy,
         "operator": a.operator,
+        "key_source": a.key_source,
         "recorder": a.recorder,
         "end_after_success_s": a.end_after_success_s,
     }
@@ -217,11 +225,17 @@ def main() -> None:
     stage = iter(range(1, stages + 1))
     t_start = time.time()
     operator = f"operator:{a.operator}" + (f",target={a.target}" if a.target else "")
+    steerer = f"{a.operator} operator" if a.key_source is None else a.key_source
+
+    def keys(seed: int) -> str:
+        """The key source of a steered stage: the operator seeded for it, or --key-source as given."""
+        return f"{operator},seed={seed}" if a.key_source is None else a.key_source
+
     cams, size = policy_cameras(a.policy)
 
     def eval_stage(key: str, policy: str, what: str, name: str, steer: bool = False) -> None:
         """One evaluation on the shared seeds; ``steer``: the simulated operator presses the keys."""
-        how = f"+ flow control ({a.operator} operator, same seeds)" if steer else "autonomous"
+        how = f"+ flow control ({steerer}, same seeds)" if steer else "autonomous"
         print(
             f"[{next(stage)}/{stages}] {what} policy, {how} ({a.eval_episodes} episodes, seeds {a.eval_seed}+)"
         )
@@ -234,7 +248,7 @@ def main() -> None:
             out / f"eval_{name}.log",
             f"lerobot-eval {what}" + (" + flow control" if steer else ""),
             target=a.target,
-            key_source=f"{operator},seed={a.eval_seed}" if steer else None,
+            key_source=keys(a.eval_seed) if steer else None,
         )
         print(f"      success {summary[key]['success_pct']:.0f}%")
 
@@ -247,7 +261,7 @@ def main() -> None:
         shutil.rmtree(rec)
     print(
         f"[{next(stage)}/{stages}] recording {a.record_episodes} steered episodes with {a.recorder} "
-        f"(operator: {a.operator})"
+        f"(keys: {steerer})"
     )
     # Frames stored as images: small, exact (no video codec between record and fine-tune), and
     # read by the in-memory reader.
@@ -270,9 +284,10 @@ def main() -> None:
             f"--robot.task={a.task}",
             *robot_cams,
             f"--robot.seed={a.record_seed}",
+            *([f"--robot.target={a.target}"] if a.target else []),  # the label: the intended block
             "--teleop.type=flowcontrol_keyboard",
             f"--teleop.policy_path={a.policy}",
-            f"--teleop.key_source={operator},seed={a.record_seed}",
+            f"--teleop.key_source={keys(a.record_seed)}",
             "--dataset.repo_id=local/flowcontrol_steered",
             f"--dataset.root={rec}",
             f"--dataset.num_episodes={a.record_episodes}",
@@ -344,8 +359,8 @@ def main() -> None:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     rows = [("base, autonomous", "base")]
     if steered:
-        rows.append((f"base + flow control ({a.operator} operator, lerobot-eval)", "base_steered"))
-    rows.append((f"base + flow control ({a.operator} operator, {a.recorder})", "recorded"))
+        rows.append((f"base + flow control ({steerer}, lerobot-eval)", "base_steered"))
+    rows.append((f"base + flow control ({steerer}, {a.recorder})", "recorded"))
     rows.append((f"fine-tuned on {summary['selected']['successful']} successful, autonomous", "finetuned"))
     if steered:
         rows.append(("fine-tuned + flow control", "finetuned_steered"))

@@ -17,7 +17,9 @@ class FlowControlPandaSimConfig(RobotConfig):
     ``lerobot_flowcontrol.teleop.record_phases.RecordPhases``). Under other loops (``lerobot-rollout``), set
     ``hold_after_end_s`` to start a new trial that long after the previous one ended.
     ``action_mode``: the policy's action space, ``joint_velocity`` (default), ``joint_position`` or
-    ``ee_delta`` (refused at parse when unknown).
+    ``ee_delta`` (refused at parse when unknown). ``target`` (two_block): ``any``, ``left`` or
+    ``right``, which placed block counts as the trial's success, as ``--env.target`` does for
+    ``lerobot-eval``: the success label of a recording steered toward one block.
     """
 
     task: str = "two_block"
@@ -26,13 +28,16 @@ class FlowControlPandaSimConfig(RobotConfig):
     gap_cm: int = 4
     action_mode: str = "joint_velocity"
     seed: int = 0
+    target: str = "any"
     hold_after_end_s: float | None = None
 
     def __post_init__(self):
         from lerobot_flowcontrol.embodiment import PANDA
+        from lerobot_flowcontrol.sim.tasks import task_for_target
 
         super().__post_init__()
         if self.action_mode not in PANDA.action_spaces:
             raise InvalidInputError(
                 f"--robot.action_mode must be one of {list(PANDA.action_spaces)}; got {self.action_mode!r}"
             )
+        task_for_target(self.task, self.gap_cm, "panda", self.target, flag="--robot.target")

@@ -25,6 +25,7 @@ class FlowControlSO101SimConfig(RobotConfig):
     image_size: int = 224
     camera_names: list[str] = field(default_factory=lambda: ["front", "wrist"])
     seed: int = 0
+    target: str = "any"  # two_block: which placed block is the trial's success (any, left, right)
     hold_after_end_s: float | None = None
     use_degrees: bool = True
     max_relative_target: float | dict[str, float] | None = None
@@ -32,7 +33,7 @@ class FlowControlSO101SimConfig(RobotConfig):
     def __post_init__(self):
         from lerobot_flowcontrol.embodiment import SO101
         from lerobot_flowcontrol.sim.so101 import CAMERAS
-        from lerobot_flowcontrol.sim.tasks import SO101_TASKS
+        from lerobot_flowcontrol.sim.tasks import SO101_TASKS, task_for_target
 
         super().__post_init__()
         SO101.check_robot_config(self.type, self)
@@ -40,6 +41,7 @@ class FlowControlSO101SimConfig(RobotConfig):
             raise InvalidInputError(
                 f"--robot.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}"
             )
+        task_for_target(self.task, 4, "so101", self.target, flag="--robot.target")
         bad = [c for c in self.camera_names if c not in CAMERAS]
         if bad:
             raise InvalidInputError(f"--robot.camera_names: unknown {bad}; available {list(CAMERAS)}")

@@ -32,4 +32,5 @@ class FlowControlPandaSim(SimulatedRobot):
             cameras=tuple(self.config.camera_names),
             action_mode=self.config.action_mode,
             gap_cm=self.config.gap_cm,
+            target=self.config.target,
         )

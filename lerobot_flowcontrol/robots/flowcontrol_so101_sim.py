@@ -52,7 +52,10 @@ class FlowControlSO101Sim(SimulatedRobot):
 
     def make_env(self) -> FlowControlSO101Env:
         return FlowControlSO101Env(
-            self.config.task, image_size=self.config.image_size, cameras=tuple(self.config.camera_names)
+            self.config.task,
+            image_size=self.config.image_size,
+            cameras=tuple(self.config.camera_names),
+            target=self.config.target,
         )
 
     def env_action(self, action: dict) -> tuple[np.ndarray, dict]:

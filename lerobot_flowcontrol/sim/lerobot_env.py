@@ -15,12 +15,11 @@ from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
 from .env import ACTION_MODES, CAMERAS, _image_hw
 from .panda import EMBODIMENT
 from .so101 import CAMERAS as SO101_CAMERAS, EMBODIMENT as SO101_EMBODIMENT
-from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TARGETS, TASKS, make_task
+from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TASKS, make_task, task_for_target
 
 
 def env_state_dim(task: str, gap_cm: int = 4, robot: str = "panda") -> int:
-    layout = make_task(task, gap_cm, robot=robot).layout()
-    return 7 * len(layout.objects) + 2 * len(layout.fixtures)
+    return make_task(task, gap_cm, robot=robot).layout().environment_state_dim
 
 
 def _check_episode_length(steps: int | None, task, fps: int) -> None:
@@ -30,15 +29,6 @@ def _check_episode_length(steps: int | None, task, fps: int) -> None:
         raise InvalidInputError(
             f"--env.episode_length must be 1..{limit} control steps (the task's {task.max_seconds:g} s limit); got {steps}"
         )
-
-
-def _task(task: str, gap_cm: int, robot: str, target: str):
-    if target not in TARGETS:
-        raise InvalidInputError(f"--env.target must be one of {', '.join(TARGETS)}; got {target!r}")
-    try:
-        return make_task(task, gap_cm, robot=robot, target=target)
-    except InvalidInputError as e:
-        raise InvalidInputError(f"--env.target={target}: {e}") from None
 
 
 def _features(
@@ -104,7 +94,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
                 f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
             )
         _check_episode_length(
-            self.episode_length, _task(self.task, self.gap_cm, "panda", self.target), self.fps
+            self.episode_length, task_for_target(self.task, self.gap_cm, "panda", self.target), self.fps
         )
         hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in CAMERAS]
@@ -166,7 +156,9 @@ class FlowControlSO101EnvConfig(EnvConfig):
         )
         if self.task not in SO101_TASKS:
             raise InvalidInputError(f"--env.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}")
-        _check_episode_length(self.episode_length, _task(self.task, 4, "so101", self.target), self.fps)
+        _check_episode_length(
+            self.episode_length, task_for_target(self.task, 4, "so101", self.target), self.fps
+        )
         hw = _image_hw(self.image_size)
         bad = [c for c in self.cameras if c not in SO101_CAMERAS]
         if bad:

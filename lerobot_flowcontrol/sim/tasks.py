@@ -287,3 +287,16 @@ def make_task(name: str, gap_cm: int = 4, robot: str = "panda", target: str = "a
     if gap_cm not in ALLOWED_GAPS_CM:
         raise InvalidInputError(f"five_block gap must be one of {ALLOWED_GAPS_CM} (cm), got {gap_cm}")
     return _REGISTRY[name](gap_cm=gap_cm, target=target)
+
+
+def task_for_target(
+    name: str, gap_cm: int = 4, robot: str = "panda", target: str = "any", flag: str = "--env.target"
+) -> Task:
+    """:func:`make_task`, with ``target`` checked first; errors name ``flag``, the option the user set
+    (``--env.target`` for ``lerobot-eval``, ``--robot.target`` for a simulated robot)."""
+    if target not in TARGETS:
+        raise InvalidInputError(f"{flag} must be one of {', '.join(TARGETS)}; got {target!r}")
+    try:
+        return make_task(name, gap_cm, robot=robot, target=target)
+    except InvalidInputError as e:
+        raise InvalidInputError(f"{flag}={target}: {e}") from None

@@ -238,12 +238,20 @@ def test_finetune_chain_smoke(tmp_path):
     assert Path(s["finetuned_policy"], "model.safetensors").is_file()
 
 
+# A recording seed where the shipped pi0.5, pressed left for its first second, places the left
+# block (found in the fine-tune chain's record-sim run, docs/finetune.md), and the episode length
+# that leaves lerobot-record's real-time loop room to get there: a retrain updates both.
+PI05_LEFT_SEED = 400000
+PI05_EPISODE_S = 20
+
+
 @pytest.mark.slow
-def test_pi05_record_then_finetune_through_the_clis(tmp_path):
-    """The shipped small pi0.5 through the real CLIs: lerobot-record with the keyboard teleop on it
-    and a simulated operator steering left (its cameras at the policy's size, the object poses and
-    the steer.* features recorded), then lerobot-train with configs/pi05_fc_finetune.json
-    (train_expert_only) on the recording: only the action expert's weights change."""
+def test_pi05_record_select_finetune_through_the_clis(tmp_path):
+    """The shipped small pi0.5 through the real CLIs: lerobot-record with the keyboard teleop on it,
+    a 1 s press of "left" and --robot.target=left (its cameras at the policy's size, the object
+    poses and the steer.* features recorded; success only for the left block), then
+    select-successful keeps the successful episode, then lerobot-train with
+    configs/pi05_fc_finetune.json (train_expert_only) on it: only the action expert's weights change."""
     from safetensors.torch import load_file
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
@@ -256,15 +264,17 @@ def test_pi05_record_then_finetune_through_the_clis(tmp_path):
             str(BIN / "lerobot-record"),
             "--robot.type=flowcontrol_panda_sim",
             "--robot.task=two_block",
+            "--robot.target=left",
+            f"--robot.seed={PI05_LEFT_SEED}",
             "--robot.camera_names=[scene,wrist]",
             "--robot.image_size=32",
             "--teleop.type=flowcontrol_keyboard",
             f"--teleop.policy_path={base}",
-            "--teleop.key_source=operator:average,target=left,seed=0",
+            "--teleop.key_source=scripted:left_arrow@0-1",
             "--dataset.repo_id=local/pi05_steered",
             f"--dataset.root={rec}",
-            "--dataset.num_episodes=2",
-            "--dataset.episode_time_s=4",
+            "--dataset.num_episodes=1",
+            f"--dataset.episode_time_s={PI05_EPISODE_S}",
             "--dataset.reset_time_s=0",
             "--dataset.single_task=put the block in the hole",
             "--dataset.push_to_hub=false",
@@ -282,7 +292,23 @@ def test_pi05_record_then_finetune_through_the_clis(tmp_path):
     feats = json.loads((rec / "meta" / "info.json").read_text())["features"]
     assert feats["observation.images.scene"]["shape"] == [32, 32, 3]  # the policy's own camera size
     assert feats["observation.environment_state"]["shape"] == [16] and "steer.active" in feats
-    assert len(_labels(rec)) == 2  # one label per episode
+    assert _labels(rec) == [True], r.stderr[-2000:]  # the left block placed: a success to select
+    sel = tmp_path / "sel"
+    r = subprocess.run(
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "select-successful",
+            str(rec),
+            str(sel),
+            "--base-policy",
+            str(base),
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "kept 1 of 1 episodes" in r.stdout
     ft = tmp_path / "ft"
     r = subprocess.run(
         [
@@ -290,8 +316,8 @@ def test_pi05_record_then_finetune_through_the_clis(tmp_path):
             "train",
             f"--config_path={root / 'configs' / 'pi05_fc_finetune.json'}",
             f"--policy.path={base}",
-            "--dataset.repo_id=local/pi05_steered",
-            f"--dataset.root={rec}",
+            "--dataset.repo_id=local/pi05_successful",
+            f"--dataset.root={sel}",
             f"--output_dir={ft}",
             "--steps=2",
             "--save_freq=2",

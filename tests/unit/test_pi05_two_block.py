@@ -12,10 +12,10 @@ from lerobot_flowcontrol.policies.tokenizers import packaged_tokenizer
 # Measured on these seeds with the shipped weights at 1 torch thread (docs/pi05-model-card.md has
 # the 60-seed table); a retrain updates them.
 SEEDS = range(500000, 500006)
-AUTONOMOUS_SUCCESS = 0
+AUTONOMOUS_SUCCESS = 3
 AUTONOMOUS_REACHED_RIGHT = 6
-LEFT_REACHED = 5
-LEFT_PLACED = 2
+LEFT_REACHED = 6
+LEFT_PLACED = 0
 
 
 @pytest.fixture

@@ -85,6 +85,36 @@ def test_env_target_flag_is_checked_at_parse():
         FlowControlPandaEnvConfig(task="marker_bowl", target="left")
 
 
+def test_robot_target_sets_the_trials_success_and_is_checked_at_parse():
+    """--robot.target: a recording steered toward one block is labelled by that block alone."""
+    from lerobot_flowcontrol.robots.config_flowcontrol_panda_sim import FlowControlPandaSimConfig
+    from lerobot_flowcontrol.robots.config_flowcontrol_so101_sim import FlowControlSO101SimConfig
+    from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
+    from lerobot_flowcontrol.robots.flowcontrol_so101_sim import FlowControlSO101Sim
+
+    for cls, cfg in (
+        (FlowControlPandaSim, FlowControlPandaSimConfig(target="left", camera_names=[])),
+        (FlowControlSO101Sim, FlowControlSO101SimConfig(target="left", camera_names=[])),
+    ):
+        env = cls(cfg).make_env()
+        env.reset(seed=0)
+        objects = env.objects()
+        objects["block_right"] = (
+            np.r_[env.fixtures["hole"][:2], objects["block_right"][0][2]],
+            objects["block_right"][1],
+        )
+        verdict = env.task.evaluate(objects, env.fixtures, {})
+        assert verdict["placed"] == "right" and not verdict["is_success"]  # right is not the target
+        objects["block_left"], objects["block_right"] = objects["block_right"], env.objects()["block_right"]
+        assert env.task.evaluate(objects, env.fixtures, {})["is_success"]
+    with pytest.raises(InvalidInputError, match="--robot.target must be one of any, left, right"):
+        FlowControlPandaSimConfig(target="middle")
+    with pytest.raises(InvalidInputError, match="--robot.target=left"):
+        FlowControlPandaSimConfig(task="marker_bowl", target="left")
+    with pytest.raises(InvalidInputError, match="--robot.target must be one of"):
+        FlowControlSO101SimConfig(target="up")
+
+
 def test_the_operator_target_is_the_envs_word():
     assert parse_operator_spec("operator:expert,target=right") == ("expert", {"target": "right"})
     with pytest.raises(InvalidInputError, match="now target="):
