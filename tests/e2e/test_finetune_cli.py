@@ -238,10 +238,12 @@ def test_finetune_chain_smoke(tmp_path):
     assert Path(s["finetuned_policy"], "model.safetensors").is_file()
 
 
-# A recording seed where the shipped pi0.5, pressed left for its first second, places the left
-# block (found in the fine-tune chain's record-sim run, docs/finetune.md), and the episode length
-# that leaves lerobot-record's real-time loop room to get there: a retrain updates both.
-PI05_LEFT_SEED = 400000
+# A scene (robot seed) and a sampling seed (teleop seed) where the shipped pi0.5, pressed left for
+# its first second, places the left block: at frame 154 of 300 in `lerobot-flowcontrol record-sim`
+# with these arguments, which gives the frames lerobot-record gives. 20 s leave the real-time loop
+# room to get there. A retrain updates them.
+PI05_LEFT_SEED = 400012
+PI05_TELEOP_SEED = 1
 PI05_EPISODE_S = 20
 
 
@@ -271,6 +273,7 @@ def test_pi05_record_select_finetune_through_the_clis(tmp_path):
             "--teleop.type=flowcontrol_keyboard",
             f"--teleop.policy_path={base}",
             "--teleop.key_source=scripted:left_arrow@0-1",
+            f"--teleop.seed={PI05_TELEOP_SEED}",
             "--dataset.repo_id=local/pi05_steered",
             f"--dataset.root={rec}",
             "--dataset.num_episodes=1",
