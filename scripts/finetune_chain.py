@@ -234,7 +234,7 @@ def main() -> None:
     cams, size = policy_cameras(a.policy)
 
     def eval_stage(key: str, policy: str, what: str, name: str, steer: bool = False) -> None:
-        """One evaluation on the shared seeds; ``steer``: the simulated operator presses the keys."""
+        """One evaluation on the shared seeds; ``steer``: the operator (or --key-source) presses the keys."""
         how = f"+ flow control ({steerer}, same seeds)" if steer else "autonomous"
         print(
             f"[{next(stage)}/{stages}] {what} policy, {how} ({a.eval_episodes} episodes, seeds {a.eval_seed}+)"
