@@ -64,6 +64,19 @@ def _labels(root: Path) -> list[bool]:
     return [r["success"] for r in recs if r.get("episode_index") is not None]
 
 
+def _select_successful(src: Path, dst: Path, base: Path) -> subprocess.CompletedProcess:
+    """``lerobot-flowcontrol select-successful SRC DST --base-policy BASE``, output captured."""
+    cmd = [
+        str(BIN / "lerobot-flowcontrol"),
+        "select-successful",
+        str(src),
+        str(dst),
+        "--base-policy",
+        str(base),
+    ]
+    return subprocess.run(cmd, capture_output=True, text=True, env=ENV)
+
+
 @pytest.fixture(scope="module")
 def mixed_demos(tmp_path_factory):
     root = tmp_path_factory.mktemp("sel") / "mixed"
@@ -90,19 +103,7 @@ def test_select_successful_keeps_successes_and_the_base_stats(mixed_demos, tmp_p
 
     base = _base_policy(tmp_path, mixed_demos)
     dst = tmp_path / "ok"
-    r = subprocess.run(
-        [
-            str(BIN / "lerobot-flowcontrol"),
-            "select-successful",
-            str(mixed_demos),
-            str(dst),
-            "--base-policy",
-            str(base),
-        ],
-        capture_output=True,
-        text=True,
-        env=ENV,
-    )
+    r = _select_successful(mixed_demos, dst, base)
     assert r.returncode == 0, r.stderr[-2000:]
     n_ok = sum(_labels(mixed_demos))
     assert f"kept {n_ok} of 6 episodes" in r.stdout
@@ -297,19 +298,7 @@ def test_pi05_record_select_finetune_through_the_clis(tmp_path):
     assert feats["observation.environment_state"]["shape"] == [16] and "steer.active" in feats
     assert _labels(rec) == [True], r.stderr[-2000:]  # the left block placed: a success to select
     sel = tmp_path / "sel"
-    r = subprocess.run(
-        [
-            str(BIN / "lerobot-flowcontrol"),
-            "select-successful",
-            str(rec),
-            str(sel),
-            "--base-policy",
-            str(base),
-        ],
-        capture_output=True,
-        text=True,
-        env=ENV,
-    )
+    r = _select_successful(rec, sel, base)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "kept 1 of 1 episodes" in r.stdout
     ft = tmp_path / "ft"
