@@ -130,6 +130,8 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
         seed=args.seed,
         noise=args.noise,
         push_prob=args.push_prob,
+        push_start_s=None if args.push_start_s is None else tuple(args.push_start_s),
+        retarget_phases=tuple(args.retarget_phases),
         gap_cm=args.gap_cm,
         left_prob=args.left_prob,
         wrong_marker_prob=args.wrong_marker_prob,
@@ -296,6 +298,23 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="share of episodes with a keyboard-like sideways push early on that the expert recovers "
         "from; recorded actions stay clean (default: 0)",
+    )
+    p.add_argument(
+        "--push-start-s",
+        type=float,
+        nargs=2,
+        metavar=("FIRST", "LAST"),
+        default=None,
+        help="a push starts between FIRST and LAST seconds after reset (default: the robot's window while "
+        "the choice is made: 0-1.7 s on the Panda, 0-0.5 s on the SO-101)",
+    )
+    p.add_argument(
+        "--retarget-phases",
+        nargs="+",
+        choices=["approach", "descend"],
+        default=["approach"],
+        help="a push that ends in one of these expert phases makes the expert go for the object nearest "
+        "the gripper; after it the expert returns to its own (default: approach)",
     )
     p.add_argument(
         "--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)"

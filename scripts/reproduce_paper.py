@@ -156,18 +156,35 @@ def fig5(a, *_):
     from lerobot_flowcontrol.experiments import five_block as fb
     from lerobot_flowcontrol.experiments.rollouts import load_policy
 
-    policy, pre, post = load_policy(str(checkpoint_path("five_block")), device=a.device)
+    policy, pre, post = load_policy(a.policy or str(checkpoint_path("five_block")), device=a.device)
     rows = []
     for gap in a.gaps:
-        conds = [fb.FiveBlockCondition("autonomous"), fb.FiveBlockCondition("operator average", "average")]
-        if gap == min(a.gaps):  # the paper's change of mind at the tightest gap
-            conds.append(fb.FiveBlockCondition("operator average, K=7", "average", perturb_steps=7))
+        conds = [fb.FiveBlockCondition("autonomous")]
+        conds += [
+            fb.FiveBlockCondition(_operator_row("average", k), "average", perturb_steps=k)
+            for k in _ks(a, "fig5")
+        ]
+        if gap == min(a.gaps) and 7 not in _ks(a, "fig5"):  # the paper's change of mind at the tightest gap
+            conds.append(fb.FiveBlockCondition(_operator_row("average", 7), "average", perturb_steps=7))
         rows += [fb.run_condition(policy, pre, post, gap, c, a.seeds) for c in conds]
     fb.plot(rows, a.out / "fig5.png")
     return rows, fb.table(rows) + (
         "\n\nThe drawn colour is not in the policy's observation: autonomously it picks "
         "by its prior (chance = 20%); the operator knows it and steers."
     )
+
+
+# The operator rows' K (flow steps pushed toward the key's input) when --perturb-steps is not given:
+# IC-only steering, and the K each task's shipped policy follows a late correction best with.
+DEFAULT_KS = {"table1": [0, 4], "fig5": [0, 2]}
+
+
+def _ks(a, experiment: str) -> list[int]:
+    return DEFAULT_KS[experiment] if a.perturb_steps is None else a.perturb_steps
+
+
+def _operator_row(skill: str, k: int) -> str:
+    return f"operator {skill}" + (f", K={k}" if k else "")
 
 
 def table1(a, *_):
@@ -193,8 +210,12 @@ def table1(a, *_):
     env = FlowControlPandaEnv(task, obs_images=False)
     from tqdm import tqdm
 
-    for name in ["autonomous"] + [f"operator {s}" for s in a.operators]:
-        op = None if name == "autonomous" else SimulatedOperator(name.split()[1], seed=7)
+    conds = [("autonomous", None, 0)] + [
+        (_operator_row(s, k), s, k) for s in a.operators for k in _ks(a, "table1")
+    ]
+    for name, skill, k in conds:
+        op = None if skill is None else SimulatedOperator(skill, seed=7)
+        policy.config.steering.perturb_steps = k
         res, nested = [], []
         for s in tqdm(a.seeds, desc=name, leave=False):
             res.append(run_episode(policy, pre, post, env, s, operator=op))
@@ -202,6 +223,7 @@ def table1(a, *_):
         ok = [r for r in res if r.success]
         row = {
             "condition": name,
+            "K": k,
             "episodes": len(res),
             "success": len(ok),
             "mean_seconds_success": float(np.mean([r.seconds for r in ok])) if ok else None,
@@ -240,7 +262,8 @@ def main() -> None:
     p.add_argument(
         "--policy",
         default=None,
-        help="table1: the policy, a shipped checkpoint's name or a directory (default: the task's shipped one)",
+        help="table1 and fig5: the policy, a shipped checkpoint's name or a directory (default: the task's "
+        "shipped one)",
     )
     p.add_argument(
         "--task",
@@ -253,6 +276,15 @@ def main() -> None:
         nargs="*",
         default=["expert", "average", "novice"],
         help="table1: the simulated operators' skills, after the autonomous row (default: expert average novice)",
+    )
+    p.add_argument(
+        "--perturb-steps",
+        type=int,
+        nargs="*",
+        default=None,
+        help="table1 and fig5: K of the operator rows, the first K flow steps pushed toward the key's input "
+        "(--policy.steering.perturb_steps; 0 = initial condition only); one row per K "
+        f"(default: table1 {DEFAULT_KS['table1']}, fig5 {DEFAULT_KS['fig5']}, and fig5 adds K = 7 at its smallest gap)",
     )
     p.add_argument("--out", default="docs/results")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")

@@ -48,6 +48,8 @@ class DemoConfig:
     seed: int = 0
     noise: float = 0.08
     push_prob: float = 0.0  # share of episodes with a sideways push (see experts.SidewaysPush)
+    push_start_s: tuple[float, float] | None = None  # see experts.ExpertConfig.push_start_s
+    retarget_phases: tuple[str, ...] = ("approach",)  # see experts.ExpertConfig.retarget_phases
     gap_cm: int = 4
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
@@ -140,6 +142,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         wrong_marker_prob=cfg.wrong_marker_prob,
         careful_place=cfg.careful_place,
         cup_order=cfg.cup_order,
+        push_start_s=cfg.push_start_s,
+        retarget_phases=cfg.retarget_phases,
     )
     fps = env.embodiment.control_hz
 

@@ -25,6 +25,9 @@ from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
 from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS
 
+# The phases before the grasp, in which a push may change the expert's target.
+RETARGET_PHASES = ("approach", "descend")
+
 
 @dataclass
 class ExpertConfig:
@@ -48,10 +51,37 @@ class ExpertConfig:
     # as the demos show it, and a TCP-aimed place carries the grasp offset. No pause above the hole:
     # with one, the policy learnt to hover there until the episode ran out.
     careful_place: bool = False
+    # Sideways pushes (run_expert_episode's push_prob): a push starts within push_start_s seconds
+    # after reset (None: the robot's own window, while the choice is made) and changes the target
+    # only if it ends while the expert is in one of retarget_phases; after a later push the expert
+    # returns to its own target. With "descend" too, the data says that a steer while the arm is
+    # already going down means the other object, which marker_bowl needs: its markers are 10 cm
+    # apart and the arm starts down at once, so a choice is still changed there.
+    push_start_s: tuple[float, float] | None = None
+    retarget_phases: tuple[str, ...] = ("approach",)
 
     def __post_init__(self) -> None:
         if self.cup_order not in CUP_ORDERS:
             raise InvalidInputError(f"cup_order must be one of {CUP_ORDERS}, got {self.cup_order!r}")
+        self.retarget_phases = tuple(self.retarget_phases)
+        bad = [p for p in self.retarget_phases if p not in RETARGET_PHASES]
+        if bad:
+            raise InvalidInputError(
+                f"retarget_phases {bad}: a push can change the target only before the grasp, in {RETARGET_PHASES}"
+            )
+        if self.push_start_s is not None:
+            a, b = (float(x) for x in self.push_start_s)
+            if not (np.isfinite(a) and np.isfinite(b) and 0 <= a <= b):
+                raise InvalidInputError(
+                    f"push_start_s must be two seconds 0 <= first <= last, got {self.push_start_s}"
+                )
+            self.push_start_s = (a, b)
+
+    def push_start_steps(self, hz: float, default: tuple[int, int]) -> tuple[int, int]:
+        """The push's start window in control steps at ``hz`` (``default`` when not set)."""
+        if self.push_start_s is None:
+            return default
+        return int(round(self.push_start_s[0] * hz)), int(round(self.push_start_s[1] * hz))
 
 
 @dataclass
@@ -131,14 +161,15 @@ class ScriptedExpert:
         return dict(self.choice)
 
     def retarget_nearest(self) -> bool:
-        """Still approaching? Then go for the candidate object nearest the TCP (xy) instead.
+        """In one of the config's ``retarget_phases``? Then go for the candidate object nearest the
+        TCP (xy) instead.
 
         Called after a sideways push: a person who pushes the arm toward the other block means that
         block, so the demo continues to the object the arm now heads for (re-planned from here).
         Returns whether the target changed.
         """
         env = self.env
-        if self.k != 0 or env.task_name not in ("two_block", "marker_bowl"):
+        if self.phase not in self.cfg.retarget_phases or env.task_name not in ("two_block", "marker_bowl"):
             return False
         names = (
             [f"block_{s}" for s in ("left", "right")]
@@ -421,7 +452,12 @@ def run_expert_episode(
             else ExecutionNoise(scale=noise, rng=rng)
         )
     push = (
-        SidewaysPush(prob=push_prob, rng=np.random.default_rng(seed + 15485863), kin=expert.kin)
+        SidewaysPush(
+            prob=push_prob,
+            start=expert.cfg.push_start_steps(HZ, SidewaysPush.start),
+            rng=np.random.default_rng(seed + 15485863),
+            kin=expert.kin,
+        )
         if push_prob > 0
         else None
     )

@@ -39,12 +39,13 @@ class SO101ExpertConfig(ExpertConfig):
     grasp_jitter: float = 0.002
 
 
-def so101_push(prob: float, rng: np.random.Generator, kin) -> SidewaysPush:
+def so101_push(
+    prob: float, rng: np.random.Generator, kin, config: ExpertConfig | None = None
+) -> SidewaysPush:
     """A keyboard-like sideways push at the SO-101's key speed and control rate."""
-    # 0.33-1 s long, starting in the first half second: while the block choice is made.
-    return SidewaysPush(
-        prob=prob, speed=(0.06, 0.14), duration=(HZ // 3, HZ), start=(0, HZ // 2), rng=rng, kin=kin
-    )
+    # 0.33-1 s long, by default starting in the first half second: while the block choice is made.
+    start = (config or SO101ExpertConfig()).push_start_steps(HZ, (0, HZ // 2))
+    return SidewaysPush(prob=prob, speed=(0.06, 0.14), duration=(HZ // 3, HZ), start=start, rng=rng, kin=kin)
 
 
 class SO101Expert:
@@ -74,9 +75,10 @@ class SO101Expert:
         return dict(self.choice)
 
     def retarget_nearest(self) -> bool:
-        """Still approaching? Then go for the block nearest the grasp point (after a push)."""
+        """In one of the config's ``retarget_phases``? Then go for the block nearest the grasp point
+        (after a push)."""
         env = self.env
-        if self.k != 0:
+        if self.phase not in self.cfg.retarget_phases:
             return False
         tcp = env.tcp_pos[:2]
         names = ("block_left", "block_right")
@@ -195,7 +197,9 @@ def run_so101_expert_episode(
         else None
     )
     push = (
-        so101_push(push_prob, np.random.default_rng(seed + 15485863), expert.kin) if push_prob > 0 else None
+        so101_push(push_prob, np.random.default_rng(seed + 15485863), expert.kin, expert.cfg)
+        if push_prob > 0
+        else None
     )
     steps = settle = 0
     phases: list[str] = []

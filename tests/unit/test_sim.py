@@ -316,3 +316,45 @@ def test_cup_operator_with_every_cup_up_by_the_hand_presses_nothing():
     op = SimulatedOperator("average", seed=1)
     keys = [op(env, step) for step in range(20)]
     assert not any(np.any(k.direction) for k in keys)  # (it may mark the success)
+
+
+def test_a_push_retargets_only_in_the_configured_phases():
+    """retarget_phases gates the change of target; push_start_s moves the push's window; bad values
+    are refused with the allowed ones."""
+    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+
+    def expert_in_descend(phases):
+        env.reset(seed=3)
+        ex = ScriptedExpert(env, ExpertConfig(wrong_marker_prob=0.0, retarget_phases=phases), seed=3)
+        ex.reset()
+        while ex.phase != "descend":
+            env.step(ex.act())
+        # Over red and going down; pretend the plan is for the marker furthest away, so the one
+        # nearest the TCP (red) is another than the plan's.
+        far = max(
+            (f"marker_{c}" for c in ("black", "blue")),
+            key=lambda n: float(np.linalg.norm(env.object_pose(n)[0][:2] - env.tcp_pos[:2])),
+        )
+        for w in ex.plan:
+            w.obj = far
+        return ex, far
+
+    ex, far = expert_in_descend(("approach",))
+    assert not ex.retarget_nearest() and ex.phase == "descend"
+    ex, far = expert_in_descend(("approach", "descend"))
+    assert ex.retarget_nearest()
+    assert ex.choice == {"marker": "red", "retargeted_from": far.removeprefix("marker_")}
+    assert ex.phase == "approach" and ex.plan[0].obj == "marker_red"
+
+    cfg = ExpertConfig(push_start_s=(1.0, 2.0))
+    assert cfg.push_start_steps(CONTROL_HZ, (0, 25)) == (CONTROL_HZ, 2 * CONTROL_HZ)
+    assert ExpertConfig().push_start_steps(CONTROL_HZ, (0, 25)) == (0, 25)
+    starts = set()
+    for seed in range(12):
+        r = run_expert_episode(env, seed=seed, config=cfg, push_prob=1.0)
+        starts.add(r["push"][0])
+    assert min(starts) >= CONTROL_HZ and max(starts) <= 2 * CONTROL_HZ and len(starts) > 1
+    with pytest.raises(ValueError, match="before the grasp"):
+        ExpertConfig(retarget_phases=("lift",))
+    with pytest.raises(ValueError, match="push_start_s"):
+        ExpertConfig(push_start_s=(2.0, 1.0))
