@@ -175,8 +175,9 @@ def fig5(a, *_):
 
 
 # The operator rows' K (flow steps pushed toward the key's input) when --perturb-steps is not given:
-# IC-only steering, and the K each task's shipped policy follows a late correction best with.
-DEFAULT_KS = {"table1": [0, 4], "fig5": [0, 2]}
+# IC-only steering, and on marker_bowl also K = 4, with which the shipped policy follows a steer it
+# resists from the initial condition alone (docs/results.md, Table 1).
+DEFAULT_KS = {"table1": [0, 4], "fig5": [0]}
 
 
 def _ks(a, experiment: str) -> list[int]:

@@ -353,12 +353,7 @@ def test_reproduce_paper_smoke(tmp_path):
     # conformity and latency are measured for every method
     assert all(r["sample_distance"] >= 0 and r["chunk_time_ratio"] > 0 for r in base)
     fig5 = json.loads((tmp_path / "fig5.json").read_text())["rows"]
-    assert {r["condition"] for r in fig5} == {
-        "autonomous",
-        "operator average",
-        "operator average, K=2",
-        "operator average, K=7",
-    }
+    assert {r["condition"] for r in fig5} == {"autonomous", "operator average", "operator average, K=7"}
     table1 = json.loads((tmp_path / "table1.json").read_text())["rows"]
     assert [(r["condition"], r["K"]) for r in table1[:3]] == [
         ("autonomous", 0),
