@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     from lerobot_flowcontrol.data.demos import IMAGE_MODES, PHASES
     from lerobot_flowcontrol.embodiment import ACTION_SPACES
     from lerobot_flowcontrol.sim.robots import SIM_ROBOTS
-    from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, CUP_ORDERS, TASKS
+    from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, CUP_ORDERS, RETARGET_PHASES, TASKS
 
     p = sub.add_parser(
         "make-demos",
@@ -311,8 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--retarget-phases",
         nargs="+",
-        choices=["approach", "descend"],
-        default=["approach"],
+        choices=RETARGET_PHASES,
+        default=[RETARGET_PHASES[0]],
         help="a push that ends in one of these expert phases makes the expert go for the object nearest "
         "the gripper; after it the expert returns to its own (default: approach)",
     )

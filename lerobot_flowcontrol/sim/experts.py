@@ -23,10 +23,7 @@ from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotatio
 from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
 from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
-from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS
-
-# The phases before the grasp, in which a push may change the expert's target.
-RETARGET_PHASES = ("approach", "descend")
+from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
 
 
 @dataclass

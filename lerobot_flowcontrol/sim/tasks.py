@@ -38,6 +38,9 @@ FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
 MARKER_COLORS = ("red", "black", "blue")
 ALLOWED_GAPS_CM = (0, 2, 4)
 CUP_ORDERS = ("random", "index")  # cup_stack demos: the scripted expert's stacking order
+# The scripted experts' phases before the grasp, in which a push may change their target
+# (make-demos --retarget-phases).
+RETARGET_PHASES = ("approach", "descend")
 TARGETS = ("any", "left", "right")  # two_block's: which placed block counts as success
 HOLE_INNER = 0.02  # inner half-width: 4 cm opening, 6 cm outside
 HOLE_HEIGHT = 0.02
