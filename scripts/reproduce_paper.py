@@ -175,8 +175,8 @@ def fig5(a, *_):
 
 
 # The operator rows' K (flow steps pushed toward the key's input) when --perturb-steps is not given:
-# IC-only steering, and on marker_bowl also K = 4, with which the shipped policy follows a steer it
-# resists from the initial condition alone (docs/results.md, Table 1).
+# IC-only steering, and in table1 also K = 4, with which the shipped marker_bowl policy follows a
+# steer it resists from the initial condition alone (docs/results.md, Table 1).
 DEFAULT_KS = {"table1": [0, 4], "fig5": [0]}
 
 

@@ -39,12 +39,10 @@ class SO101ExpertConfig(ExpertConfig):
     grasp_jitter: float = 0.002
 
 
-def so101_push(
-    prob: float, rng: np.random.Generator, kin, config: ExpertConfig | None = None
-) -> SidewaysPush:
+def so101_push(prob: float, rng: np.random.Generator, kin, config: ExpertConfig) -> SidewaysPush:
     """A keyboard-like sideways push at the SO-101's key speed and control rate."""
     # 0.33-1 s long, by default starting in the first half second: while the block choice is made.
-    start = (config or SO101ExpertConfig()).push_start_steps(HZ, (0, HZ // 2))
+    start = config.push_start_steps(HZ, (0, HZ // 2))
     return SidewaysPush(prob=prob, speed=(0.06, 0.14), duration=(HZ // 3, HZ), start=start, rng=rng, kin=kin)
 
 
