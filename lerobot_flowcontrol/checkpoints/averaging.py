@@ -32,6 +32,14 @@ def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
     return kept
 
 
+def _architecture(config_file: Path) -> str:
+    import json
+
+    config = json.loads(config_file.read_text())
+    config.pop("pretrained_path", None)
+    return json.dumps(config, sort_keys=True)
+
+
 def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: bool = False) -> Path:
     """Write a checkpoint whose weights are the mean of ``paths``' weights (stochastic weight averaging).
 
@@ -54,7 +62,8 @@ def average_checkpoints(paths: list[str | Path], out: str | Path, overwrite: boo
         if not (p / SAFETENSORS_SINGLE_FILE).is_file():
             raise InputNotFoundError(f"{p} has no {SAFETENSORS_SINGLE_FILE}: pass pretrained_model folders")
     # One config means one architecture: the same tensor names and shapes in every checkpoint.
-    if len({(p / CONFIG_NAME).read_text() for p in paths}) != 1:
+    # `--resume=true` sets `pretrained_path` in the checkpoints it writes; a resumed run is still one run.
+    if len({_architecture(p / CONFIG_NAME) for p in paths}) != 1:
         raise InvalidInputError(
             f"the checkpoints have different {CONFIG_NAME} files: average checkpoints of one training run"
         )

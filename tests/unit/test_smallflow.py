@@ -229,6 +229,12 @@ def test_average_checkpoints_is_the_mean_of_the_weights_and_loads(tmp_path):
         average_checkpoints([dirs[0], other], tmp_path / "mixed")
     with pytest.raises(FileNotFoundError, match="saved steps: 100, 200, 300"):
         run_checkpoints(tmp_path / "run", from_step=400)
+    # `--resume=true` writes its checkpoints with `pretrained_path` set: still the same run
+    resumed = tmp_path / "run" / "checkpoints" / "000400" / "pretrained_model"
+    p = _policy(seed=3)
+    p.config.pretrained_path = str(dirs[-1])
+    p.save_pretrained(resumed)
+    assert SmallFlowFCPolicy.from_pretrained(average_checkpoints([dirs[-1], resumed], tmp_path / "r"))
 
 
 def test_action_history_conditions_the_chunk_and_is_recorded():
