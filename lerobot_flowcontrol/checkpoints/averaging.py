@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from lerobot_flowcontrol.core.errors import InputNotFoundError, InvalidInputError, OutputExistsError
@@ -33,8 +34,6 @@ def run_checkpoints(run_dir: str | Path, from_step: int = 0) -> list[Path]:
 
 
 def _architecture(config_file: Path) -> str:
-    import json
-
     config = json.loads(config_file.read_text())
     config.pop("pretrained_path", None)
     return json.dumps(config, sort_keys=True)

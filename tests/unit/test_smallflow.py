@@ -234,7 +234,11 @@ def test_average_checkpoints_is_the_mean_of_the_weights_and_loads(tmp_path):
     p = _policy(seed=3)
     p.config.pretrained_path = str(dirs[-1])
     p.save_pretrained(resumed)
-    assert SmallFlowFCPolicy.from_pretrained(average_checkpoints([dirs[-1], resumed], tmp_path / "r"))
+    both = SmallFlowFCPolicy.from_pretrained(average_checkpoints([dirs[-1], resumed], tmp_path / "r"))
+    torch.testing.assert_close(
+        both.state_dict()["model.out.weight"],
+        (parts[-1]["model.out.weight"] + p.state_dict()["model.out.weight"]) / 2,
+    )
 
 
 def test_action_history_conditions_the_chunk_and_is_recorded():
