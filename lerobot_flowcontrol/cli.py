@@ -138,6 +138,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
         cup_order=args.cup_order,
         keep_failed=args.keep_failed,
         careful_place=args.careful_place,
+        careful_grasp=args.careful_grasp,
         action_mode=args.action_mode,
         start_phase=args.start_phase,
         max_frames=args.max_frames,
@@ -347,6 +348,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="two_block / five_block: aim the held block (not the TCP) at the hole, lower slowly "
         "and release just above the rim (a more precise place to learn)",
+    )
+    p.add_argument(
+        "--careful-grasp",
+        action="store_true",
+        help="the Panda's tasks: descend the last 3 cm slowly and settle before closing (marker_bowl: "
+        "a policy learns to close at the marker's height, not above it)",
     )
     p.add_argument(
         "--action-mode",

@@ -25,6 +25,12 @@ from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
 from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
 
+#: ``careful_grasp``: the slow last leg of the descent (m above the grasp, m/s) and the steps
+#: held at the bottom with the gripper open before it closes.
+CAREFUL_GRASP_HEIGHT = 0.03
+CAREFUL_GRASP_SPEED = 0.04
+CAREFUL_GRASP_SETTLE = 4
+
 
 @dataclass
 class ExpertConfig:
@@ -48,6 +54,10 @@ class ExpertConfig:
     # as the demos show it, and a TCP-aimed place carries the grasp offset. No pause above the hole:
     # with one, the policy learnt to hover there until the episode ran out.
     careful_place: bool = False
+    # Descend the last few centimetres slowly and settle before closing. A 1.6 cm marker is
+    # grasped only with the fingertips below its top; a policy trained on a full-speed descent
+    # learnt to close up to 1.5 cm above the expert's grasp height, where the fingers miss it.
+    careful_grasp: bool = False
     # Sideways pushes (run_expert_episode's push_prob): a push starts within push_start_s seconds
     # after reset (None: the robot's own window, while the choice is made) and changes the target
     # only if it ends while the expert is in one of retarget_phases; after a later push the expert
@@ -241,9 +251,25 @@ class ScriptedExpert:
             held, goal = obj_name, np.asarray(target_xy, dtype=float)
             track = lambda: self._aim_held_at(held, goal)  # noqa: E731
             slow, over_tol, lower_tol = 0.10, 0.006, 0.004
+        if cfg.careful_grasp:
+            # Both legs are "descend", so a push while going down still retargets.
+            descend = [
+                Waypoint(g_pos + [0.0, 0.0, CAREFUL_GRASP_HEIGHT], yaw, 0.0, tol=0.008, label="descend"),
+                Waypoint(
+                    g_pos,
+                    yaw,
+                    0.0,
+                    tol=0.003,
+                    hold=CAREFUL_GRASP_SETTLE,
+                    label="descend",
+                    max_speed=CAREFUL_GRASP_SPEED,
+                ),
+            ]
+        else:
+            descend = [Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend")]
         wps = [
             Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
-            Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend"),
+            *descend,
             Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
             Waypoint(lift, yaw, 1.0, tol=0.015, label="lift"),
             Waypoint(
@@ -268,9 +294,14 @@ class ScriptedExpert:
             return
         if self.env.object_pose(wp.obj)[0][2] > 0.03 + (0.0 if "cup" not in wp.obj else 0.03):
             return
-        start = self.k - 4
+        start = max(
+            i for i in range(self.k) if self.plan[i].obj == wp.obj and self.plan[i].label == "approach"
+        )
+        end = start
+        while end < len(self.plan) and self.plan[end].obj == wp.obj:
+            end += 1
         target_xy, kind, level = self._pick_args[wp.obj]
-        self.plan[start : start + 9] = self._pick_place(wp.obj, target_xy, kind, level)
+        self.plan[start:end] = self._pick_place(wp.obj, target_xy, kind, level)
         self.k, self.hold = start, 0
         self.retries += 1
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment.kinematics import rot_z
 
 from . import so101
@@ -37,6 +38,14 @@ class SO101ExpertConfig(ExpertConfig):
     approach_height: tuple[float, float] = (0.05, 0.07)
     via_offset: float = 0.02
     grasp_jitter: float = 0.002
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.careful_grasp:
+            raise InvalidInputError(
+                "careful_grasp is the Panda expert's (marker_bowl); the SO-101 expert's two_block grasp "
+                "has no slow descent: leave --careful-grasp out for --robot so101"
+            )
 
 
 def so101_push(prob: float, rng: np.random.Generator, kin, config: ExpertConfig) -> SidewaysPush:

@@ -303,6 +303,58 @@ def test_careful_place_puts_the_block_on_the_hole_centre():
     assert err[True] < 0.002 and err[True] < 0.5 * err[False], err
 
 
+def test_careful_grasp_closes_lower_and_its_retry_replans_the_whole_pick():
+    """--careful-grasp: the gripper starts closing with the TCP lower than after a full-speed
+    descent (the marker is 1.6 cm tall). A grasp that loses the marker is planned again from the
+    approach: the pick now has one waypoint more, and a retry that assumed the old count resumed
+    mid-plan."""
+    from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
+
+    env = FlowControlPandaEnv("marker_bowl", obs_images=False)
+    close_z = {}
+    for careful in (False, True):
+        zs = []
+        for seed in range(3):
+            seen = []
+
+            def on_step(obs, action, info, seen=seen):
+                seen.append(float(env.tcp_pos[2]))
+
+            r = run_expert_episode(
+                env, seed, ExpertConfig(wrong_marker_prob=0.0, careful_grasp=careful), on_step=on_step
+            )
+            assert r["success"], (careful, seed)
+            zs.append(seen[r["phases"].index("grasp")])
+        close_z[careful] = float(np.mean(zs))
+    assert close_z[True] < close_z[False] - 0.001, close_z
+
+    from lerobot_flowcontrol.sim.experts import ScriptedExpert
+
+    env.reset(seed=0)
+    expert = ScriptedExpert(env, ExpertConfig(wrong_marker_prob=0.0, careful_grasp=True), seed=0)
+    expert.reset()
+    plan = [w.label for w in expert.plan]
+    start = env.objects()["marker_red"][0].copy()
+    dropped = False
+    for _ in range(600):
+        env.step(expert.act())
+        if not dropped and env.objects()["marker_red"][0][2] > 0.05:  # lifted: take it out of the hand
+            _place(env, "marker_red", start + [0.0, 0.0, 0.002])
+            dropped = True
+        if expert.done:
+            break
+    assert dropped and expert.retries == 1 and env.evaluate()["is_success"]
+    assert [w.label for w in expert.plan] == plan
+
+
+def test_careful_grasp_is_refused_for_the_so101_expert():
+    from lerobot_flowcontrol.core.errors import InvalidInputError
+    from lerobot_flowcontrol.sim.so101_expert import SO101ExpertConfig
+
+    with pytest.raises(InvalidInputError, match="--careful-grasp"):
+        SO101ExpertConfig(careful_grasp=True)
+
+
 def test_cup_operator_with_every_cup_up_by_the_hand_presses_nothing():
     """cup_stack: a lifted stack (every cup high and under the TCP) leaves the operator no base to
     aim at; it holds no arrow instead of failing (it raised a KeyError mid-episode)."""
