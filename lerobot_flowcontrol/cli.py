@@ -131,7 +131,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
         noise=args.noise,
         push_prob=args.push_prob,
         push_start_s=None if args.push_start_s is None else tuple(args.push_start_s),
-        retarget_phases=tuple(args.retarget_phases),
+        retarget_phases=None if args.retarget_phases is None else tuple(args.retarget_phases),
         gap_cm=args.gap_cm,
         left_prob=args.left_prob,
         wrong_marker_prob=args.wrong_marker_prob,
@@ -313,9 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--retarget-phases",
         nargs="+",
         choices=RETARGET_PHASES,
-        default=[RETARGET_PHASES[0]],
+        default=None,
         help="a push that ends in one of these expert phases makes the expert go for the object nearest "
-        "the gripper; after it the expert returns to its own (default: approach)",
+        "the gripper; after it the expert returns to its own (default: approach; five_block: none, "
+        "its pushes return to the expert's block unless phases are given; cup_stack: none allowed)",
     )
     p.add_argument(
         "--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)"

@@ -49,7 +49,7 @@ class DemoConfig:
     noise: float = 0.08
     push_prob: float = 0.0  # share of episodes with a sideways push (see experts.SidewaysPush)
     push_start_s: tuple[float, float] | None = None  # see experts.ExpertConfig.push_start_s
-    retarget_phases: tuple[str, ...] = ("approach",)  # see experts.ExpertConfig.retarget_phases
+    retarget_phases: tuple[str, ...] | None = None  # see experts.ExpertConfig.retarget_phases
     gap_cm: int = 4
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47

@@ -23,7 +23,7 @@ from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotatio
 from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
 from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
-from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
+from .tasks import CUP_ORDERS, FIVE_COLORS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
 
 #: ``careful_grasp``: the slow last leg of the descent (m above the grasp, m/s) and the steps
 #: held at the bottom with the gripper open before it closes.
@@ -63,15 +63,17 @@ class ExpertConfig:
     # only if it ends while the expert is in one of retarget_phases; after a later push the expert
     # returns to its own target. With "descend" too, the data says that a steer while the arm is
     # already going down means the other object, which marker_bowl needs: its markers are 10 cm
-    # apart and the arm starts down at once, so a choice is still changed there.
+    # apart and the arm starts down at once, so a choice is still changed there. None: the task's
+    # default (retarget_phases_for).
     push_start_s: tuple[float, float] | None = None
-    retarget_phases: tuple[str, ...] = ("approach",)
+    retarget_phases: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.cup_order not in CUP_ORDERS:
             raise InvalidInputError(f"cup_order must be one of {CUP_ORDERS}, got {self.cup_order!r}")
-        self.retarget_phases = tuple(self.retarget_phases)
-        bad = [p for p in self.retarget_phases if p not in RETARGET_PHASES]
+        if self.retarget_phases is not None:
+            self.retarget_phases = tuple(self.retarget_phases)
+        bad = [p for p in self.retarget_phases or () if p not in RETARGET_PHASES]
         if bad:
             raise InvalidInputError(
                 f"retarget_phases {bad}: a push can change the target only before the grasp, in {RETARGET_PHASES}"
@@ -83,6 +85,20 @@ class ExpertConfig:
                     f"push_start_s must be two seconds 0 <= first <= last, got {self.push_start_s}"
                 )
             self.push_start_s = (a, b)
+
+    def retarget_phases_for(self, task: str) -> tuple[str, ...]:
+        """The phases in which a push retargets on ``task``: the config's, else ("approach",), except
+        on five_block, whose pushes return to the expert's own block unless phases are given (its
+        shipped recipe's demos were made so), and cup_stack, which has no target to change."""
+        if task == "cup_stack":
+            if self.retarget_phases:
+                raise InvalidInputError(
+                    "cup_stack's pushes cannot retarget (the next cup is the order's): leave --retarget-phases out"
+                )
+            return ()
+        if self.retarget_phases is not None:
+            return self.retarget_phases
+        return () if task == "five_block" else ("approach",)
 
     def push_start_steps(self, hz: float, default: tuple[int, int]) -> tuple[int, int]:
         """The push's start window in control steps at ``hz`` (``default`` when not set)."""
@@ -126,6 +142,7 @@ class ScriptedExpert:
         # At DROID's home the fingers close along the world's (1, -1) diagonal; yaw 0 here means
         # "fingers close along world y", so a grasp yaw is the object's own yaw.
         self.R_ref = rot_z(-np.pi / 4) @ R_home
+        self.retarget_phases = self.cfg.retarget_phases_for(env.task_name)
         self.plan: list[Waypoint] = []
         self.choice: dict = {}
         self.k = 0
@@ -176,19 +193,19 @@ class ScriptedExpert:
         Returns whether the target changed.
         """
         env = self.env
-        if self.phase not in self.cfg.retarget_phases or env.task_name not in ("two_block", "marker_bowl"):
+        if self.phase not in self.retarget_phases:
             return False
-        names = (
-            [f"block_{s}" for s in ("left", "right")]
-            if env.task_name == "two_block"
-            else [f"marker_{c}" for c in MARKER_COLORS]
-        )
+        names = {
+            "two_block": [f"block_{s}" for s in ("left", "right")],
+            "five_block": [f"block_{c}" for c in FIVE_COLORS],
+            "marker_bowl": [f"marker_{c}" for c in MARKER_COLORS],
+        }[env.task_name]
         tcp = env.tcp_pos[:2]
         nearest = min(names, key=lambda n: float(np.linalg.norm(env.object_pose(n)[0][:2] - tcp)))
         current = self.plan[0].obj
         if nearest == current:
             return False
-        if env.task_name == "two_block":
+        if env.task_name in ("two_block", "five_block"):
             self.choice = {
                 "block": nearest.removeprefix("block_"),
                 "retargeted_from": current.removeprefix("block_"),

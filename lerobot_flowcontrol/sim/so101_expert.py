@@ -85,7 +85,7 @@ class SO101Expert:
         """In one of the config's ``retarget_phases``? Then go for the block nearest the grasp point
         (after a push)."""
         env = self.env
-        if self.phase not in self.cfg.retarget_phases:
+        if self.phase not in self.cfg.retarget_phases_for(self.env.task_name):
             return False
         tcp = env.tcp_pos[:2]
         names = ("block_left", "block_right")

@@ -410,3 +410,26 @@ def test_a_push_retargets_only_in_the_configured_phases():
         ExpertConfig(retarget_phases=("lift",))
     with pytest.raises(ValueError, match="push_start_s"):
         ExpertConfig(push_start_s=(2.0, 1.0))
+
+
+def test_five_block_pushes_retarget_only_when_phases_are_given():
+    """five_block's pushes returned to the expert's own block whatever --retarget-phases said (the
+    flag was silently ignored there). Given phases they now go for the block nearest the gripper;
+    by default they still return, so the shipped recipe's demos are unchanged. cup_stack refuses
+    phases: its next cup is the order's."""
+    env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
+    outcomes = {}
+    for phases in (None, ("approach", "descend")):
+        cfg = ExpertConfig(careful_place=True, push_start_s=(0.0, 2.0), retarget_phases=phases)
+        rows = [run_expert_episode(env, s, cfg, noise=0.08, push_prob=1.0) for s in range(8)]
+        outcomes[phases] = [r["choice"].get("retargeted_from") for r in rows]
+        for r in rows:  # the expert places the block it ends up going for
+            assert r["info"]["placed"] == r["choice"]["block"], r
+    assert not any(outcomes[None])
+    assert sum(x is not None for x in outcomes[("approach", "descend")]) >= 2, outcomes
+
+    cup = FlowControlPandaEnv("cup_stack", obs_images=False)
+    cup.reset(seed=0)
+    assert ScriptedExpert(cup, ExpertConfig()).retarget_phases == ()
+    with pytest.raises(ValueError, match="--retarget-phases"):
+        ScriptedExpert(cup, ExpertConfig(retarget_phases=("approach",)))
