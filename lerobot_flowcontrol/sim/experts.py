@@ -54,9 +54,10 @@ class ExpertConfig:
     # as the demos show it, and a TCP-aimed place carries the grasp offset. No pause above the hole:
     # with one, the policy learnt to hover there until the episode ran out.
     careful_place: bool = False
-    # Descend the last few centimetres slowly and settle before closing. A 1.6 cm marker is
-    # grasped only with the fingertips below its top; a policy trained on a full-speed descent
-    # learnt to close up to 1.5 cm above the expert's grasp height, where the fingers miss it.
+    # Descend the last few centimetres slowly and settle before closing. After a full-speed descent
+    # the expert closes when its command reaches the grasp point while the arm still lags above
+    # it; a policy copies that early close with its own error on top, and over a marker only 1.6 cm
+    # tall the fingers then close above it (model card: the close heights measured).
     careful_grasp: bool = False
     # Sideways pushes (run_expert_episode's push_prob): a push starts within push_start_s seconds
     # after reset (None: the robot's own window, while the choice is made) and changes the target
