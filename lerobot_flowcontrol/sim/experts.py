@@ -23,7 +23,7 @@ from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotatio
 from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
 from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
-from .tasks import CUP_ORDERS, FIVE_COLORS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
+from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
 
 #: ``careful_grasp``: the slow last leg of the descent (m above the grasp, m/s) and the steps
 #: held at the bottom with the gripper open before it closes.
@@ -196,28 +196,19 @@ class ScriptedExpert:
         env = self.env
         if self.phase not in self.retarget_phases:
             return False
-        names = {
-            "two_block": [f"block_{s}" for s in ("left", "right")],
-            "five_block": [f"block_{c}" for c in FIVE_COLORS],
-            "marker_bowl": [f"marker_{c}" for c in MARKER_COLORS],
-        }[env.task_name]
-        tcp = env.tcp_pos[:2]
-        nearest = min(names, key=lambda n: float(np.linalg.norm(env.object_pose(n)[0][:2] - tcp)))
         current = self.plan[0].obj
+        target_xy, kind, level = self._pick_args[current]
+        # The candidates are the task's other objects of the same kind (blocks, markers).
+        poses = {n: pose for n, pose in env.objects().items() if n.startswith(f"{kind}_")}
+        tcp = env.tcp_pos[:2]
+        nearest = min(poses, key=lambda n: float(np.linalg.norm(poses[n][0][:2] - tcp)))
         if nearest == current:
             return False
-        if env.task_name in ("two_block", "five_block"):
-            self.choice = {
-                "block": nearest.removeprefix("block_"),
-                "retargeted_from": current.removeprefix("block_"),
-            }
-            self.plan = self._pick_place(nearest, env.fixtures["hole"], kind="block")
-        else:
-            self.choice = {
-                "marker": nearest.removeprefix("marker_"),
-                "retargeted_from": current.removeprefix("marker_"),
-            }
-            self.plan = self._pick_place(nearest, env.fixtures["bowl"], kind="marker")
+        self.choice = {
+            kind: nearest.removeprefix(f"{kind}_"),
+            "retargeted_from": current.removeprefix(f"{kind}_"),
+        }
+        self.plan = self._pick_place(nearest, target_xy, kind, level)
         self.k = self.hold = 0
         return True
 

@@ -65,6 +65,7 @@ class SO101Expert:
         self.cfg = config or SO101ExpertConfig()
         self.rng = np.random.default_rng(seed)
         self.kin = so101.grasp_kinematics()
+        self.retarget_phases = self.cfg.retarget_phases_for(env.task_name)
         self.plan: list[Waypoint] = []
         self.choice: dict = {}
         self.k = 0
@@ -85,7 +86,7 @@ class SO101Expert:
         """In one of the config's ``retarget_phases``? Then go for the block nearest the grasp point
         (after a push)."""
         env = self.env
-        if self.phase not in self.cfg.retarget_phases_for(self.env.task_name):
+        if self.phase not in self.retarget_phases:
             return False
         tcp = env.tcp_pos[:2]
         names = ("block_left", "block_right")

@@ -387,8 +387,10 @@ def test_a_push_retargets_only_in_the_configured_phases():
             (f"marker_{c}" for c in ("black", "blue")),
             key=lambda n: float(np.linalg.norm(env.object_pose(n)[0][:2] - env.tcp_pos[:2])),
         )
-        for w in ex.plan:
-            w.obj = far
+        k = ex.k
+        ex.plan = ex._pick_place(far, env.fixtures["bowl"], kind="marker")
+        ex.k = k
+        assert ex.phase == "descend"
         return ex, far
 
     ex, far = expert_in_descend(("approach",))
