@@ -278,28 +278,32 @@ def test_make_demos_start_phase_and_max_frames_crop_episodes(tmp_path):
         )
 
 
+def _mean_at_phase(env, config, phase, probe, seeds=range(3), **kw) -> float:
+    """``probe()`` at the first step of the expert's ``phase``, averaged over successful demos."""
+    values = []
+    for seed in seeds:
+        trace = []
+        r = run_expert_episode(env, seed, config, on_step=lambda *_, t=trace: t.append(probe()), **kw)
+        assert r["success"], (config, seed)
+        values.append(trace[r["phases"].index(phase)])
+    return float(np.mean(values))
+
+
 def test_careful_place_puts_the_block_on_the_hole_centre():
     """--careful-place: at release the held block is over the hole's centre (the default aims the
     TCP, so the grasp offset remains), and the demo still succeeds."""
-    from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
-
     env = FlowControlPandaEnv("two_block", obs_images=False)
-    err = {}
-    for careful in (False, True):
-        offs = []
-        for seed in range(3):
-            track = []
 
-            def on_step(obs, action, info, track=track):
-                held = max(env.objects().values(), key=lambda v: v[0][2])[0]
-                track.append(np.linalg.norm(held[:2] - np.asarray(env.fixtures["hole"])))
+    def held_off_hole():
+        held = max(env.objects().values(), key=lambda v: v[0][2])[0]
+        return np.linalg.norm(held[:2] - np.asarray(env.fixtures["hole"]))
 
-            r = run_expert_episode(
-                env, seed, ExpertConfig(careful_place=careful), noise=0.08, on_step=on_step
-            )
-            assert r["success"]
-            offs.append(track[r["phases"].index("release")])
-        err[careful] = float(np.mean(offs))
+    err = {
+        careful: _mean_at_phase(
+            env, ExpertConfig(careful_place=careful), "release", held_off_hole, noise=0.08
+        )
+        for careful in (False, True)
+    }
     assert err[True] < 0.002 and err[True] < 0.5 * err[False], err
 
 
@@ -308,27 +312,17 @@ def test_careful_grasp_closes_lower_and_its_retry_replans_the_whole_pick():
     descent (the marker is 1.6 cm tall). A grasp that loses the marker is planned again from the
     approach: the pick now has one waypoint more, and a retry that assumed the old count resumed
     mid-plan."""
-    from lerobot_flowcontrol.sim.experts import ExpertConfig, run_expert_episode
-
     env = FlowControlPandaEnv("marker_bowl", obs_images=False)
-    close_z = {}
-    for careful in (False, True):
-        zs = []
-        for seed in range(3):
-            seen = []
-
-            def on_step(obs, action, info, seen=seen):
-                seen.append(float(env.tcp_pos[2]))
-
-            r = run_expert_episode(
-                env, seed, ExpertConfig(wrong_marker_prob=0.0, careful_grasp=careful), on_step=on_step
-            )
-            assert r["success"], (careful, seed)
-            zs.append(seen[r["phases"].index("grasp")])
-        close_z[careful] = float(np.mean(zs))
+    close_z = {
+        careful: _mean_at_phase(
+            env,
+            ExpertConfig(wrong_marker_prob=0.0, careful_grasp=careful),
+            "grasp",
+            lambda: float(env.tcp_pos[2]),
+        )
+        for careful in (False, True)
+    }
     assert close_z[True] < close_z[False] - 0.001, close_z
-
-    from lerobot_flowcontrol.sim.experts import ScriptedExpert
 
     env.reset(seed=0)
     expert = ScriptedExpert(env, ExpertConfig(wrong_marker_prob=0.0, careful_grasp=True), seed=0)
