@@ -74,6 +74,29 @@ def validate_relative_positions(relative_positions, tcp_features: bool) -> None:
             )
 
 
+def validate_nearest_first(nearest_first: int, relative_positions) -> None:
+    """``nearest_first``: how many leading ``relative_positions`` slices are interchangeable objects
+    to give again nearest the TCP first; they must exist and be alike (the same length)."""
+    if nearest_first == 0:
+        return
+    if nearest_first < 2 or nearest_first > len(relative_positions):
+        raise InvalidInputError(
+            f"nearest_first={nearest_first} reorders the first nearest_first of relative_positions "
+            f"({len(relative_positions)} given): use 0 (off) or 2 to {len(relative_positions)}"
+        )
+    lengths = {n for _, n in relative_positions[:nearest_first]}
+    if len(lengths) != 1:
+        raise InvalidInputError(
+            f"the first {nearest_first} relative_positions are sorted together, so they need one length; "
+            f"got {relative_positions[:nearest_first]}: list the objects (xyz) before the fixtures (xy)"
+        )
+
+
+def nearest_dim(nearest_first: int, relative_positions) -> int:
+    """Width of ``observation.nearest_pos``."""
+    return relative_dim(relative_positions[:nearest_first])
+
+
 def relative_dim(relative_positions) -> int:
     """Width of ``observation.relative_pos``."""
     return sum(n for _, n in relative_positions)

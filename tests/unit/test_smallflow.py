@@ -564,3 +564,67 @@ def test_relative_positions_are_object_minus_sim_tcp(tmp_path):
         _policy(tcp_features=True, relative_positions=[[0, 4]])
     with pytest.raises(ValueError, match="16 dims"):
         _policy(tcp_features=True, relative_positions=[[14, 3]])
+
+
+def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
+    """nearest_first: the preprocessor adds the first N relative positions again, nearest the TCP
+    (xy) first, frame by frame; moving the arm over the other block swaps them; the model widens by
+    them, a saved processor reloads them, and a count that does not name alike slices is refused."""
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+    slices = env.layout.position_slices()  # two blocks' xyz, then the hole's xy
+    fc = _policy(tcp_features=True, relative_positions=slices, nearest_first=2)
+    plain = _policy(tcp_features=True, relative_positions=slices)
+    assert sum(p.numel() for p in fc.model.parameters()) > sum(p.numel() for p in plain.model.parameters())
+    stats = {
+        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
+        for k, f in fc.config.input_features.items()
+    }
+    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
+    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    obs, _ = env.reset(seed=4)
+    es = torch.from_numpy(obs["environment_state"])[None].clone()
+    state = torch.from_numpy(obs["agent_pos"])[None]
+
+    def nearest(es):
+        out = pre({"observation.state": state, "observation.environment_state": es})
+        rel = out[OBS_RELATIVE][0]
+        return out[OBS_NEAREST][0], rel[:3], rel[3:6]
+
+    # Put each block in turn right under the TCP: it must come first, the other second.
+    tcp = torch.from_numpy(env.tcp_pos).float()
+    for under, other in ((0, 7), (7, 0)):
+        moved = es.clone()
+        moved[0, under : under + 2] = tcp[:2] + 0.01
+        moved[0, other : other + 2] = tcp[:2] + 0.2
+        near, rel_a, rel_b = nearest(moved)
+        first, second = (rel_a, rel_b) if under == 0 else (rel_b, rel_a)
+        assert near.shape == (6,)
+        assert torch.equal(near[:3], first) and torch.equal(near[3:], second)
+    hist = pre(
+        {
+            "observation.state": state[:, None].expand(2, 3, 8),
+            "observation.environment_state": es[:, None].expand(2, 3, 16),
+        }
+    )
+    assert hist[OBS_NEAREST].shape == (2, 3, 6) and torch.equal(hist[OBS_NEAREST][1, 2], nearest(es)[0])
+    one = pre({"observation.state": state, "observation.environment_state": es})
+    b = {k: v for k, v in one.items() if k.startswith("observation.")}
+    with pytest.raises(KeyError, match="nearest_first"):
+        fc.predict_action_chunk({k: v for k, v in b.items() if k != OBS_NEAREST})
+    assert fc.predict_action_chunk(b).shape == (1, 16, 8)
+    pre.save_pretrained(tmp_path)
+    again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
+    assert torch.equal(
+        again({"observation.state": state, "observation.environment_state": es})[OBS_NEAREST][0],
+        nearest(es)[0],
+    )
+    with pytest.raises(ValueError, match="one length"):
+        _policy(tcp_features=True, relative_positions=slices, nearest_first=3)  # the hole is xy only
+    with pytest.raises(ValueError, match="0 \\(off\\) or 2 to 3"):
+        _policy(tcp_features=True, relative_positions=slices, nearest_first=4)

@@ -20,11 +20,18 @@ from lerobot.policies.rtc.configuration_rtc import RTCConfig
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
-from ..common import FlowControlFields, check_relative_positions_fit, validate_relative_positions
+from ..common import (
+    FlowControlFields,
+    check_relative_positions_fit,
+    validate_nearest_first,
+    validate_relative_positions,
+)
 
 OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`` (3-D)
 # ... and this, with ``relative_positions``: each listed position minus the TCP's
 OBS_RELATIVE = "observation.relative_pos"
+# ... and this, with ``nearest_first``: the same relative positions reordered, nearest the TCP first
+OBS_NEAREST = "observation.nearest_pos"
 
 
 @PreTrainedConfig.register_subclass("smallflow_fc")
@@ -49,6 +56,14 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # vector to a motion, not a difference the network must form between two absolute inputs.
     # The slices are the task's state layout: ``env.layout.position_slices()`` (sim.scene.SceneLayout).
     relative_positions: list[list[int]] = field(default_factory=list)
+    # Also condition on the first ``nearest_first`` of ``relative_positions`` (interchangeable
+    # objects, such as five_block's blocks) again, sorted by their xy distance to the TCP, nearest
+    # first (``observation.nearest_pos``). Why: with objects a few centimetres apart a policy that
+    # must pick the nearest one out of a fixed order grasps between two of them
+    # (docs/smallflow-model-card.md); in nearest-first order the object under the gripper is always
+    # the first input, so the final approach servos to whichever object the arm (or a steer) brought
+    # it over. 0: off.
+    nearest_first: int = 0
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
     # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
     # inference. Why: a component that is near-constant in the demos has a tiny std, so a small
@@ -97,6 +112,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
                 f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}"
             )
         validate_relative_positions(self.relative_positions, self.tcp_features)
+        validate_nearest_first(self.nearest_first, self.relative_positions)
         if self.action_history < 0:
             raise InvalidInputError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:

@@ -14,9 +14,9 @@ from torch import Tensor, nn
 
 from lerobot_flowcontrol.core.errors import MissingInputError
 
-from ..common import relative_dim
+from ..common import nearest_dim, relative_dim
 from ..steerable import FlowSteeringMixin
-from .configuration_smallflow_fc import OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
 OBS_KEYS = ("observation.state", "observation.environment_state")
 # The last executed (normalised) actions, and which of them do not exist yet (episode start).
@@ -139,6 +139,9 @@ class SmallFlowPolicy(PreTrainedPolicy):
         if config.relative_positions:
             self.obs_keys.append(OBS_RELATIVE)
             obs_dim += relative_dim(config.relative_positions)
+        if config.nearest_first:
+            self.obs_keys.append(OBS_NEAREST)
+            obs_dim += nearest_dim(config.nearest_first, config.relative_positions)
         self.model = SmallFlowModel(config, obs_dim, config.action_feature.shape[0])
         self.init_rtc_processor()
         self.reset()
@@ -170,6 +173,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
                     "(make_pre_post_processors) before it"
                     + (" (tcp_features adds it)" if k == OBS_TCP else "")
                     + (" (relative_positions add it)" if k == OBS_RELATIVE else "")
+                    + (" (nearest_first adds it)" if k == OBS_NEAREST else "")
                 )
             v = batch[k]
             if v.dim() == 2:  # no history given: the current frame stands for all of them

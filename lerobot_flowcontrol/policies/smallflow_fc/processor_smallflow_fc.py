@@ -2,7 +2,8 @@
 plus the object poses from the simulated robot where a runner does not pass them
 (``lerobot-rollout``; :mod:`lerobot_flowcontrol.policies.observation_sources`) and, with
 ``tcp_features``, the TCP position computed from the joints before normalisation (and, with
-``relative_positions``, objects' positions relative to it)."""
+``relative_positions``, objects' positions relative to it; with ``nearest_first``, the same nearest
+the TCP first)."""
 
 from __future__ import annotations
 
@@ -21,9 +22,9 @@ from lerobot.processor import (
 from lerobot_flowcontrol.core.errors import MissingInputError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
-from ..common import relative_dim
+from ..common import nearest_dim, relative_dim
 from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
-from .configuration_smallflow_fc import OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
 # Metres -> about unit scale over a table workspace, so 1 cm is 0.1 of an input unit.
 TCP_SCALE = 0.1
@@ -42,12 +43,16 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
 
     With ``relative_positions`` (``[start, length]`` slices of ``observation.environment_state``, length 3 for xyz or 2
     for xy) it also adds ``observation.relative_pos``: each slice minus the TCP's position, divided
-    by ``scale``, concatenated in order."""
+    by ``scale``, concatenated in order. With ``nearest_first`` = N it also adds
+    ``observation.nearest_pos``: the first N of those relative positions again, sorted by their xy
+    distance to the TCP (nearest first), frame by frame, so that training's history stacks and
+    inference's single frames sort alike."""
 
     state_key: str = "observation.state"
     embodiment: str = DEFAULT_EMBODIMENT
     scale: float = TCP_SCALE  # metres per unit
     relative_positions: list[list[int]] = field(default_factory=list)
+    nearest_first: int = 0
     _emb: object = field(default=None, init=False, repr=False)
     _kin: object = field(default=None, init=False, repr=False)
 
@@ -70,10 +75,13 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
                     f"relative_positions need {OBS_ENV_STATE!r} in the observation, which has {sorted(observation)}"
                 )
             env = torch.as_tensor(observation[OBS_ENV_STATE]).float()
-            out[OBS_RELATIVE] = torch.cat(
-                [(env[..., a : a + n] - world[..., :n]) / self.scale for a, n in self.relative_positions],
-                dim=-1,
-            )
+            rel = [(env[..., a : a + n] - world[..., :n]) / self.scale for a, n in self.relative_positions]
+            out[OBS_RELATIVE] = torch.cat(rel, dim=-1)
+            if self.nearest_first:
+                objs = torch.stack(rel[: self.nearest_first], dim=-2)  # (..., N, length)
+                order = objs[..., :2].norm(dim=-1).argsort(dim=-1, stable=True)
+                order = order[..., None].expand_as(objs)
+                out[OBS_NEAREST] = objs.gather(-2, order).flatten(-2)
         return out
 
     def transform_features(self, features):
@@ -83,19 +91,31 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
             obs[OBS_RELATIVE] = PolicyFeature(
                 type=FeatureType.STATE, shape=(relative_dim(self.relative_positions),)
             )
+        if self.nearest_first:
+            obs[OBS_NEAREST] = PolicyFeature(
+                type=FeatureType.STATE, shape=(nearest_dim(self.nearest_first, self.relative_positions),)
+            )
         return features
 
     def get_config(self) -> dict:
         cfg = {"state_key": self.state_key, "embodiment": self.embodiment, "scale": self.scale}
         if self.relative_positions:  # absent otherwise, so earlier checkpoints' processors read the same
             cfg["relative_positions"] = self.relative_positions
+        if self.nearest_first:
+            cfg["nearest_first"] = self.nearest_first
         return cfg
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
     tcp = (
-        [TCPPositionProcessorStep(embodiment=config.embodiment, relative_positions=config.relative_positions)]
+        [
+            TCPPositionProcessorStep(
+                embodiment=config.embodiment,
+                relative_positions=config.relative_positions,
+                nearest_first=config.nearest_first,
+            )
+        ]
         if config.tcp_features
         else []
     )
