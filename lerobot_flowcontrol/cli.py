@@ -139,6 +139,7 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
         keep_failed=args.keep_failed,
         careful_place=args.careful_place,
         careful_grasp=args.careful_grasp,
+        approach_jitter=args.approach_jitter,
         action_mode=args.action_mode,
         start_phase=args.start_phase,
         max_frames=args.max_frames,
@@ -355,6 +356,15 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the Panda's tasks: descend the last 3 cm slowly and settle before closing (marker_bowl: "
         "a policy learns to close at the marker's height, not above it)",
+    )
+    p.add_argument(
+        "--approach-jitter",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="the Panda's tasks: start each descent up to M metres (x and y) off the grasp point, so "
+        "every grasp ends with a sideways correction (five_block: a policy learns to centre on the "
+        "block under it; keep M under half the blocks' spacing); default 0",
     )
     p.add_argument(
         "--action-mode",

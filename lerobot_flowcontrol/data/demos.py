@@ -57,6 +57,9 @@ class DemoConfig:
     keep_failed: bool = False
     careful_place: bool = False  # blocks: the expert aims the held block at the hole and lowers slowly
     careful_grasp: bool = False  # the expert descends the last centimetres slowly and settles before closing
+    approach_jitter: float = (
+        0.0  # m: the expert starts down off the grasp point and corrects (experts.ExpertConfig)
+    )
     action_mode: str | None = None  # the env's (and the recorded action's) space; None: the robot's first
     # Keep each episode's frames only from the expert's first step in this phase on (e.g. "descend"),
     # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.
@@ -143,6 +146,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         wrong_marker_prob=cfg.wrong_marker_prob,
         careful_place=cfg.careful_place,
         careful_grasp=cfg.careful_grasp,
+        approach_jitter=cfg.approach_jitter,
         cup_order=cfg.cup_order,
         push_start_s=cfg.push_start_s,
         retarget_phases=cfg.retarget_phases,

@@ -59,6 +59,13 @@ class ExpertConfig:
     # it; a policy copies that early close with its own error on top, and over a marker only 1.6 cm
     # tall the fingers then close above it (model card: the close heights measured).
     careful_grasp: bool = False
+    # Go down from a point above the object off the grasp point by up to this much (m, uniform in
+    # x and y), so that every descent ends with a sideways correction onto the object. Without it
+    # the expert is already centred when it starts down, and a policy that settled its lateral aim
+    # between two blocks 6 cm apart went straight down into the gap (model card: five_block's
+    # traces). Keep it under half the objects' spacing, so the object under the gripper is still
+    # the one being grasped. 0: off (no draw, so the demos are as before).
+    approach_jitter: float = 0.0
     # Sideways pushes (run_expert_episode's push_prob): a push starts within push_start_s seconds
     # after reset (None: the robot's own window, while the choice is made) and changes the target
     # only if it ends while the expert is in one of retarget_phases; after a later push the expert
@@ -72,6 +79,10 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         if self.cup_order not in CUP_ORDERS:
             raise InvalidInputError(f"cup_order must be one of {CUP_ORDERS}, got {self.cup_order!r}")
+        if not 0.0 <= self.approach_jitter <= 0.05:
+            raise InvalidInputError(
+                f"approach_jitter is a distance in metres from 0 to 0.05, got {self.approach_jitter}"
+            )
         if self.retarget_phases is not None:
             self.retarget_phases = tuple(self.retarget_phases)
         bad = [p for p in self.retarget_phases or () if p not in RETARGET_PHASES]
@@ -246,6 +257,8 @@ class ScriptedExpert:
             g_pos[:2] += rng.normal(0, 0.008, 2)
         top = max(self.h_app, place_z + 0.05) if kind == "cup" else self.h_app
         above_obj = np.array([g_pos[0], g_pos[1], top])
+        if cfg.approach_jitter:
+            above_obj[:2] += rng.uniform(-cfg.approach_jitter, cfg.approach_jitter, 2)
         t = np.array([target_xy[0], target_xy[1], place_z])
         above_t = np.array([t[0], t[1], max(top, place_z + 0.05)])
         lift = np.array([g_pos[0], g_pos[1], max(0.15, top)])

@@ -46,6 +46,11 @@ class SO101ExpertConfig(ExpertConfig):
                 "careful_grasp is the Panda expert's (marker_bowl); the SO-101 expert's two_block grasp "
                 "has no slow descent: leave --careful-grasp out for --robot so101"
             )
+        if self.approach_jitter:
+            raise InvalidInputError(
+                "approach_jitter is the Panda expert's (five_block); the SO-101 expert plans its own "
+                "approach: leave --approach-jitter out for --robot so101"
+            )
 
 
 def so101_push(prob: float, rng: np.random.Generator, kin, config: ExpertConfig) -> SidewaysPush:

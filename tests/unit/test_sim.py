@@ -341,12 +341,42 @@ def test_careful_grasp_closes_lower_and_its_retry_replans_the_whole_pick():
     assert [w.label for w in expert.plan] == plan
 
 
-def test_careful_grasp_is_refused_for_the_so101_expert():
+def test_approach_jitter_starts_the_descent_off_the_block_and_still_grasps_it_centred():
+    """--approach-jitter: five_block's expert plans its approach point off the grasp point by up
+    to the jitter in x and y (exactly over it without), corrects on the way down, so it still
+    closes centred on its block and the demo succeeds."""
+    env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
+    offsets = {}
+    for j in (0.0, 0.024):
+        offsets[j] = []
+        for seed in range(5):
+            env.reset(seed=seed)
+            expert = ScriptedExpert(env, ExpertConfig(approach_jitter=j), seed=seed)
+            expert.reset()
+            approach, descend = expert.plan[0], expert.plan[1]
+            assert (approach.label, descend.label) == ("approach", "descend")
+            offsets[j].append(approach.pos[:2] - descend.pos[:2])
+    assert np.abs(offsets[0.0]).max() == 0.0
+    assert np.abs(offsets[0.024]).max() <= 0.024 and np.linalg.norm(offsets[0.024], axis=1).mean() > 0.008
+
+    def off_block():
+        block = env.objects()[f"block_{env.facts['correct_color']}"][0]
+        return float(np.linalg.norm(block[:2] - env.tcp_pos[:2]))
+
+    close = _mean_at_phase(env, ExpertConfig(approach_jitter=0.024), "grasp", off_block, range(2))
+    assert close < 0.006, close
+    with pytest.raises(ValueError, match="metres"):
+        ExpertConfig(approach_jitter=0.2)
+
+
+def test_careful_grasp_and_approach_jitter_are_refused_for_the_so101_expert():
     from lerobot_flowcontrol.core.errors import InvalidInputError
     from lerobot_flowcontrol.sim.so101_expert import SO101ExpertConfig
 
     with pytest.raises(InvalidInputError, match="--careful-grasp"):
         SO101ExpertConfig(careful_grasp=True)
+    with pytest.raises(InvalidInputError, match="--approach-jitter"):
+        SO101ExpertConfig(approach_jitter=0.01)
 
 
 def test_cup_operator_with_every_cup_up_by_the_hand_presses_nothing():
