@@ -364,7 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="M",
         help="the Panda's tasks: start each descent up to M metres (x and y) off the grasp point, so "
         "every grasp ends with a sideways correction (five_block: a policy learns to centre on the "
-        "block under it; keep M under half the blocks' spacing); default 0",
+        "block under it; keep M under half the blocks' spacing: 0.008 / 0.016 / 0.024 at gaps 0 / 2 / "
+        "4 cm); default 0",
     )
     p.add_argument(
         "--action-mode",

@@ -57,9 +57,8 @@ class DemoConfig:
     keep_failed: bool = False
     careful_place: bool = False  # blocks: the expert aims the held block at the hole and lowers slowly
     careful_grasp: bool = False  # the expert descends the last centimetres slowly and settles before closing
-    approach_jitter: float = (
-        0.0  # m: the expert starts down off the grasp point and corrects (experts.ExpertConfig)
-    )
+    # m: the expert starts down off the grasp point and corrects (experts.ExpertConfig.approach_jitter)
+    approach_jitter: float = 0.0
     action_mode: str | None = None  # the env's (and the recorded action's) space; None: the robot's first
     # Keep each episode's frames only from the expert's first step in this phase on (e.g. "descend"),
     # less ``start_margin`` frames: adds executions of a mode without adding its choice to the data.

@@ -79,6 +79,11 @@ def validate_nearest_first(nearest_first: int, relative_positions) -> None:
     to give again nearest the TCP first; they must exist and be alike (the same length)."""
     if nearest_first == 0:
         return
+    if not relative_positions:
+        raise InvalidInputError(
+            "nearest_first reorders relative_positions: set --policy.relative_positions too (the task's "
+            "env.layout.position_slices(), objects first), or leave nearest_first at 0"
+        )
     if nearest_first < 2 or nearest_first > len(relative_positions):
         raise InvalidInputError(
             f"nearest_first={nearest_first} reorders the first nearest_first of relative_positions "

@@ -79,9 +79,10 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         if self.cup_order not in CUP_ORDERS:
             raise InvalidInputError(f"cup_order must be one of {CUP_ORDERS}, got {self.cup_order!r}")
-        if not 0.0 <= self.approach_jitter <= 0.05:
+        if not 0.0 <= self.approach_jitter <= 0.05:  # 5 cm: half the widest spacing (marker_bowl's)
             raise InvalidInputError(
-                f"approach_jitter is a distance in metres from 0 to 0.05, got {self.approach_jitter}"
+                f"approach_jitter is in metres, from 0 to 0.05, and under half the objects' spacing "
+                f"(five_block: 0.008 / 0.016 / 0.024 at gaps 0 / 2 / 4 cm); got {self.approach_jitter}"
             )
         if self.retarget_phases is not None:
             self.retarget_phases = tuple(self.retarget_phases)

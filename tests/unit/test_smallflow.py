@@ -606,13 +606,25 @@ def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
         first, second = (rel_a, rel_b) if under == 0 else (rel_b, rel_a)
         assert near.shape == (6,)
         assert torch.equal(near[:3], first) and torch.equal(near[3:], second)
-    hist = pre(
-        {
-            "observation.state": state[:, None].expand(2, 3, 8),
-            "observation.environment_state": es[:, None].expand(2, 3, 16),
-        }
+    # A history stack sorts each frame by its own distances: block A under the TCP in the first
+    # frame, block B in the last.
+    frames = []
+    for a_off, b_off in ((0.01, 0.2), (0.01, 0.01), (0.2, 0.01)):  # A under; a tie; B under
+        moved = es[0].clone()
+        moved[0:2], moved[7:9] = tcp[:2] + a_off, tcp[:2] + b_off
+        frames.append(moved)
+    stack = torch.stack(frames)[None].expand(2, 3, 16)
+    hist = pre({"observation.state": state[:, None].expand(2, 3, 8), "observation.environment_state": stack})
+    assert hist[OBS_NEAREST].shape == (2, 3, 6)
+    for f in (0, 2):
+        assert torch.equal(hist[OBS_NEAREST][1, f], nearest(stack[:1, f])[0])
+    first_a, first_b = hist[OBS_NEAREST][0, 0, :3], hist[OBS_NEAREST][0, 2, :3]
+    assert torch.allclose(first_a, hist[OBS_RELATIVE][0, 0, :3]) and torch.allclose(
+        first_b, hist[OBS_RELATIVE][0, 2, 3:6]
     )
-    assert hist[OBS_NEAREST].shape == (2, 3, 6) and torch.equal(hist[OBS_NEAREST][1, 2], nearest(es)[0])
+    # A tie keeps the listed order.
+    tie = hist[OBS_NEAREST][0, 1]
+    assert torch.equal(tie, hist[OBS_RELATIVE][0, 1, :6])
     one = pre({"observation.state": state, "observation.environment_state": es})
     b = {k: v for k, v in one.items() if k.startswith("observation.")}
     with pytest.raises(KeyError, match="nearest_first"):
@@ -628,3 +640,5 @@ def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
         _policy(tcp_features=True, relative_positions=slices, nearest_first=3)  # the hole is xy only
     with pytest.raises(ValueError, match="0 \\(off\\) or 2 to 3"):
         _policy(tcp_features=True, relative_positions=slices, nearest_first=4)
+    with pytest.raises(ValueError, match="relative_positions too"):
+        _policy(tcp_features=True, nearest_first=2)

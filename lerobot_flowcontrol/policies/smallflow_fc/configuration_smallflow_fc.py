@@ -62,7 +62,8 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # must pick the nearest one out of a fixed order grasps between two of them
     # (docs/smallflow-model-card.md); in nearest-first order the object under the gripper is always
     # the first input, so the final approach servos to whichever object the arm (or a steer) brought
-    # it over. 0: off.
+    # it over. The order flips where the TCP crosses the midline between two objects, so far from
+    # them the fixed-order inputs carry the choice. 0: off.
     nearest_first: int = 0
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
     # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
