@@ -44,6 +44,19 @@ def _policy(seed=0, **kw):
     return SmallFlowFCPolicy(cfg)
 
 
+def _identity_preprocessor(policy):
+    """The policy's own preprocessor with stats that leave its inputs as they are (mean 0, std 1;
+    actions' quantiles at -1 / +1), so a test reads what the preprocessor steps themselves added."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    stats = {
+        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
+        for k, f in policy.config.input_features.items()
+    }
+    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
+    return make_pre_post_processors(policy.config, dataset_stats=stats)[0]
+
+
 def _batch(b=4, hist=None, seed=0):
     g = torch.Generator().manual_seed(seed)
     shape = (b, hist) if hist else (b,)
@@ -152,7 +165,6 @@ def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
     """tcp_features: the preprocessor adds the TCP position by forward kinematics of the raw joints
     (the MuJoCo site's position, for single frames and history stacks), the policy conditions on it,
     and a saved checkpoint reloads with the step (registered by name)."""
-    from lerobot.policies.factory import make_pre_post_processors
     from lerobot.processor import PolicyProcessorPipeline
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_TCP
@@ -160,12 +172,7 @@ def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 
     fc = _policy(tcp_features=True)
-    stats = {
-        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
-        for k, f in fc.config.input_features.items()
-    }
-    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
-    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    pre = _identity_preprocessor(fc)
     env = FlowControlPandaEnv("two_block", obs_images=False)
     obs, _ = env.reset(seed=3)
     for _ in range(5):
@@ -508,7 +515,6 @@ def test_relative_positions_are_object_minus_sim_tcp(tmp_path):
     TCP (the sim's own site, in the TCP feature's scale), for single frames and history stacks; the
     model widens its input by them and a saved checkpoint's processor reloads them; a layout that
     does not fit the env state, or no tcp_features, is refused with what to do."""
-    from lerobot.policies.factory import make_pre_post_processors
     from lerobot.processor import PolicyProcessorPipeline
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_RELATIVE
@@ -522,12 +528,7 @@ def test_relative_positions_are_object_minus_sim_tcp(tmp_path):
     fc = _policy(tcp_features=True, relative_positions=slices)
     n_plain = sum(p.numel() for p in plain.model.parameters())
     assert sum(p.numel() for p in fc.model.parameters()) > n_plain  # 8 more inputs per frame
-    stats = {
-        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
-        for k, f in fc.config.input_features.items()
-    }
-    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
-    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    pre = _identity_preprocessor(fc)
     obs, _ = env.reset(seed=4)
     for _ in range(4):
         obs, *_ = env.step(np.r_[np.full(7, -0.2), 0.0].astype(np.float32))
@@ -570,7 +571,6 @@ def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
     """nearest_first: the preprocessor adds the first N relative positions again, nearest the TCP
     (xy) first, frame by frame; moving the arm over the other block swaps them; the model widens by
     them, a saved processor reloads them, and a count that does not name alike slices is refused."""
-    from lerobot.policies.factory import make_pre_post_processors
     from lerobot.processor import PolicyProcessorPipeline
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE
@@ -581,12 +581,7 @@ def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
     fc = _policy(tcp_features=True, relative_positions=slices, nearest_first=2)
     plain = _policy(tcp_features=True, relative_positions=slices)
     assert sum(p.numel() for p in fc.model.parameters()) > sum(p.numel() for p in plain.model.parameters())
-    stats = {
-        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
-        for k, f in fc.config.input_features.items()
-    }
-    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
-    pre, _ = make_pre_post_processors(fc.config, dataset_stats=stats)
+    pre = _identity_preprocessor(fc)
     obs, _ = env.reset(seed=4)
     es = torch.from_numpy(obs["environment_state"])[None].clone()
     state = torch.from_numpy(obs["agent_pos"])[None]
