@@ -39,18 +39,22 @@ class SO101ExpertConfig(ExpertConfig):
     via_offset: float = 0.02
     grasp_jitter: float = 0.002
 
+    # ExpertConfig's options that only the Panda's expert acts on, each with why the SO-101's does
+    # not; set on this config, they are refused rather than silently ignored.
+    PANDA_ONLY = {
+        "careful_grasp": "its two_block grasp has no slow descent",
+        "approach_jitter": "it plans its own approach",
+    }
+
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.careful_grasp:
-            raise InvalidInputError(
-                "careful_grasp is the Panda expert's (marker_bowl); the SO-101 expert's two_block grasp "
-                "has no slow descent: leave --careful-grasp out for --robot so101"
-            )
-        if self.approach_jitter:
-            raise InvalidInputError(
-                "approach_jitter is the Panda expert's (five_block); the SO-101 expert plans its own "
-                "approach: leave --approach-jitter out for --robot so101"
-            )
+        for name, why in self.PANDA_ONLY.items():
+            if getattr(self, name):
+                flag = "--" + name.replace("_", "-")
+                raise InvalidInputError(
+                    f"{name} is the Panda expert's; the SO-101 expert ignores it ({why}): "
+                    f"leave {flag} out for --robot so101"
+                )
 
 
 def so101_push(prob: float, rng: np.random.Generator, kin, config: ExpertConfig) -> SidewaysPush:
