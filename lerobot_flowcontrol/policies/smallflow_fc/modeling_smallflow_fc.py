@@ -121,6 +121,17 @@ class SmallFlowModel(nn.Module):
         )
 
 
+def _added_inputs(config: SmallFlowFCConfig) -> list[tuple[str, str, int]]:
+    """The inputs the preprocessor adds beyond the dataset's features, in the model's order: (key,
+    the option that adds it, width), for the options that are on."""
+    widths = (
+        (OBS_TCP, "tcp_features", 3 if config.tcp_features else 0),
+        (OBS_RELATIVE, "relative_positions", relative_dim(config.relative_positions)),
+        (OBS_NEAREST, "nearest_first", nearest_dim(config.nearest_first, config.relative_positions)),
+    )
+    return [(key, option, width) for key, option, width in widths if width]
+
+
 class SmallFlowPolicy(PreTrainedPolicy):
     """The unsteered policy (LeRobot's queue-based select_action, observation history)."""
 
@@ -133,15 +144,11 @@ class SmallFlowPolicy(PreTrainedPolicy):
         self.config = config
         self.obs_keys = [k for k in OBS_KEYS if k in config.input_features]
         obs_dim = sum(config.input_features[k].shape[0] for k in self.obs_keys)
-        if config.tcp_features:
-            self.obs_keys.append(OBS_TCP)
-            obs_dim += 3
-        if config.relative_positions:
-            self.obs_keys.append(OBS_RELATIVE)
-            obs_dim += relative_dim(config.relative_positions)
-        if config.nearest_first:
-            self.obs_keys.append(OBS_NEAREST)
-            obs_dim += nearest_dim(config.nearest_first, config.relative_positions)
+        self._added_by = {}  # input key -> the option whose preprocessor step adds it
+        for key, option, width in _added_inputs(config):
+            self.obs_keys.append(key)
+            self._added_by[key] = option
+            obs_dim += width
         self.model = SmallFlowModel(config, obs_dim, config.action_feature.shape[0])
         self.init_rtc_processor()
         self.reset()
@@ -171,9 +178,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
                 raise MissingInputError(
                     f"smallflow_fc needs {k!r} in its batch; run the policy's own preprocessor "
                     "(make_pre_post_processors) before it"
-                    + (" (tcp_features adds it)" if k == OBS_TCP else "")
-                    + (" (relative_positions add it)" if k == OBS_RELATIVE else "")
-                    + (" (nearest_first adds it)" if k == OBS_NEAREST else "")
+                    + (f" ({self._added_by[k]} adds it)" if k in self._added_by else "")
                 )
             v = batch[k]
             if v.dim() == 2:  # no history given: the current frame stands for all of them
