@@ -154,6 +154,31 @@ def cmd_make_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_relabel(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.experiments.relabel import RelabelConfig, relabel
+
+    cfg = RelabelConfig(
+        policy=args.policy,
+        out=args.out,
+        task=args.task,
+        episodes=args.episodes,
+        seed=args.seed,
+        gap_cm=args.gap_cm,
+        operator=args.operator,
+        repo_id=args.repo_id,
+        careful_place=args.careful_place,
+        careful_grasp=args.careful_grasp,
+        device=args.device,
+    )
+    stats = relabel(cfg)
+    print(
+        f"relabelled {stats['kept']} of {stats['episodes']} episodes ({stats['frames']} frames; the policy "
+        f"succeeded in {stats['policy_success']}) into {args.out}; merge it with the demos "
+        "(lerobot-edit-dataset --operation.type merge) and train on both"
+    )
+    return 0
+
+
 def cmd_select_successful(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.data.selection import select_successful
 
@@ -392,6 +417,40 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
+
+    from lerobot_flowcontrol.experiments.relabel import TASKS as RELABEL_TASKS
+    from lerobot_flowcontrol.sim.operators import SKILLS as OPERATOR_SKILLS
+
+    p = sub.add_parser(
+        "relabel",
+        help="run a policy in the sim and label the states it visits with the scripted expert (DAgger)",
+        description="Run --policy in the simulated Panda (steered by --operator if given) and write the "
+        "frames up to its first grasp, each with the expert's action for that state (the expert planned "
+        "for the object the policy went for), as a LeRobotDataset with make-demos' features.",
+    )
+    p.add_argument("--policy", required=True, help="a state-only checkpoint directory (as --policy.path)")
+    p.add_argument("--task", required=True, choices=RELABEL_TASKS)
+    p.add_argument(
+        "--episodes", type=int, required=True, help="episodes to run (those that close add frames)"
+    )
+    p.add_argument("--out", required=True, help="dataset root directory (refused if it exists)")
+    p.add_argument(
+        "--seed", type=int, default=900_000, help="episode i uses env seed SEED + i (default: 900000)"
+    )
+    p.add_argument("--gap-cm", type=int, default=4, help="five_block: gap between blocks in cm (default: 4)")
+    p.add_argument(
+        "--operator",
+        default=None,
+        choices=sorted(OPERATOR_SKILLS),
+        help="a simulated operator steering the policy, so its steered states are labelled too (default: none)",
+    )
+    p.add_argument(
+        "--repo-id", default=None, help="dataset repo id (default: local/flowcontrol_<task>_relabel)"
+    )
+    p.add_argument("--careful-place", action="store_true", help="the expert's option, as in make-demos")
+    p.add_argument("--careful-grasp", action="store_true", help="the expert's option, as in make-demos")
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.set_defaults(func=cmd_relabel)
 
     from lerobot_flowcontrol.data.selection import STATS_CHOICES
 

@@ -71,7 +71,8 @@ class DemoConfig:
     max_attempts_factor: float = 3.0
 
 
-def _features(env, images: str) -> dict:
+def demo_features(env, images: str) -> dict:
+    """make-demos' dataset features for ``env`` with cameras stored as ``images``."""
     emb = env.embodiment
     action_space = env.action_mode
     # The Panda's state names predate the robot's feature names and stay as they were.
@@ -162,7 +163,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         if side.is_file():
             done_records = [json.loads(line) for line in side.read_text().splitlines() if line.strip()]
         ds = LeRobotDataset.resume(repo_id, root=out)
-        if ds.meta.info.get("fps") != fps or set(ds.features) < set(_features(env, cfg.images)):
+        if ds.meta.info.get("fps") != fps or set(ds.features) < set(demo_features(env, cfg.images)):
             raise InvalidInputError(
                 f"{out} holds a dataset with other features/fps; it cannot be resumed with these options"
             )
@@ -170,7 +171,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         ds = LeRobotDataset.create(
             repo_id=repo_id,
             fps=fps,
-            features=_features(env, cfg.images),
+            features=demo_features(env, cfg.images),
             root=out,
             robot_type=robot.dataset_robot_type,
             use_videos=cfg.images == "video",

@@ -174,12 +174,14 @@ def run_episode(
     handover_steps: int = 0,
     frame_every: int = 0,
     sample_distance: int = 0,
+    on_step: Callable[[dict, np.ndarray], None] | None = None,
 ) -> EpisodeResult:
     """One closed-loop episode. ``operator`` presses keys (through IK, as a user would);
     ``joint_input`` holds a normalised input at every chunk; with ``expert_side`` the scripted
     expert drives the first ``handover_steps`` steps toward that block, then the policy takes over
     (its observation and action history filled from the expert's steps). ``sample_distance=S``
-    measures every chunk's distance to S of the policy's own samples (:class:`SampleDistanceProbe`)."""
+    measures every chunk's distance to S of the policy's own samples (:class:`SampleDistanceProbe`).
+    ``on_step(obs, action)`` sees each policy step: the observation and the action executed from it."""
     if sample_distance:
         with SampleDistanceProbe(policy, sample_distance) as probe:
             res = run_episode(
@@ -194,6 +196,7 @@ def run_episode(
                 expert_side,
                 handover_steps,
                 frame_every,
+                on_step=on_step,
             )
         res.sample_distance = probe.records
         return res
@@ -253,7 +256,10 @@ def run_episode(
                 align.append((steps, float(policy.last_steering_diagnostics.alignment.mean())))
             if frame_every and steps % frame_every == 0:
                 frames.append((steps, env.render()))  # the scene camera (the SO-101's front one)
-            obs, _, terminated, truncated, info = env.step(action.squeeze(0).numpy())
+            action = action.squeeze(0).numpy()
+            if on_step is not None:
+                on_step(obs, action)
+            obs, _, terminated, truncated, info = env.step(action)
             steps += 1
             for name, (p, _) in env.objects().items():
                 if p[2] > 0.04:

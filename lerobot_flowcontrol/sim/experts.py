@@ -205,23 +205,50 @@ class ScriptedExpert:
         block, so the demo continues to the object the arm now heads for (re-planned from here).
         Returns whether the target changed.
         """
-        env = self.env
         if self.phase not in self.retarget_phases:
             return False
+        nearest = self.nearest_candidate()
+        if nearest == self.plan[0].obj:
+            return False
+        self.retarget(nearest)
+        return True
+
+    def nearest_candidate(self) -> str:
+        """The object of the plan's kind (block, marker) nearest the TCP in xy."""
+        _, kind, _ = self._pick_args[self.plan[0].obj]
+        poses = {n: pose for n, pose in self.env.objects().items() if n.startswith(f"{kind}_")}
+        tcp = self.env.tcp_pos[:2]
+        return min(poses, key=lambda n: float(np.linalg.norm(poses[n][0][:2] - tcp)))
+
+    def retarget(self, obj_name: str) -> None:
+        """Move ``obj_name`` instead of the plan's object, to the same place, re-planned from its
+        first waypoint (the approach)."""
         current = self.plan[0].obj
         target_xy, kind, level = self._pick_args[current]
-        # The candidates are the task's other objects of the same kind (blocks, markers).
-        poses = {n: pose for n, pose in env.objects().items() if n.startswith(f"{kind}_")}
-        tcp = env.tcp_pos[:2]
-        nearest = min(poses, key=lambda n: float(np.linalg.norm(poses[n][0][:2] - tcp)))
-        if nearest == current:
-            return False
+        if not obj_name.startswith(f"{kind}_") or obj_name not in self.env.objects():
+            raise InvalidInputError(
+                f"the expert moves a {kind} here, and {obj_name!r} is not one of the scene's"
+            )
+        if obj_name == current:
+            return
         self.choice = {
-            kind: nearest.removeprefix(f"{kind}_"),
+            kind: obj_name.removeprefix(f"{kind}_"),
             "retargeted_from": current.removeprefix(f"{kind}_"),
         }
-        self.plan = self._pick_place(nearest, target_xy, kind, level)
+        self.plan = self._pick_place(obj_name, target_xy, kind, level)
         self.k = self.hold = 0
+
+    def skip_passed_approach(self, margin: float = 0.02) -> bool:
+        """Go on to the descent when the arm is already below the approach point by ``margin`` (m).
+
+        When another controller drives the arm (``relabel``: the expert labels a policy's states),
+        the arm may go down beside the approach point without ever reaching it; the expert's
+        answer is then to descend onto the object from where the arm is, not to climb back up.
+        Returns whether it skipped.
+        """
+        if self.phase != "approach" or self.env.tcp_pos[2] > self.plan[self.k].pos[2] - margin:
+            return False
+        self.k, self.hold = self.k + 1, 0
         return True
 
     def _via(self, a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:

@@ -459,3 +459,25 @@ def test_five_block_pushes_retarget_only_when_phases_are_given():
     assert ScriptedExpert(cup, ExpertConfig()).retarget_phases == ()
     with pytest.raises(ValueError, match="--retarget-phases"):
         ScriptedExpert(cup, ExpertConfig(retarget_phases=("approach",)))
+
+
+def test_expert_retargets_to_a_given_object_and_descends_from_below_its_approach():
+    """retarget(obj): the plan moves that object instead, from its approach; skip_passed_approach
+    goes on to the descent only when the arm is already below the approach point (a policy drove it
+    down beside it), and an object of another kind or not in the scene is refused."""
+    env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
+    env.reset(seed=5)
+    ex = ScriptedExpert(env, ExpertConfig(), seed=5)
+    ex.reset()
+    own = ex.plan[0].obj
+    other = next(n for n in env.objects() if n.startswith("block_") and n != own)
+    assert not ex.skip_passed_approach() and ex.phase == "approach"  # at home, above the approach point
+    while not (ex.phase == "descend" and env.tcp_pos[2] < ex.plan[0].pos[2] - 0.03):
+        env.step(ex.act())
+    ex.retarget(other)
+    assert ex.plan[0].obj == other and ex.phase == "approach"
+    assert ex.choice == {"block": other.removeprefix("block_"), "retargeted_from": own.removeprefix("block_")}
+    assert ex.skip_passed_approach() and ex.phase == "descend" and ex.plan[ex.k].obj == other
+    assert ex.nearest_candidate() == own  # the arm is still over its first block
+    with pytest.raises(ValueError, match="not one of the scene's"):
+        ex.retarget("marker_red")

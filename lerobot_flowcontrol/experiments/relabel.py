@@ -1,0 +1,209 @@
+"""``lerobot-flowcontrol relabel``: a policy's own grasps, labelled by the scripted expert (DAgger).
+
+A policy trained on the expert's demos only ever saw the expert's states: over the object,
+centred, going straight down. Where the policy's own descent starts off the object it has no
+example of the correction, and goes straight down beside it (docs/smallflow-model-card.md, the
+five_block traces). This command runs the policy in the sim, steered by a simulated operator if
+asked, and writes the states it visits up to its first grasp, each with the expert's action for
+that state, as a LeRobotDataset with make-demos' features, to train on beside the demos.
+
+Each episode runs twice from the same seed:
+
+1. the policy drives (and the operator steers), as in :func:`rollouts.run_episode`; the object it
+   goes for is the one under the gripper (nearest in xy) when it first commands the gripper shut;
+2. its executed actions are replayed exactly (the replay is checked against the first run's
+   observations), and at every step the expert, planned for that object, says what it would do
+   there: over the object or beside it, from wherever the policy brought the arm
+   (:meth:`ScriptedExpert.skip_passed_approach`: it descends from where it is rather than climbing
+   back to its own approach point).
+
+The frames end at the policy's first close command, or when the expert would have lifted the object,
+whichever is first: the rest of the episode follows from a grasp the expert did not make.
+An episode whose policy never closes the gripper adds no frames. Per-episode facts go to
+``meta/flowcontrol_episodes.jsonl``; Ctrl-C keeps every finished episode.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError, OutputExistsError
+from lerobot_flowcontrol.data.demos import demo_features
+from lerobot_flowcontrol.data.steer_log import EPISODES_FILE
+from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.operators import SKILLS, SimulatedOperator
+from lerobot_flowcontrol.sim.robots import sim_robot_of
+
+from .rollouts import load_policy, policy_env_kwargs, run_episode
+
+#: Tasks whose expert moves one chosen object of several alike: the object the policy goes for
+#: can be given to it (two_block's and five_block's blocks, marker_bowl's markers).
+TASKS = ("two_block", "five_block", "marker_bowl")
+#: The expert's phases up to its grasp; a frame after them is one the policy's own grasp led to.
+PRE_GRASP = ("approach", "descend", "grasp")
+
+
+@dataclass
+class RelabelConfig:
+    policy: str  # a checkpoint directory (--policy.path's)
+    out: str
+    task: str = "five_block"
+    episodes: int = 100
+    seed: int = 900_000  # episode i runs env seed SEED + i (away from the demos' and the evaluations')
+    gap_cm: int = 4  # five_block's
+    operator: str | None = None  # a simulated operator's skill steering the policy; None: autonomous
+    operator_seed: int = 7
+    repo_id: str | None = None
+    careful_place: bool = False  # the expert's options, as make-demos takes them
+    careful_grasp: bool = False
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise InvalidInputError(
+                f"relabel gives the expert the object the policy went for; --task must be one of {TASKS}, "
+                f"got {self.task!r}"
+            )
+        if self.episodes <= 0:
+            raise InvalidInputError(f"--episodes must be positive, got {self.episodes}")
+        if self.operator is not None and self.operator not in SKILLS:
+            raise InvalidInputError(f"--operator must be one of {sorted(SKILLS)}, got {self.operator!r}")
+
+
+def _closing(action: np.ndarray, layout, emb) -> bool:
+    open_, closed = emb.gripper_range
+    return abs(action[layout.gripper_dim] - closed) < abs(action[layout.gripper_dim] - open_)
+
+
+def relabel_episode(
+    policy, pre, post, env, seed: int, expert_config, operator=None
+) -> tuple[list[dict], dict]:
+    """One episode: the policy's frames up to its first grasp, with the expert's actions; and facts."""
+    emb, layout = env.embodiment, env.action_layout
+    robot = sim_robot_of(env)
+    states: list[np.ndarray] = []
+    actions: list[np.ndarray] = []
+    target: list[str] = []  # the object under the gripper at the policy's first close command
+
+    def on_step(obs, action):
+        if target:
+            return
+        states.append(np.array(obs["agent_pos"], copy=True))
+        actions.append(np.array(action, dtype=np.float32, copy=True))
+        if _closing(action, layout, emb):
+            target.append(expert.nearest_candidate())
+
+    expert = _planned_expert(robot, env, expert_config, seed, reset_seed=seed)
+    res = run_episode(policy, pre, post, env, seed, operator=operator, on_step=on_step)
+    facts = {"seed": seed, "policy_success": res.success, "reached": res.reached, "placed": res.placed}
+    if not target:
+        return [], {**facts, "target": None, "frames": 0}
+    # The same states again, from the same seed and the same actions, each labelled by the expert
+    # planned for that object.
+    obs, _ = env.reset(seed=seed)
+    expert = _planned_expert(robot, env, expert_config, seed)
+    expert.retarget(target[0])
+    frames: list[dict] = []
+    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
+        if not np.array_equal(obs["agent_pos"], state):
+            raise FlowControlRuntimeError(
+                f"seed {seed}: the replay of the policy's actions left its run at step {i}; the sim is not "
+                "deterministic here, so its states cannot be relabelled"
+            )
+        expert.skip_passed_approach()
+        label = expert.act()
+        prev = obs
+        obs, _, _, _, info = env.step(action)
+        frames.append(
+            {
+                "observation.state": prev["agent_pos"],
+                "observation.environment_state": prev["environment_state"],
+                "action": np.asarray(label, dtype=np.float32),
+                "next.success": np.array([bool(info["is_success"])]),
+                "task": env.task_description,
+            }
+        )
+        if expert.phase not in PRE_GRASP:  # the expert would lift now
+            break
+    return frames, {**facts, "target": target[0], "frames": len(frames)}
+
+
+def _planned_expert(robot, env, expert_config, seed: int, reset_seed: int | None = None):
+    """The robot's expert with its plan for the env's episode (reset first when ``reset_seed``)."""
+    if reset_seed is not None:
+        env.reset(seed=reset_seed)
+    expert = robot.expert_class(env, expert_config, seed=seed + 7919)
+    expert.reset()
+    return expert
+
+
+def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from tqdm import tqdm
+
+    out = Path(cfg.out)
+    if out.exists() and any(out.iterdir()):
+        raise OutputExistsError(f"{out} already exists; choose another --out")
+    policy, pre, post = load_policy(cfg.policy, device=cfg.device)
+    kwargs = policy_env_kwargs(policy)
+    if kwargs.get("obs_images"):
+        raise InvalidInputError(
+            "relabel writes state-only frames (it replays the policy's run without rendering); "
+            f"{cfg.policy} reads cameras: relabel a state-only policy"
+        )
+    env = FlowControlPandaEnv(cfg.task, gap_cm=cfg.gap_cm, **kwargs)
+    robot = sim_robot_of(env)
+    expert_config = robot.expert_config_class(
+        careful_place=cfg.careful_place, careful_grasp=cfg.careful_grasp
+    )
+    operator = SimulatedOperator(cfg.operator, seed=cfg.operator_seed) if cfg.operator else None
+    features = demo_features(env, "none")
+    ds = LeRobotDataset.create(
+        repo_id=cfg.repo_id or f"local/flowcontrol_{cfg.task}_relabel",
+        fps=env.embodiment.control_hz,
+        features=features,
+        root=out,
+        robot_type=robot.dataset_robot_type,
+        use_videos=False,
+    )
+    names = [o.name for o in env.layout.objects]
+    stats = {"episodes": 0, "kept": 0, "frames": 0, "policy_success": 0}
+    side = out / EPISODES_FILE
+    bar = tqdm(range(cfg.episodes), desc=f"relabel {cfg.task}", unit="ep", disable=not progress)
+    try:
+        for i in bar:
+            seed = cfg.seed + i
+            frames, facts = relabel_episode(policy, pre, post, env, seed, expert_config, operator)
+            if frames:
+                choice = np.array([names.index(facts["target"])])
+                for f in frames:
+                    ds.add_frame({**f, "expert.choice": choice})
+                ds.save_episode()
+                stats["kept"] += 1
+                stats["frames"] += len(frames)
+            stats["episodes"] += 1
+            stats["policy_success"] += facts["policy_success"]
+            rec = {
+                **facts,
+                "kept": bool(frames),
+                "episode_index": ds.meta.total_episodes - 1 if frames else None,
+            }
+            side.parent.mkdir(parents=True, exist_ok=True)
+            with side.open("a") as fh:
+                fh.write(json.dumps(rec) + "\n")
+            bar.set_postfix(kept=stats["kept"], frames=stats["frames"])
+    finally:
+        bar.close()
+        ds.finalize()
+        env.close()
+    (out / "meta" / "flowcontrol_relabel_config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    if not stats["kept"]:
+        raise FlowControlRuntimeError(
+            f"none of the {stats['episodes']} episodes closed the gripper, so nothing was relabelled; "
+            "check the policy with reproduce_paper.py or lerobot-eval first"
+        )
+    return stats

@@ -1,0 +1,88 @@
+"""``lerobot-flowcontrol relabel``: a policy's states up to its grasp, labelled by the scripted expert."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BIN = Path(sys.executable).parent
+
+
+def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp_path):
+    """Two steered five_block episodes of the shipped policy: a dataset with make-demos' features;
+    each episode's frames end at or before the policy's first close; the first frame is the reset
+    state, labelled with the action the expert planned for the recorded object gives there; an
+    existing output is refused."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.data.demos import demo_features
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
+
+    out = tmp_path / "relabelled"
+    cmd = [
+        str(BIN / "lerobot-flowcontrol"),
+        "relabel",
+        f"--policy={checkpoint_path('five_block')}",
+        "--task=five_block",
+        "--gap-cm=4",
+        "--episodes=2",
+        "--operator=average",
+        "--careful-place",
+        f"--out={out}",
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "relabelled 2 of 2 episodes" in r.stdout
+    records = [
+        json.loads(line) for line in (out / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
+    ]
+    assert [rec["seed"] for rec in records] == [900000, 900001] and all(rec["kept"] for rec in records)
+    ds = LeRobotDataset("local/flowcontrol_five_block_relabel", root=out)
+    env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
+    want = demo_features(env, "none")
+    assert {k: tuple(v["shape"]) for k, v in want.items()} == {
+        k: tuple(ds.features[k]["shape"]) for k in want
+    }
+    assert ds.meta.total_episodes == 2 and len(ds) == sum(rec["frames"] for rec in records)
+    ep = np.asarray(ds.hf_dataset["episode_index"])
+    names = [o.name for o in env.layout.objects]
+    for i, rec in enumerate(records):
+        rows = np.flatnonzero(ep == i)
+        # The policy's own run, ended by its close before the episode's time is up.
+        assert 0 < len(rows) == rec["frames"] < env.task.max_seconds * env.control_hz
+        first = ds.hf_dataset[int(rows[0])]
+        assert int(np.asarray(first["expert.choice"]).reshape(-1)[0]) == names.index(rec["target"])
+        obs, _ = env.reset(seed=rec["seed"])
+        np.testing.assert_array_equal(np.asarray(first["observation.state"]), obs["agent_pos"])
+        expert = ScriptedExpert(env, ExpertConfig(careful_place=True), seed=rec["seed"] + 7919)
+        expert.reset()
+        expert.retarget(rec["target"])
+        expert.skip_passed_approach()
+        np.testing.assert_allclose(np.asarray(first["action"]), expert.act(), atol=1e-6)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+    assert r.returncode != 0 and "already exists" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--task=five_block", "--episodes=0"], "--episodes must be positive"),
+        (["--task=cup_stack", "--episodes=1"], "invalid choice"),
+    ],
+)
+def test_relabel_refuses_bad_input(cli_env, tmp_path, flags, message):
+    r = subprocess.run(
+        [str(BIN / "lerobot-flowcontrol"), "relabel", "--policy=x", f"--out={tmp_path / 'o'}", *flags],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=tmp_path,
+    )
+    assert r.returncode != 0 and message in r.stderr
