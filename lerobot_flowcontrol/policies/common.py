@@ -74,18 +74,9 @@ def validate_relative_positions(relative_positions, tcp_features: bool) -> None:
             )
 
 
-def validate_nearest_first(
-    nearest_first: int, relative_positions, nearest_scale: float | None = None
-) -> None:
+def validate_nearest_first(nearest_first: int, relative_positions) -> None:
     """``nearest_first``: how many leading ``relative_positions`` slices are interchangeable objects
-    to give again nearest the TCP first; they must exist and be alike (the same length).
-    ``nearest_scale``: metres per unit of those, finer than the TCP's; positive, and only with them."""
-    if nearest_scale is not None and not (nearest_scale > 0 and nearest_first):
-        raise InvalidInputError(
-            f"nearest_scale is the metres per input unit of observation.nearest_pos (e.g. 0.02: 1 cm is "
-            f"0.5 of a unit): a positive number, with --policy.nearest_first set; got nearest_scale="
-            f"{nearest_scale} with nearest_first={nearest_first}"
-        )
+    to give again nearest the TCP first; they must exist and be alike (the same length)."""
     if nearest_first == 0:
         return
     if not relative_positions:

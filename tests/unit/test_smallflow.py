@@ -637,37 +637,3 @@ def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
         _policy(tcp_features=True, relative_positions=slices, nearest_first=4)
     with pytest.raises(ValueError, match="relative_positions too"):
         _policy(tcp_features=True, nearest_first=2)
-
-
-def test_nearest_scale_gives_the_nearest_objects_finer_and_reloads(tmp_path):
-    """nearest_scale: observation.nearest_pos is the same nearest-first positions in finer units
-    (here 1 cm = 0.5 of a unit instead of 0.1), the coarse relative positions unchanged; a saved
-    processor reloads the scale, and a scale without nearest_first or not positive is refused."""
-    from lerobot.processor import PolicyProcessorPipeline
-
-    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE
-    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_SCALE
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
-
-    env = FlowControlPandaEnv("two_block", obs_images=False)
-    slices = env.layout.position_slices()
-    obs, _ = env.reset(seed=4)
-    batch = {
-        "observation.state": torch.from_numpy(obs["agent_pos"])[None],
-        "observation.environment_state": torch.from_numpy(obs["environment_state"])[None],
-    }
-    coarse = _identity_preprocessor(_policy(tcp_features=True, relative_positions=slices, nearest_first=2))
-    pre = _identity_preprocessor(
-        _policy(tcp_features=True, relative_positions=slices, nearest_first=2, nearest_scale=0.02)
-    )
-    a, b = coarse(batch), pre(batch)
-    assert torch.equal(a[OBS_RELATIVE], b[OBS_RELATIVE])
-    assert torch.allclose(b[OBS_NEAREST], a[OBS_NEAREST] * (TCP_SCALE / 0.02))
-    assert not torch.allclose(b[OBS_NEAREST], a[OBS_NEAREST])
-    pre.save_pretrained(tmp_path)
-    again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
-    assert torch.equal(again(batch)[OBS_NEAREST], b[OBS_NEAREST])
-    with pytest.raises(ValueError, match="nearest_first set"):
-        _policy(tcp_features=True, relative_positions=slices, nearest_scale=0.02)
-    with pytest.raises(ValueError, match="positive"):
-        _policy(tcp_features=True, relative_positions=slices, nearest_first=2, nearest_scale=0.0)

@@ -65,11 +65,6 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # it over. The order flips where the TCP crosses the midline between two objects, so far from
     # them the fixed-order inputs carry the choice. 0: off.
     nearest_first: int = 0
-    # Metres per input unit of ``observation.nearest_pos``; None: the TCP features' (1 cm is 0.1 of
-    # a unit). Why finer: the last centimetres of a grasp between objects 6 cm apart are a few
-    # hundredths of a unit at the TCP's scale. With ``obs_clip`` the input saturates at
-    # obs_clip x nearest_scale metres, which leaves far objects to ``observation.relative_pos``.
-    nearest_scale: float | None = None
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
     # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
     # inference. Why: a component that is near-constant in the demos has a tiny std, so a small
@@ -118,7 +113,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
                 f"obs_clip must be > 0 (standard deviations) or None for no clipping, got {self.obs_clip}"
             )
         validate_relative_positions(self.relative_positions, self.tcp_features)
-        validate_nearest_first(self.nearest_first, self.relative_positions, self.nearest_scale)
+        validate_nearest_first(self.nearest_first, self.relative_positions)
         if self.action_history < 0:
             raise InvalidInputError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:

@@ -46,14 +46,13 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
     by ``scale``, concatenated in order. With ``nearest_first`` = N it also adds
     ``observation.nearest_pos``: the first N of those relative positions again, sorted by their xy
     distance to the TCP (nearest first), frame by frame, so that training's history stacks and
-    inference's single frames sort alike, divided by ``nearest_scale`` (None: by ``scale``)."""
+    inference's single frames sort alike."""
 
     state_key: str = "observation.state"
     embodiment: str = DEFAULT_EMBODIMENT
     scale: float = TCP_SCALE  # metres per unit
     relative_positions: list[list[int]] = field(default_factory=list)
     nearest_first: int = 0
-    nearest_scale: float | None = None  # metres per unit of observation.nearest_pos
     _emb: object = field(default=None, init=False, repr=False)
     _kin: object = field(default=None, init=False, repr=False)
 
@@ -82,10 +81,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
                 objs = torch.stack(rel[: self.nearest_first], dim=-2)  # (..., N, length)
                 order = objs[..., :2].norm(dim=-1).argsort(dim=-1, stable=True)
                 order = order[..., None].expand_as(objs)
-                nearest = objs.gather(-2, order).flatten(-2)
-                if self.nearest_scale is not None:
-                    nearest = nearest * (self.scale / self.nearest_scale)
-                out[OBS_NEAREST] = nearest
+                out[OBS_NEAREST] = objs.gather(-2, order).flatten(-2)
         return out
 
     def transform_features(self, features):
@@ -107,8 +103,6 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
             cfg["relative_positions"] = self.relative_positions
         if self.nearest_first:
             cfg["nearest_first"] = self.nearest_first
-        if self.nearest_scale is not None:
-            cfg["nearest_scale"] = self.nearest_scale
         return cfg
 
 
@@ -120,7 +114,6 @@ def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_sta
                 embodiment=config.embodiment,
                 relative_positions=config.relative_positions,
                 nearest_first=config.nearest_first,
-                nearest_scale=config.nearest_scale,
             )
         ]
         if config.tcp_features
