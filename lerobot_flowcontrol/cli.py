@@ -168,6 +168,7 @@ def cmd_relabel(args: argparse.Namespace) -> int:
         repo_id=args.repo_id,
         careful_place=args.careful_place,
         careful_grasp=args.careful_grasp,
+        n_action_steps=args.n_action_steps,
         device=args.device,
     )
     stats = relabel(cfg)
@@ -449,6 +450,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--careful-place", action="store_true", help="the expert's option, as in make-demos")
     p.add_argument("--careful-grasp", action="store_true", help="the expert's option, as in make-demos")
+    p.add_argument(
+        "--n-action-steps",
+        type=int,
+        default=None,
+        help="actions the policy executes per chunk (default: the checkpoint's n_action_steps)",
+    )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.set_defaults(func=cmd_relabel)
 

@@ -60,6 +60,7 @@ class RelabelConfig:
     repo_id: str | None = None
     careful_place: bool = False  # the expert's options, as make-demos takes them
     careful_grasp: bool = False
+    n_action_steps: int | None = None  # actions executed per chunk; None: the checkpoint's
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -70,6 +71,8 @@ class RelabelConfig:
             )
         if self.episodes <= 0:
             raise InvalidInputError(f"--episodes must be positive, got {self.episodes}")
+        if self.n_action_steps is not None and self.n_action_steps <= 0:
+            raise InvalidInputError(f"--n-action-steps must be positive, got {self.n_action_steps}")
         if self.operator is not None and self.operator not in SKILLS:
             raise InvalidInputError(f"--operator must be one of {sorted(SKILLS)}, got {self.operator!r}")
 
@@ -149,6 +152,12 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
     if out.exists() and any(out.iterdir()):
         raise OutputExistsError(f"{out} already exists; choose another --out")
     policy, pre, post = load_policy(cfg.policy, device=cfg.device)
+    if cfg.n_action_steps is not None:
+        if cfg.n_action_steps > policy.config.chunk_size:
+            raise InvalidInputError(
+                f"--n-action-steps {cfg.n_action_steps} is more than the policy's chunk of {policy.config.chunk_size}"
+            )
+        policy.config.n_action_steps = cfg.n_action_steps
     kwargs = policy_env_kwargs(policy)
     if kwargs.get("obs_images"):
         raise InvalidInputError(

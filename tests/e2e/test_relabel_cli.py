@@ -35,6 +35,7 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
         "--episodes=2",
         "--operator=average",
         "--careful-place",
+        "--n-action-steps=4",
         f"--out={out}",
     ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
@@ -44,6 +45,7 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
         json.loads(line) for line in (out / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
     ]
     assert [rec["seed"] for rec in records] == [900000, 900001] and all(rec["kept"] for rec in records)
+    assert json.loads((out / "meta" / "flowcontrol_relabel_config.json").read_text())["n_action_steps"] == 4
     ds = LeRobotDataset("local/flowcontrol_five_block_relabel", root=out)
     env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
     want = demo_features(env, "none")
@@ -75,6 +77,7 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
     [
         (["--task=five_block", "--episodes=0"], "--episodes must be positive"),
         (["--task=cup_stack", "--episodes=1"], "invalid choice"),
+        (["--task=five_block", "--episodes=1", "--n-action-steps=0"], "--n-action-steps must be positive"),
     ],
 )
 def test_relabel_refuses_bad_input(cli_env, tmp_path, flags, message):
