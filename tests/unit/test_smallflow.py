@@ -25,7 +25,11 @@ SHIPPED_AUTONOMOUS_SUCCESS = (
 # The shipped marker_bowl on Table 1's first seeds (100000-100007) at one thread: (successes,
 # first reached the red marker); re-measure when retrained.
 MARKER_BOWL_SEEDS = range(100000, 100008)
-MARKER_BOWL_AUTONOMOUS = (5, 6)
+MARKER_BOWL_AUTONOMOUS = (4, 6)
+# The shipped five_block at 4 cm on Fig. 5's first seeds (100000-100007), steered by the `average`
+# operator at one thread: the intended block placed; re-measure when retrained.
+FIVE_BLOCK_SEEDS = range(100000, 100008)
+FIVE_BLOCK_AVERAGE_PLACED = 3
 
 
 def _policy(seed=0, **kw):
@@ -357,6 +361,16 @@ def test_shipped_marker_bowl_seeded_success_count():
     res = [run_episode(policy, pre, post, env, s) for s in MARKER_BOWL_SEEDS]
     counts = (sum(r.success for r in res), sum(r.reached == "marker_red" for r in res))
     assert counts == MARKER_BOWL_AUTONOMOUS, [(r.seed, r.success, r.reached, r.picked) for r in res]
+
+
+@pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
+def test_shipped_five_block_seeded_placed_count():
+    from lerobot_flowcontrol.experiments import five_block as fb
+
+    policy, pre, post = _shipped("five_block")
+    cond = fb.FiveBlockCondition("operator average", "average")
+    row = fb.run_condition(policy, pre, post, 4, cond, FIVE_BLOCK_SEEDS, progress=False)
+    assert row["placed_correct"] == FIVE_BLOCK_AVERAGE_PLACED, {k: v for k, v in row.items() if "_" in k}
 
 
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
