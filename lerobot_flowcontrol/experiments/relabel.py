@@ -91,16 +91,18 @@ def relabel_episode(
     states: list[np.ndarray] = []
     actions: list[np.ndarray] = []
     target: list[str] = []  # the object under the gripper at the policy's first close command
+    planned: list = []  # the expert, planned at run_episode's own reset (its first step)
 
     def on_step(obs, action):
         if target:
             return
+        if not planned:
+            planned.append(_planned_expert(robot, env, expert_config, seed))
         states.append(np.array(obs["agent_pos"], copy=True))
         actions.append(np.array(action, dtype=np.float32, copy=True))
         if _closing(action, layout, emb):
-            target.append(expert.nearest_candidate())
+            target.append(planned[0].nearest_candidate())
 
-    expert = _planned_expert(robot, env, expert_config, seed, reset_seed=seed)
     res = run_episode(policy, pre, post, env, seed, operator=operator, on_step=on_step)
     facts = {"seed": seed, "policy_success": res.success, "reached": res.reached, "placed": res.placed}
     if not target:
@@ -135,10 +137,8 @@ def relabel_episode(
     return frames, {**facts, "target": target[0], "frames": len(frames)}
 
 
-def _planned_expert(robot, env, expert_config, seed: int, reset_seed: int | None = None):
-    """The robot's expert with its plan for the env's episode (reset first when ``reset_seed``)."""
-    if reset_seed is not None:
-        env.reset(seed=reset_seed)
+def _planned_expert(robot, env, expert_config, seed: int):
+    """The robot's expert with its plan for the env's episode, from the env's state now."""
     expert = robot.expert_class(env, expert_config, seed=seed + 7919)
     expert.reset()
     return expert
