@@ -12,6 +12,8 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -185,8 +187,13 @@ def test_the_token_is_enforced_off_127_0_0_1(browser):
 
     with SteeringPage("127.0.0.2", 0) as page:
         img = np.full((32, 32, 3), 200, np.uint8)
-        browser.get(f"http://127.0.0.2:{page.port}/")
-        assert "403" in browser.page_source and "token" in browser.page_source
+        bare = f"http://127.0.0.2:{page.port}/"
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.build_opener(urllib.request.ProxyHandler({})).open(bare, timeout=10)
+        assert refused.value.code == 403 and "token" in refused.value.read().decode()
+        # Chromium may hand back the plain-text error document before its body is in the DOM.
+        browser.get(bare)
+        _wait(lambda: "403" in browser.page_source and "token" in browser.page_source, 10, "the 403 page")
         browser.get(page.url)
         _wait(lambda: "you control" in _text(browser, "role"), what="the page with its token")
         for _ in range(50):
@@ -281,7 +288,10 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
         assert _text(browser, "cameras").strip() == "scene"
         ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
         _wait(lambda: "left_arrow" in _text(browser, "held"), what="the key held")
-        time.sleep(1.5)
+        # Held for at least 8 control steps (the page shows one frame per step at most), however
+        # slowly a loaded machine runs them, and at least 1.5 s.
+        shown, t_held = _frames(browser), time.monotonic()
+        _wait(lambda: _frames(browser) >= shown + 8 and time.monotonic() - t_held >= 1.5, what="8 steps held")
         ActionChains(browser).key_up(Keys.ARROW_LEFT).perform()
         out, _ = proc.communicate(timeout=240)
     finally:

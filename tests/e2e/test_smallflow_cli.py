@@ -108,13 +108,18 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
     assert info["overall"]["n_episodes"] == 2
 
 
-@pytest.mark.parametrize("name", ["two_block", "marker_bowl", "five_block", "so101_two_block"])
+# Actions executed per chunk, as the model card's table gives them: the relabelled fine-tunes run 4.
+SHIPPED_N_ACTION_STEPS = {"two_block": 8, "marker_bowl": 4, "five_block": 4, "so101_two_block": 8}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_N_ACTION_STEPS))
 def test_shipped_checkpoint_path_and_size(name):
     r = subprocess.run([str(BIN / "lerobot-flowcontrol"), "checkpoint", name], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     path = Path(r.stdout.strip())
     cfg = json.loads((path / "config.json").read_text())
-    assert cfg["type"] == "smallflow_fc" and cfg["chunk_size"] == 16 and cfg["n_action_steps"] == 8
+    assert cfg["type"] == "smallflow_fc" and cfg["chunk_size"] == 16
+    assert cfg["n_action_steps"] == SHIPPED_N_ACTION_STEPS[name]
     assert sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) < 20e6
 
 
