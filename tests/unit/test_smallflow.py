@@ -25,7 +25,7 @@ SHIPPED_AUTONOMOUS_SUCCESS = (
 # The shipped marker_bowl on Table 1's first seeds (100000-100007) at one thread: (successes,
 # first reached the red marker); re-measure when retrained.
 MARKER_BOWL_SEEDS = range(100000, 100008)
-MARKER_BOWL_AUTONOMOUS = (4, 6)
+MARKER_BOWL_AUTONOMOUS = (5, 5)
 # The shipped five_block at 4 cm on Fig. 5's first seeds (100000-100007), steered by the `average`
 # operator at one thread: the intended block placed; re-measure when retrained.
 FIVE_BLOCK_SEEDS = range(100000, 100008)
