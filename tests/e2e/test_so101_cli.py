@@ -32,7 +32,9 @@ def test_lerobot_record_through_the_tap_on_a_stand_in_so101_follower(cli_env, tm
             "--dataset.repo_id=local/so101",
             f"--dataset.root={root}",
             "--dataset.num_episodes=1",
-            "--dataset.episode_time_s=1.6",
+            # The schedule's clock is polls / fps: y's poll 30-42 needs 1.4 s at full rate, and
+            # the margin keeps it inside the episode on a loaded machine.
+            "--dataset.episode_time_s=4",
             "--dataset.reset_time_s=0.3",
             "--dataset.single_task=put the block in the hole",
             "--dataset.push_to_hub=false",
