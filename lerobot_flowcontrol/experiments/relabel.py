@@ -90,28 +90,29 @@ def relabel_episode(
     robot = sim_robot_of(env)
     states: list[np.ndarray] = []
     actions: list[np.ndarray] = []
-    target: list[str] = []  # the object under the gripper at the policy's first close command
-    planned: list = []  # the expert, planned at run_episode's own reset (its first step)
+    target: str | None = None  # the object under the gripper at the policy's first close command
+    finder = None  # the expert, planned at run_episode's own reset (its first step)
 
     def on_step(obs, action):
-        if target:
+        nonlocal target, finder
+        if target is not None:
             return
-        if not planned:
-            planned.append(_planned_expert(robot, env, expert_config, seed))
+        if finder is None:
+            finder = _planned_expert(robot, env, expert_config, seed)
         states.append(np.array(obs["agent_pos"], copy=True))
         actions.append(np.array(action, dtype=np.float32, copy=True))
         if _closing(action, layout, emb):
-            target.append(planned[0].nearest_candidate())
+            target = finder.nearest_candidate()
 
     res = run_episode(policy, pre, post, env, seed, operator=operator, on_step=on_step)
     facts = {"seed": seed, "policy_success": res.success, "reached": res.reached, "placed": res.placed}
-    if not target:
+    if target is None:
         return [], {**facts, "target": None, "frames": 0}
     # The same states again, from the same seed and the same actions, each labelled by the expert
     # planned for that object.
     obs, _ = env.reset(seed=seed)
     expert = _planned_expert(robot, env, expert_config, seed)
-    expert.retarget(target[0])
+    expert.retarget(target)
     frames: list[dict] = []
     for i, (state, action) in enumerate(zip(states, actions, strict=True)):
         if not np.array_equal(obs["agent_pos"], state):
@@ -134,7 +135,7 @@ def relabel_episode(
         )
         if expert.phase not in PRE_GRASP:  # the expert would lift now
             break
-    return frames, {**facts, "target": target[0], "frames": len(frames)}
+    return frames, {**facts, "target": target, "frames": len(frames)}
 
 
 def _planned_expert(robot, env, expert_config, seed: int):

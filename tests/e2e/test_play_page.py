@@ -12,8 +12,6 @@ import signal
 import subprocess
 import sys
 import time
-import urllib.error
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -187,12 +185,9 @@ def test_the_token_is_enforced_off_127_0_0_1(browser):
 
     with SteeringPage("127.0.0.2", 0) as page:
         img = np.full((32, 32, 3), 200, np.uint8)
-        bare = f"http://127.0.0.2:{page.port}/"
-        with pytest.raises(urllib.error.HTTPError) as refused:
-            urllib.request.build_opener(urllib.request.ProxyHandler({})).open(bare, timeout=10)
-        assert refused.value.code == 403 and "token" in refused.value.read().decode()
-        # Chromium may hand back the plain-text error document before its body is in the DOM.
-        browser.get(bare)
+        # The status itself is test_web_server's; here, what the browser shows. Chromium may hand
+        # back the plain-text error document before its body is in the DOM.
+        browser.get(f"http://127.0.0.2:{page.port}/")
         _wait(lambda: "403" in browser.page_source and "token" in browser.page_source, 10, "the 403 page")
         browser.get(page.url)
         _wait(lambda: "you control" in _text(browser, "role"), what="the page with its token")
