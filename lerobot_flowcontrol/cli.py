@@ -169,11 +169,13 @@ def cmd_relabel(args: argparse.Namespace) -> int:
         careful_place=args.careful_place,
         careful_grasp=args.careful_grasp,
         n_action_steps=args.n_action_steps,
+        label_misses=args.label_misses,
         device=args.device,
     )
     stats = relabel(cfg)
+    misses = f", {stats['missed']} missed grasps labelled through" if cfg.label_misses else ""
     print(
-        f"relabelled {stats['kept']} of {stats['episodes']} episodes ({stats['frames']} frames; the policy "
+        f"relabelled {stats['kept']} of {stats['episodes']} episodes ({stats['frames']} frames{misses}; the policy "
         f"succeeded in {stats['policy_success']}) into {args.out}; merge it with the demos "
         "(lerobot-edit-dataset --operation.type merge) and train on both"
     )
@@ -426,8 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
         "relabel",
         help="run a policy in the sim and label the states it visits with the scripted expert (DAgger)",
         description="Run --policy in the simulated Panda (steered by --operator if given) and write the "
-        "frames up to its first grasp, each with the expert's action for that state (the expert planned "
-        "for the object the policy went for), as a LeRobotDataset with make-demos' features.",
+        "frames up to its first grasp (through a missed one with --label-misses), each with the expert's "
+        "action for that state (the expert planned for the object the policy went for), as a LeRobotDataset "
+        "with make-demos' features.",
     )
     p.add_argument("--policy", required=True, help="a state-only checkpoint directory (as --policy.path)")
     p.add_argument("--task", required=True, choices=RELABEL_TASKS)
@@ -455,6 +458,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="actions the policy executes per chunk (default: the checkpoint's n_action_steps)",
+    )
+    p.add_argument(
+        "--label-misses",
+        action="store_true",
+        help="when the policy's first close lifts nothing, go on labelling from there with the expert "
+        "re-planned (it opens and goes back for the object) until the policy closes again",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.set_defaults(func=cmd_relabel)

@@ -19,6 +19,11 @@ Each episode runs twice from the same seed:
 
 The frames end at the policy's first close command, or when the expert would have lifted the object,
 whichever is first: the rest of the episode follows from a grasp the expert did not make.
+With ``label_misses``, a first close that lifts nothing (the object is not up within
+``MISS_WINDOW_S``) is not the end: the frames go on from it, labelled by the expert re-planned there
+(:meth:`ScriptedExpert.replan`: it opens and goes back down onto the object), up to the policy's
+next close command after it has opened again, or until the expert would lift. A policy trained
+only on states before its grasps never sees the states a miss leads to, and so never retries.
 An episode whose policy never closes the gripper adds no frames. Per-episode facts go to
 ``meta/flowcontrol_episodes.jsonl``; Ctrl-C keeps every finished episode.
 """
@@ -35,7 +40,7 @@ from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInpu
 from lerobot_flowcontrol.data.demos import demo_features
 from lerobot_flowcontrol.data.steer_log import EPISODES_FILE
 from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
-from lerobot_flowcontrol.sim.operators import SKILLS, SimulatedOperator
+from lerobot_flowcontrol.sim.operators import LIFTED_Z, SKILLS, SimulatedOperator
 from lerobot_flowcontrol.sim.robots import sim_robot_of
 
 from .rollouts import load_policy, policy_env_kwargs, run_episode
@@ -45,6 +50,8 @@ from .rollouts import load_policy, policy_env_kwargs, run_episode
 TASKS = ("two_block", "five_block", "marker_bowl")
 #: The expert's phases up to its grasp; a frame after them is one the policy's own grasp led to.
 PRE_GRASP = ("approach", "descend", "grasp")
+#: A close after which the object is not lifted within this time missed it (``label_misses``).
+MISS_WINDOW_S = 1.5
 
 
 @dataclass
@@ -61,6 +68,7 @@ class RelabelConfig:
     careful_place: bool = False  # the expert's options, as make-demos takes them
     careful_grasp: bool = False
     n_action_steps: int | None = None  # actions executed per chunk; None: the checkpoint's
+    label_misses: bool = False  # go on labelling through a first grasp that lifts nothing
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -83,43 +91,60 @@ def _closing(action: np.ndarray, layout, emb) -> bool:
 
 
 def relabel_episode(
-    policy, pre, post, env, seed: int, expert_config, operator=None
+    policy, pre, post, env, seed: int, expert_config, operator=None, label_misses: bool = False
 ) -> tuple[list[dict], dict]:
-    """One episode: the policy's frames up to its first grasp, with the expert's actions; and facts."""
+    """One episode: the policy's frames up to its first grasp (through it, if it missed and
+    ``label_misses``), with the expert's actions; and facts."""
     emb, layout = env.embodiment, env.action_layout
     robot = sim_robot_of(env)
+    lifted_z = LIFTED_Z * robot.operator_scale
+    window = int(round(MISS_WINDOW_S * emb.control_hz))
     states: list[np.ndarray] = []
     actions: list[np.ndarray] = []
     target: str | None = None  # the object under the gripper at the policy's first close command
+    closed_at: int | None = None  # the step of that command
+    missed: bool | None = None  # decided in the window after it (with label_misses)
     finder = None  # the expert, planned at run_episode's own reset (its first step)
 
     def on_step(obs, action):
-        nonlocal target, finder
-        if target is not None:
-            return
+        nonlocal target, closed_at, missed, finder
         if finder is None:
             finder = _planned_expert(robot, env, expert_config, seed)
+        if target is not None and not (label_misses and missed is not False):
+            return
         states.append(np.array(obs["agent_pos"], copy=True))
         actions.append(np.array(action, dtype=np.float32, copy=True))
-        if _closing(action, layout, emb):
-            target = finder.nearest_candidate()
+        if target is None:
+            if _closing(action, layout, emb):
+                target, closed_at = finder.nearest_candidate(), len(states) - 1
+        elif missed is None:
+            if env.object_pose(target)[0][2] > lifted_z:
+                missed = False
+            elif len(states) - 1 - closed_at >= window:
+                missed = True
 
     res = run_episode(policy, pre, post, env, seed, operator=operator, on_step=on_step)
     facts = {"seed": seed, "policy_success": res.success, "reached": res.reached, "placed": res.placed}
     if target is None:
         return [], {**facts, "target": None, "frames": 0}
+    missed = label_misses and missed is not False  # an episode that ended in the window lifted nothing
+    if not missed:
+        del states[closed_at + 1 :], actions[closed_at + 1 :]
     # The same states again, from the same seed and the same actions, each labelled by the expert
     # planned for that object.
     obs, _ = env.reset(seed=seed)
     expert = _planned_expert(robot, env, expert_config, seed)
     expert.retarget(target)
     frames: list[dict] = []
+    reopened = False
     for i, (state, action) in enumerate(zip(states, actions, strict=True)):
         if not np.array_equal(obs["agent_pos"], state):
             raise FlowControlRuntimeError(
                 f"seed {seed}: the replay of the policy's actions left its run at step {i}; the sim is not "
                 "deterministic here, so its states cannot be relabelled"
             )
+        if i == closed_at + 1:  # only reached when the close missed
+            expert.replan()
         expert.skip_passed_approach()
         label = expert.act()
         prev = obs
@@ -135,7 +160,18 @@ def relabel_episode(
         )
         if expert.phase not in PRE_GRASP:  # the expert would lift now
             break
-    return frames, {**facts, "target": target, "frames": len(frames)}
+        if i > closed_at:  # after a miss: up to the policy's next close, once it has opened
+            closing = _closing(action, layout, emb)
+            reopened = reopened or not closing
+            if reopened and closing:
+                break
+    return frames, {
+        **facts,
+        "target": target,
+        "frames": len(frames),
+        "closed_at": closed_at,
+        "missed": missed,
+    }
 
 
 def _planned_expert(robot, env, expert_config, seed: int):
@@ -181,13 +217,15 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
         use_videos=False,
     )
     names = [o.name for o in env.layout.objects]
-    stats = {"episodes": 0, "kept": 0, "frames": 0, "policy_success": 0}
+    stats = {"episodes": 0, "kept": 0, "frames": 0, "policy_success": 0, "missed": 0}
     side = out / EPISODES_FILE
     bar = tqdm(range(cfg.episodes), desc=f"relabel {cfg.task}", unit="ep", disable=not progress)
     try:
         for i in bar:
             seed = cfg.seed + i
-            frames, facts = relabel_episode(policy, pre, post, env, seed, expert_config, operator)
+            frames, facts = relabel_episode(
+                policy, pre, post, env, seed, expert_config, operator, cfg.label_misses
+            )
             if frames:
                 choice = np.array([names.index(facts["target"])])
                 for f in frames:
@@ -197,6 +235,7 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
                 stats["frames"] += len(frames)
             stats["episodes"] += 1
             stats["policy_success"] += facts["policy_success"]
+            stats["missed"] += bool(facts.get("missed"))
             rec = {
                 **facts,
                 "kept": bool(frames),

@@ -238,6 +238,20 @@ class ScriptedExpert:
         self.plan = self._pick_place(obj_name, target_xy, kind, level)
         self.k = self.hold = 0
 
+    def replan(self) -> None:
+        """Plan the pick and place of the object in hand now again, from the arm's state now: the
+        answer to a grasp another controller made and missed (the expert opens and goes back for it)."""
+        self._replan(self.plan[min(self.k, len(self.plan) - 1)].obj)
+
+    def _replan(self, obj_name: str) -> None:
+        """Replace the plan's waypoints for ``obj_name`` with a fresh pick and place, and go to its start."""
+        start = next(i for i, w in enumerate(self.plan) if w.obj == obj_name)
+        end = start
+        while end < len(self.plan) and self.plan[end].obj == obj_name:
+            end += 1
+        self.plan[start:end] = self._pick_place(obj_name, *self._pick_args[obj_name])
+        self.k, self.hold = start, 0
+
     def skip_passed_approach(self, margin: float = 0.02) -> bool:
         """Go on to the descent when the arm is already below the approach point by ``margin`` (m).
 
@@ -344,15 +358,7 @@ class ScriptedExpert:
             return
         if self.env.object_pose(wp.obj)[0][2] > 0.03 + (0.0 if "cup" not in wp.obj else 0.03):
             return
-        start = max(
-            i for i in range(self.k) if self.plan[i].obj == wp.obj and self.plan[i].label == "approach"
-        )
-        end = start
-        while end < len(self.plan) and self.plan[end].obj == wp.obj:
-            end += 1
-        target_xy, kind, level = self._pick_args[wp.obj]
-        self.plan[start:end] = self._pick_place(wp.obj, target_xy, kind, level)
-        self.k, self.hold = start, 0
+        self._replan(wp.obj)
         self.retries += 1
 
     def _aim_held_at(self, held: str, xy: np.ndarray) -> np.ndarray:

@@ -72,6 +72,60 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
     assert r.returncode != 0 and "already exists" in r.stderr
 
 
+def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
+    """Seed 900002 at 4 cm, steered: the shipped five_block policy's first close lifts nothing (it
+    retries and places). Without --label-misses the frames end at that close; with it they go on,
+    and the expert re-planned after the miss opens the gripper the policy had shut."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    def run(out, *extra):
+        cmd = [
+            str(BIN / "lerobot-flowcontrol"),
+            "relabel",
+            f"--policy={checkpoint_path('five_block')}",
+            "--task=five_block",
+            "--gap-cm=4",
+            "--episodes=1",
+            "--seed=900002",
+            "--operator=average",
+            "--careful-place",
+            "--n-action-steps=4",
+            f"--out={out}",
+            *extra,
+        ]
+        r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+        assert r.returncode == 0, r.stderr[-3000:]
+        (rec,) = [
+            json.loads(line)
+            for line in (out / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
+        ]
+        return r.stdout, rec, LeRobotDataset("local/flowcontrol_five_block_relabel", root=out)
+
+    _, plain, plain_ds = run(tmp_path / "plain")
+    stdout, rec, ds = run(tmp_path / "misses", "--label-misses")
+    assert "1 missed grasps labelled through" in stdout
+    assert not plain["missed"] and rec["missed"] and rec["closed_at"] == plain["closed_at"]
+    assert len(plain_ds) == plain["frames"] == plain["closed_at"] + 1
+    assert len(ds) == rec["frames"] > rec["closed_at"] + 1
+    # Up to the close both label the same states the same way.
+    np.testing.assert_array_equal(
+        np.asarray(ds.hf_dataset["action"][: len(plain_ds)]), np.asarray(plain_ds.hf_dataset["action"])
+    )
+    env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
+    g = env.action_layout.gripper_dim
+    open_, closed = env.embodiment.gripper_range
+    env.close()
+    # The expert cannot grasp again before the fingers are open, so its first labels all open ...
+    after = slice(rec["closed_at"] + 1, rec["closed_at"] + 11)
+    np.testing.assert_allclose(np.asarray(ds.hf_dataset["action"][after])[:, g], open_)
+    # ... a gripper the policy has shut: states the plain relabel never writes.
+    grip = np.asarray(ds.hf_dataset["observation.state"][after])[:, g]
+    assert np.any(np.abs(grip - closed) < 0.2), grip
+
+
 @pytest.mark.parametrize(
     "flags, message",
     [

@@ -481,3 +481,20 @@ def test_expert_retargets_to_a_given_object_and_descends_from_below_its_approach
     assert ex.nearest_candidate() == own  # the arm is still over its first block
     with pytest.raises(ValueError, match="not one of the scene's"):
         ex.retarget("marker_red")
+
+
+def test_replan_goes_back_for_the_object_in_hand_and_keeps_the_rest_of_the_plan():
+    """replan() after a grasp: the object's pick starts again from its approach (open gripper), and
+    on cup_stack the other cup's waypoints stay as they were."""
+    env = FlowControlPandaEnv("cup_stack", obs_images=False)
+    env.reset(seed=3)
+    ex = ScriptedExpert(env, ExpertConfig(), seed=3)
+    ex.reset()
+    first, second = ex.choice["order"][1:]
+    while ex.phase != "lift":
+        env.step(ex.act())
+    n, rest = len(ex.plan), [w for w in ex.plan if w.obj == second]
+    ex.replan()
+    assert ex.phase == "approach" and ex.plan[ex.k].obj == first and ex.k == 0
+    assert len(ex.plan) == n and [w for w in ex.plan if w.obj == second] == rest
+    assert ex.act()[env.action_layout.gripper_dim] == env.embodiment.gripper_range[0]
