@@ -173,7 +173,7 @@ def cmd_relabel(args: argparse.Namespace) -> int:
         device=args.device,
     )
     stats = relabel(cfg)
-    misses = f", {stats['missed']} missed grasps labelled through" if cfg.label_misses else ""
+    misses = f"; {stats['missed']} missed the first grasp, labelled through it" if cfg.label_misses else ""
     print(
         f"relabelled {stats['kept']} of {stats['episodes']} episodes ({stats['frames']} frames{misses}; the policy "
         f"succeeded in {stats['policy_success']}) into {args.out}; merge it with the demos "

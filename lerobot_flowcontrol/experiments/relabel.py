@@ -20,10 +20,12 @@ Each episode runs twice from the same seed:
 The frames end at the policy's first close command, or when the expert would have lifted the object,
 whichever is first: the rest of the episode follows from a grasp the expert did not make.
 With ``label_misses``, a first close that lifts nothing (the object is not up within
-``MISS_WINDOW_S``) is not the end: the frames go on from it, labelled by the expert re-planned there
-(:meth:`ScriptedExpert.replan`: it opens and goes back down onto the object), up to the policy's
-next close command after it has opened again, or until the expert would lift. A policy trained
-only on states before its grasps never sees the states a miss leads to, and so never retries.
+``MISS_WINDOW_S``) is not the end: from the window's end on, the frames go on as an episode of their
+own, labelled by the expert re-planned there (:meth:`ScriptedExpert.replan`: it opens and goes
+back down onto the object), up to the policy's next close command after it has opened again, or
+until the expert would lift. A policy trained only on states before its grasps never sees the
+states a miss leads to, and so never retries. The window's own states are left out: there a miss
+looks like a grasp about to lift, and "open again" would teach the policy to drop what it holds.
 An episode whose policy never closes the gripper adds no frames. Per-episode facts go to
 ``meta/flowcontrol_episodes.jsonl``; Ctrl-C keeps every finished episode.
 """
@@ -135,7 +137,8 @@ def relabel_episode(
     obs, _ = env.reset(seed=seed)
     expert = _planned_expert(robot, env, expert_config, seed)
     expert.retarget(target)
-    frames: list[dict] = []
+    grasp: list[dict] = []  # up to the first close
+    miss: list[dict] = []  # from the window's end, once the close has missed
     reopened = False
     for i, (state, action) in enumerate(zip(states, actions, strict=True)):
         if not np.array_equal(obs["agent_pos"], state):
@@ -143,13 +146,23 @@ def relabel_episode(
                 f"seed {seed}: the replay of the policy's actions left its run at step {i}; the sim is not "
                 "deterministic here, so its states cannot be relabelled"
             )
-        if i == closed_at + 1:  # only reached when the close missed
+        if i > closed_at:  # after a miss: up to the policy's next close, once it has opened
+            closing = _closing(action, layout, emb)
+            reopened = reopened or not closing
+            if reopened and closing:
+                break
+        # Inside the window a missed close looks like a grasp that is about to lift: labelling
+        # those states "open again" would teach the policy to drop what it holds.
+        if closed_at < i < closed_at + window:
+            obs = env.step(action)[0]
+            continue
+        if i == closed_at + window:  # from here the missed object is plainly still down
             expert.replan()
         expert.skip_passed_approach()
         label = expert.act()
         prev = obs
         obs, _, _, _, info = env.step(action)
-        frames.append(
+        (grasp if i <= closed_at else miss).append(
             {
                 "observation.state": prev["agent_pos"],
                 "observation.environment_state": prev["environment_state"],
@@ -160,17 +173,14 @@ def relabel_episode(
         )
         if expert.phase not in PRE_GRASP:  # the expert would lift now
             break
-        if i > closed_at:  # after a miss: up to the policy's next close, once it has opened
-            closing = _closing(action, layout, emb)
-            reopened = reopened or not closing
-            if reopened and closing:
-                break
-    return frames, {
+    segments = [seg for seg in (grasp, miss) if seg]
+    return segments, {
         **facts,
         "target": target,
-        "frames": len(frames),
+        "frames": len(grasp) + len(miss),
         "closed_at": closed_at,
         "missed": missed,
+        "miss_frames": len(miss),
     }
 
 
@@ -223,23 +233,26 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
     try:
         for i in bar:
             seed = cfg.seed + i
-            frames, facts = relabel_episode(
+            segments, facts = relabel_episode(
                 policy, pre, post, env, seed, expert_config, operator, cfg.label_misses
             )
-            if frames:
+            first = ds.meta.total_episodes
+            if segments:
                 choice = np.array([names.index(facts["target"])])
-                for f in frames:
-                    ds.add_frame({**f, "expert.choice": choice})
-                ds.save_episode()
+                for seg in segments:  # the grasp, and the miss after it: each its own episode
+                    for f in seg:
+                        ds.add_frame({**f, "expert.choice": choice})
+                    ds.save_episode()
                 stats["kept"] += 1
-                stats["frames"] += len(frames)
+                stats["frames"] += facts["frames"]
             stats["episodes"] += 1
             stats["policy_success"] += facts["policy_success"]
             stats["missed"] += bool(facts.get("missed"))
             rec = {
                 **facts,
-                "kept": bool(frames),
-                "episode_index": ds.meta.total_episodes - 1 if frames else None,
+                "kept": bool(segments),
+                "episode_index": first if segments else None,
+                "miss_episode_index": first + 1 if len(segments) > 1 else None,
             }
             side.parent.mkdir(parents=True, exist_ok=True)
             with side.open("a") as fh:

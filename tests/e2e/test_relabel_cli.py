@@ -80,6 +80,7 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.operators import LIFTED_Z
 
     def run(out, *extra):
         cmd = [
@@ -106,24 +107,33 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
 
     _, plain, plain_ds = run(tmp_path / "plain")
     stdout, rec, ds = run(tmp_path / "misses", "--label-misses")
-    assert "1 missed grasps labelled through" in stdout
+    assert "1 missed the first grasp, labelled through it" in stdout
     assert not plain["missed"] and rec["missed"] and rec["closed_at"] == plain["closed_at"]
-    assert len(plain_ds) == plain["frames"] == plain["closed_at"] + 1
-    assert len(ds) == rec["frames"] > rec["closed_at"] + 1
-    # Up to the close both label the same states the same way.
+    assert plain_ds.meta.total_episodes == 1 and len(plain_ds) == plain["frames"] == plain["closed_at"] + 1
+    # The grasp as without the flag, and the miss as an episode of its own.
+    assert (rec["episode_index"], rec["miss_episode_index"]) == (0, 1) and ds.meta.total_episodes == 2
+    ep = np.asarray(ds.hf_dataset["episode_index"])
+    grasp, miss = np.flatnonzero(ep == 0), np.flatnonzero(ep == 1)
+    assert len(grasp) == len(plain_ds) and len(miss) == rec["miss_frames"] > 0
+    assert len(ds) == rec["frames"] == len(grasp) + len(miss)
     np.testing.assert_array_equal(
-        np.asarray(ds.hf_dataset["action"][: len(plain_ds)]), np.asarray(plain_ds.hf_dataset["action"])
+        np.asarray(ds.hf_dataset["action"][: len(grasp)]), np.asarray(plain_ds.hf_dataset["action"])
     )
     env = FlowControlPandaEnv("five_block", obs_images=False, gap_cm=4)
     g = env.action_layout.gripper_dim
     open_, closed = env.embodiment.gripper_range
+    names = [o.name for o in env.layout.objects]
     env.close()
-    # The expert cannot grasp again before the fingers are open, so its first labels all open ...
-    after = slice(rec["closed_at"] + 1, rec["closed_at"] + 11)
-    np.testing.assert_allclose(np.asarray(ds.hf_dataset["action"][after])[:, g], open_)
-    # ... a gripper the policy has shut: states the plain relabel never writes.
-    grip = np.asarray(ds.hf_dataset["observation.state"][after])[:, g]
-    assert np.any(np.abs(grip - closed) < 0.2), grip
+    # The miss starts after the window (MISS_WINDOW_S) with the fingers shut on nothing, the block
+    # still down; the expert cannot grasp again before they are open, so its first labels open.
+    first = miss[:10]
+    state = np.asarray(ds.hf_dataset["observation.state"][int(first[0])])
+    assert abs(state[g] - closed) < 0.1, state
+    k = names.index(rec["target"])  # each object's pose is 7 numbers of the environment state
+    assert np.asarray(ds.hf_dataset["observation.environment_state"][int(first[0])])[7 * k + 2] < LIFTED_Z
+    np.testing.assert_allclose(
+        np.asarray(ds.hf_dataset["action"][int(first[0]) : int(first[-1]) + 1])[:, g], open_
+    )
 
 
 @pytest.mark.parametrize(
