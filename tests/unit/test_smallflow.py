@@ -29,7 +29,7 @@ MARKER_BOWL_AUTONOMOUS = (5, 5)
 # The shipped five_block at 4 cm on Fig. 5's first seeds (100000-100007), steered by the `average`
 # operator at one thread: the intended block placed; re-measure when retrained.
 FIVE_BLOCK_SEEDS = range(100000, 100008)
-FIVE_BLOCK_AVERAGE_PLACED = 3
+FIVE_BLOCK_AVERAGE_PLACED = 6
 
 
 def _policy(seed=0, **kw):
