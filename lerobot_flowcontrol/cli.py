@@ -173,7 +173,11 @@ def cmd_relabel(args: argparse.Namespace) -> int:
         device=args.device,
     )
     stats = relabel(cfg)
-    misses = f"; {stats['missed']} missed the first grasp, labelled through it" if cfg.label_misses else ""
+    misses = (
+        f"; {stats['misses_labelled']} missed the first grasp and were labelled through it"
+        if cfg.label_misses
+        else ""
+    )
     print(
         f"relabelled {stats['kept']} of {stats['episodes']} episodes ({stats['frames']} frames{misses}; the policy "
         f"succeeded in {stats['policy_success']}) into {args.out}; merge it with the demos "
@@ -462,8 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--label-misses",
         action="store_true",
-        help="when the policy's first close lifts nothing, go on labelling from there with the expert "
-        "re-planned (it opens and goes back for the object) until the policy closes again",
+        help="when the policy's first close lifts nothing, go on labelling 1.5 s after it, as an episode of "
+        "its own, with the expert re-planned (it opens and goes back for the object), until the policy "
+        "closes again after opening or the expert would lift",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.set_defaults(func=cmd_relabel)

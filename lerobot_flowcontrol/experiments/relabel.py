@@ -94,9 +94,9 @@ def _closing(action: np.ndarray, layout, emb) -> bool:
 
 def relabel_episode(
     policy, pre, post, env, seed: int, expert_config, operator=None, label_misses: bool = False
-) -> tuple[list[dict], dict]:
-    """One episode: the policy's frames up to its first grasp (through it, if it missed and
-    ``label_misses``), with the expert's actions; and facts."""
+) -> tuple[list[list[dict]], dict]:
+    """One episode: the policy's frames up to its first grasp, and with ``label_misses`` those after
+    it when it missed (a second segment), with the expert's actions; and facts."""
     emb, layout = env.embodiment, env.action_layout
     robot = sim_robot_of(env)
     lifted_z = LIFTED_Z * robot.operator_scale
@@ -129,7 +129,8 @@ def relabel_episode(
     facts = {"seed": seed, "policy_success": res.success, "reached": res.reached, "placed": res.placed}
     if target is None:
         return [], {**facts, "target": None, "frames": 0}
-    missed = label_misses and missed is not False  # an episode that ended in the window lifted nothing
+    # An episode that ended inside the window did not lift the object by its end: a miss too.
+    missed = (missed is not False) if label_misses else None  # None: not asked
     if not missed:
         del states[closed_at + 1 :], actions[closed_at + 1 :]
     # The same states again, from the same seed and the same actions, each labelled by the expert
@@ -146,7 +147,9 @@ def relabel_episode(
                 f"seed {seed}: the replay of the policy's actions left its run at step {i}; the sim is not "
                 "deterministic here, so its states cannot be relabelled"
             )
-        if i > closed_at:  # after a miss: up to the policy's next close, once it has opened
+        # After a miss the policy still commands "closed" for a while: its next grasp starts
+        # only once it has opened again.
+        if i > closed_at:
             closing = _closing(action, layout, emb)
             reopened = reopened or not closing
             if reopened and closing:
@@ -180,6 +183,7 @@ def relabel_episode(
         "frames": len(grasp) + len(miss),
         "closed_at": closed_at,
         "missed": missed,
+        "miss_from": closed_at + window if miss else None,  # the step of the miss's first frame
         "miss_frames": len(miss),
     }
 
@@ -227,7 +231,7 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
         use_videos=False,
     )
     names = [o.name for o in env.layout.objects]
-    stats = {"episodes": 0, "kept": 0, "frames": 0, "policy_success": 0, "missed": 0}
+    stats = {"episodes": 0, "kept": 0, "frames": 0, "policy_success": 0, "misses_labelled": 0}
     side = out / EPISODES_FILE
     bar = tqdm(range(cfg.episodes), desc=f"relabel {cfg.task}", unit="ep", disable=not progress)
     try:
@@ -239,7 +243,9 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
             first = ds.meta.total_episodes
             if segments:
                 choice = np.array([names.index(facts["target"])])
-                for seg in segments:  # the grasp, and the miss after it: each its own episode
+                # The grasp, and the miss after it, each its own episode: the observation history
+                # must not span the window left out between them.
+                for seg in segments:
                     for f in seg:
                         ds.add_frame({**f, "expert.choice": choice})
                     ds.save_episode()
@@ -247,7 +253,7 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
                 stats["frames"] += facts["frames"]
             stats["episodes"] += 1
             stats["policy_success"] += facts["policy_success"]
-            stats["missed"] += bool(facts.get("missed"))
+            stats["misses_labelled"] += len(segments) > 1
             rec = {
                 **facts,
                 "kept": bool(segments),

@@ -79,8 +79,10 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.relabel import MISS_WINDOW_S
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
-    from lerobot_flowcontrol.sim.operators import LIFTED_Z
+    from lerobot_flowcontrol.sim.operators import LIFTED_Z, SimulatedOperator
 
     def run(out, *extra):
         cmd = [
@@ -107,8 +109,8 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
 
     _, plain, plain_ds = run(tmp_path / "plain")
     stdout, rec, ds = run(tmp_path / "misses", "--label-misses")
-    assert "1 missed the first grasp, labelled through it" in stdout
-    assert not plain["missed"] and rec["missed"] and rec["closed_at"] == plain["closed_at"]
+    assert "1 missed the first grasp and were labelled through it" in stdout
+    assert plain["missed"] is None and rec["missed"] is True and rec["closed_at"] == plain["closed_at"]
     assert plain_ds.meta.total_episodes == 1 and len(plain_ds) == plain["frames"] == plain["closed_at"] + 1
     # The grasp as without the flag, and the miss as an episode of its own.
     assert (rec["episode_index"], rec["miss_episode_index"]) == (0, 1) and ds.meta.total_episodes == 2
@@ -123,9 +125,25 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     g = env.action_layout.gripper_dim
     open_ = env.embodiment.gripper_range[0]
     names = [o.name for o in env.layout.objects]
-    env.close()
-    # The miss starts after the window (MISS_WINDOW_S), the block still down, and the expert
+    # The miss starts at the window's end (MISS_WINDOW_S after the close): its first state is the
+    # policy's own at that step (the same episode run here), the block still down, and the expert
     # re-planned there goes back for it with the gripper open, whatever the policy did with its own.
+    assert rec["miss_from"] == rec["closed_at"] + int(round(MISS_WINDOW_S * env.control_hz))
+    policy, pre, post = load_policy(str(checkpoint_path("five_block")))
+    run = []
+    run_episode(
+        policy,
+        pre,
+        post,
+        env,
+        900000,
+        operator=SimulatedOperator("average", seed=7),
+        on_step=lambda obs, action: run.append(np.array(obs["agent_pos"], copy=True)),
+    )
+    env.close()
+    states = np.asarray(ds.hf_dataset["observation.state"])
+    np.testing.assert_array_equal(states[grasp], np.stack(run[: len(grasp)]))
+    np.testing.assert_array_equal(states[miss[0]], run[rec["miss_from"]])
     first = int(miss[0])
     k = names.index(rec["target"])  # each object's pose is 7 numbers of the environment state
     assert np.asarray(ds.hf_dataset["observation.environment_state"][first])[7 * k + 2] < LIFTED_Z

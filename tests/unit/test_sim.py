@@ -484,17 +484,22 @@ def test_expert_retargets_to_a_given_object_and_descends_from_below_its_approach
 
 
 def test_replan_goes_back_for_the_object_in_hand_and_keeps_the_rest_of_the_plan():
-    """replan() after a grasp: the object's pick starts again from its approach (open gripper), and
-    on cup_stack the other cup's waypoints stay as they were."""
+    """replan() after the second cup's grasp (cup_stack): that cup's pick starts again from its own
+    approach (open gripper), and the first cup's waypoints stay as they were."""
     env = FlowControlPandaEnv("cup_stack", obs_images=False)
     env.reset(seed=3)
     ex = ScriptedExpert(env, ExpertConfig(), seed=3)
     ex.reset()
     first, second = ex.choice["order"][1:]
-    while ex.phase != "lift":
+    for _ in range(3000):
+        if ex.phase == "lift" and ex.plan[ex.k].obj == second:
+            break
         env.step(ex.act())
-    n, rest = len(ex.plan), [w for w in ex.plan if w.obj == second]
+    else:
+        pytest.fail(f"the expert did not lift {second} in 3000 steps")
+    n, done = len(ex.plan), [w for w in ex.plan if w.obj == first]
+    approach = next(i for i, w in enumerate(ex.plan) if w.obj == second)
     ex.replan()
-    assert ex.phase == "approach" and ex.plan[ex.k].obj == first and ex.k == 0
-    assert len(ex.plan) == n and [w for w in ex.plan if w.obj == second] == rest
+    assert ex.phase == "approach" and ex.plan[ex.k].obj == second and ex.k == approach > 0
+    assert len(ex.plan) == n and [w for w in ex.plan if w.obj == first] == done
     assert ex.act()[env.action_layout.gripper_dim] == env.embodiment.gripper_range[0]
