@@ -56,6 +56,11 @@ PRE_GRASP = ("approach", "descend", "grasp")
 MISS_WINDOW_S = 1.5
 
 
+def miss_window_steps(control_hz: float) -> int:
+    """``MISS_WINDOW_S`` in control steps: the miss's frames start this many steps after the close."""
+    return int(round(MISS_WINDOW_S * control_hz))
+
+
 @dataclass
 class RelabelConfig:
     policy: str  # a checkpoint directory (--policy.path's)
@@ -100,7 +105,7 @@ def relabel_episode(
     emb, layout = env.embodiment, env.action_layout
     robot = sim_robot_of(env)
     lifted_z = LIFTED_Z * robot.operator_scale
-    window = int(round(MISS_WINDOW_S * emb.control_hz))
+    window = miss_window_steps(emb.control_hz)
     states: list[np.ndarray] = []
     actions: list[np.ndarray] = []
     target: str | None = None  # the object under the gripper at the policy's first close command
@@ -112,7 +117,8 @@ def relabel_episode(
         nonlocal target, closed_at, missed, finder
         if finder is None:
             finder = _planned_expert(robot, env, expert_config, seed)
-        if target is not None and not (label_misses and missed is not False):
+        # Recorded: up to the first close, and after it while a miss is possible (label_misses).
+        if target is not None and (not label_misses or missed is False):
             return
         states.append(np.array(obs["agent_pos"], copy=True))
         actions.append(np.array(action, dtype=np.float32, copy=True))

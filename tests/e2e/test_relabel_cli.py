@@ -13,6 +13,32 @@ import pytest
 BIN = Path(sys.executable).parent
 
 
+def _relabel(cli_env, cwd: Path, out: Path, *flags: str) -> subprocess.CompletedProcess:
+    """``lerobot-flowcontrol relabel`` of the shipped five_block at 4 cm, steered by the `average`
+    operator, 4 actions per chunk, into ``out``."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+
+    cmd = [
+        str(BIN / "lerobot-flowcontrol"),
+        "relabel",
+        f"--policy={checkpoint_path('five_block')}",
+        "--task=five_block",
+        "--gap-cm=4",
+        "--operator=average",
+        "--careful-place",
+        "--n-action-steps=4",
+        f"--out={out}",
+        *flags,
+    ]
+    return subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=cwd)
+
+
+def _records(out: Path) -> list[dict]:
+    return [
+        json.loads(line) for line in (out / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
+    ]
+
+
 def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp_path):
     """Two steered five_block episodes of the shipped policy: a dataset with make-demos' features;
     each episode's frames end at or before the policy's first close; the first frame is the reset
@@ -20,30 +46,15 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
     existing output is refused."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.data.demos import demo_features
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
 
     out = tmp_path / "relabelled"
-    cmd = [
-        str(BIN / "lerobot-flowcontrol"),
-        "relabel",
-        f"--policy={checkpoint_path('five_block')}",
-        "--task=five_block",
-        "--gap-cm=4",
-        "--episodes=2",
-        "--operator=average",
-        "--careful-place",
-        "--n-action-steps=4",
-        f"--out={out}",
-    ]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+    r = _relabel(cli_env, tmp_path, out, "--episodes=2")
     assert r.returncode == 0, r.stderr[-3000:]
     assert "relabelled 2 of 2 episodes" in r.stdout
-    records = [
-        json.loads(line) for line in (out / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
-    ]
+    records = _records(out)
     assert [rec["seed"] for rec in records] == [900000, 900001] and all(rec["kept"] for rec in records)
     assert json.loads((out / "meta" / "flowcontrol_relabel_config.json").read_text())["n_action_steps"] == 4
     ds = LeRobotDataset("local/flowcontrol_five_block_relabel", root=out)
@@ -68,7 +79,7 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
         expert.retarget(rec["target"])
         expert.skip_passed_approach()
         np.testing.assert_allclose(np.asarray(first["action"]), expert.act(), atol=1e-6)
-    r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+    r = _relabel(cli_env, tmp_path, out, "--episodes=2")
     assert r.returncode != 0 and "already exists" in r.stderr
 
 
@@ -79,32 +90,15 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
-    from lerobot_flowcontrol.experiments.relabel import MISS_WINDOW_S
+    from lerobot_flowcontrol.experiments.relabel import miss_window_steps
     from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import LIFTED_Z, SimulatedOperator
 
     def run(out, *extra):
-        cmd = [
-            str(BIN / "lerobot-flowcontrol"),
-            "relabel",
-            f"--policy={checkpoint_path('five_block')}",
-            "--task=five_block",
-            "--gap-cm=4",
-            "--episodes=1",
-            "--seed=900000",
-            "--operator=average",
-            "--careful-place",
-            "--n-action-steps=4",
-            f"--out={out}",
-            *extra,
-        ]
-        r = subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+        r = _relabel(cli_env, tmp_path, out, "--episodes=1", "--seed=900000", *extra)
         assert r.returncode == 0, r.stderr[-3000:]
-        (rec,) = [
-            json.loads(line)
-            for line in (out / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
-        ]
+        (rec,) = _records(out)
         return r.stdout, rec, LeRobotDataset("local/flowcontrol_five_block_relabel", root=out)
 
     _, plain, plain_ds = run(tmp_path / "plain")
@@ -128,7 +122,7 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     # The miss starts at the window's end (MISS_WINDOW_S after the close): its first state is the
     # policy's own at that step (the same episode run here), the block still down, and the expert
     # re-planned there goes back for it with the gripper open, whatever the policy did with its own.
-    assert rec["miss_from"] == rec["closed_at"] + int(round(MISS_WINDOW_S * env.control_hz))
+    assert rec["miss_from"] == rec["closed_at"] + miss_window_steps(env.control_hz)
     policy, pre, post = load_policy(str(checkpoint_path("five_block")))
     run = []
     run_episode(
