@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from lerobot_flowcontrol.checkpoints import checkpoint_path
+from lerobot_flowcontrol.sim.tasks import TwoBlock
 
 BIN = Path(sys.executable).parent
 
@@ -63,7 +64,10 @@ def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli
 def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, tmp_path):
     """lerobot-rollout --strategy.type=episodic records through the simulated robot, which logs each
     tick with the key source's reading: the dataset gets the steer.* features and success labels,
-    and select-successful works on it as on a lerobot-record dataset."""
+    and select-successful works on it as on a lerobot-record dataset.
+
+    The episodes last the task's own time, the time the harness measures success in: the steered
+    policy places late in a 10 s episode, which ran out on both episodes of one CI run."""
     root = tmp_path / "rollout_steered"
     episodic = (
         "--strategy.type=episodic",
@@ -71,9 +75,9 @@ def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, 
         "--dataset.repo_id=local/rollout_steered",
         f"--dataset.root={root}",
         "--dataset.num_episodes=2",
-        "--dataset.episode_time_s=10",
+        f"--dataset.episode_time_s={TwoBlock.max_seconds:g}",
         "--dataset.reset_time_s=1",
-        "--dataset.single_task=put the block in the hole",
+        f"--dataset.single_task={TwoBlock.instruction}",
         "--dataset.push_to_hub=false",
     )
     r = _rollout(
@@ -99,7 +103,7 @@ def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, 
     assert all(14 <= e["steered_frames"] <= 16 for e in episodes), episodes
     assert all(e["label_source"] == "sim" for e in episodes)
     ok = [e["episode_index"] for e in episodes if e["success"]]
-    assert ok, episodes  # held left from the start: the harness places it on every seed it measured
+    assert ok, episodes  # held left from the start: the harness places it on nearly every seed
     dst = tmp_path / "selected"
     r = subprocess.run(
         [
