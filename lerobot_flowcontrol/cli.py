@@ -425,7 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="add episodes to an existing dataset at --out")
     p.set_defaults(func=cmd_make_demos)
 
-    from lerobot_flowcontrol.experiments.relabel import TASKS as RELABEL_TASKS
+    from lerobot_flowcontrol.experiments.relabel import MISS_WINDOW_S, TASKS as RELABEL_TASKS
     from lerobot_flowcontrol.sim.operators import SKILLS as OPERATOR_SKILLS
 
     p = sub.add_parser(
@@ -466,7 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--label-misses",
         action="store_true",
-        help="when the policy's first close lifts nothing, go on labelling 1.5 s after it, as an episode of "
+        help=f"when the policy's first close lifts nothing, go on labelling {MISS_WINDOW_S:g} s after it, as an episode of "
         "its own, with the expert re-planned (it opens and goes back for the object), until the policy "
         "closes again after opening or the expert would lift",
     )

@@ -160,9 +160,7 @@ def relabel_episode(
             reopened = reopened or not closing
             if reopened and closing:
                 break
-        # Inside the window a missed close looks like a grasp that is about to lift: labelling
-        # those states "open again" would teach the policy to drop what it holds.
-        if closed_at < i < closed_at + window:
+        if closed_at < i < closed_at + window:  # the window is left out (the module's docstring says why)
             obs = env.step(action)[0]
             continue
         if i == closed_at + window:  # from here the missed object is plainly still down

@@ -95,14 +95,14 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import LIFTED_Z, SimulatedOperator
 
-    def run(out, *extra):
+    def relabelled(out, *extra):
         r = _relabel(cli_env, tmp_path, out, "--episodes=1", "--seed=900000", *extra)
         assert r.returncode == 0, r.stderr[-3000:]
         (rec,) = _records(out)
         return r.stdout, rec, LeRobotDataset("local/flowcontrol_five_block_relabel", root=out)
 
-    _, plain, plain_ds = run(tmp_path / "plain")
-    stdout, rec, ds = run(tmp_path / "misses", "--label-misses")
+    _, plain, plain_ds = relabelled(tmp_path / "plain")
+    stdout, rec, ds = relabelled(tmp_path / "misses", "--label-misses")
     assert "1 missed the first grasp and were labelled through it" in stdout
     assert plain["missed"] is None and rec["missed"] is True and rec["closed_at"] == plain["closed_at"]
     assert plain_ds.meta.total_episodes == 1 and len(plain_ds) == plain["frames"] == plain["closed_at"] + 1
@@ -139,8 +139,8 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     np.testing.assert_array_equal(states[grasp], np.stack(run[: len(grasp)]))
     np.testing.assert_array_equal(states[miss[0]], run[rec["miss_from"]])
     first = int(miss[0])
-    k = names.index(rec["target"])  # each object's pose is 7 numbers of the environment state
-    assert np.asarray(ds.hf_dataset["observation.environment_state"][first])[7 * k + 2] < LIFTED_Z
+    z = env.layout.position_slices()[names.index(rec["target"])][0] + 2  # the target's height
+    assert np.asarray(ds.hf_dataset["observation.environment_state"][first])[z] < LIFTED_Z
     assert np.asarray(ds.hf_dataset["action"][first])[g] == open_
 
 
