@@ -438,6 +438,7 @@ def test_a_push_retargets_only_in_the_configured_phases():
         ExpertConfig(push_start_s=(2.0, 1.0))
 
 
+@pytest.mark.slow  # 16 closed-loop expert episodes: in `make test`, not the unit loop
 def test_five_block_pushes_retarget_only_when_phases_are_given():
     """five_block's pushes returned to the expert's own block whatever --retarget-phases said (the
     flag was silently ignored there). Given phases they now go for the block nearest the gripper;
