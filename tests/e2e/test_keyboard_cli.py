@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from lerobot_flowcontrol.sim.panda import HOME_Q
 
@@ -183,11 +182,11 @@ def test_desktop_source_without_display_is_a_clear_error(cli_env, pi05_fc_ckpt, 
     assert r.stderr.strip().splitlines()[-1].startswith("flowcontrol_keyboard:")
 
 
-@pytest.mark.skipif(
-    not (shutil.which("Xvfb") and shutil.which("xdotool")),
-    reason="needs the Debian packages xvfb and xdotool (.ci/run installs them)",
-)
 def test_desktop_source_sees_presses_and_releases_under_xvfb(cli_env, tmp_path):
+    # A failure, not a skip: a CI whose install went wrong must not pass without the desktop test.
+    assert shutil.which("Xvfb") and shutil.which("xdotool"), (
+        "needs the Debian packages xvfb and xdotool: apt-get install xvfb xdotool (.ci/run installs them)"
+    )
     display = ":87"
     xvfb = subprocess.Popen(
         ["Xvfb", display, "-screen", "0", "640x480x24", "-nolisten", "tcp"],

@@ -19,7 +19,6 @@ AUTONOMOUS_SUCCESS = 3
 AUTONOMOUS_SUCCESS_SLACK = 1
 AUTONOMOUS_REACHED_RIGHT = 6
 LEFT_REACHED = 6
-LEFT_PLACED = 0
 
 
 @pytest.fixture
@@ -82,7 +81,10 @@ def test_shipped_pi05_follows_a_left_press(one_thread):
     res = [run_episode(policy, pre, post, env, s, operator=press_left_until_near_left_block()) for s in SEEDS]
     got = [(r.seed, r.reached, r.placed) for r in res]
     assert sum(r.reached == "block_left" for r in res) == LEFT_REACHED, got
-    assert sum(r.placed == "left" for r in res) == LEFT_PLACED, got
+    # Where the key goes, not how often the grasp then succeeds: the left placements on these seeds
+    # were 0 on the machine that measured them and 2 on an AMD EPYC without AVX-512 (the 60-seed
+    # table has the rate). Nothing is placed on the right: the key took every episode away from it.
+    assert not any(r.placed == "right" for r in res), got
     assert all(r.steered_steps > 0 for r in res)
 
 
