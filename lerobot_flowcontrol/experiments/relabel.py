@@ -244,7 +244,7 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
             segments, facts = relabel_episode(
                 policy, pre, post, env, seed, expert_config, operator, cfg.label_misses
             )
-            first = ds.meta.total_episodes
+            first, miss_labelled = ds.meta.total_episodes, len(segments) > 1
             if segments:
                 choice = np.array([names.index(facts["target"])])
                 # The grasp, and the miss after it, each its own episode: the observation history
@@ -257,12 +257,12 @@ def relabel(cfg: RelabelConfig, progress: bool = True) -> dict:
                 stats["frames"] += facts["frames"]
             stats["episodes"] += 1
             stats["policy_success"] += facts["policy_success"]
-            stats["misses_labelled"] += len(segments) > 1
+            stats["misses_labelled"] += miss_labelled
             rec = {
                 **facts,
                 "kept": bool(segments),
                 "episode_index": first if segments else None,
-                "miss_episode_index": first + 1 if len(segments) > 1 else None,
+                "miss_episode_index": first + 1 if miss_labelled else None,
             }
             side.parent.mkdir(parents=True, exist_ok=True)
             with side.open("a") as fh:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 
 import pytest
@@ -21,6 +22,24 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _system_programs(**packages: str) -> dict[str, str]:
+    """The paths of the programs named (as keywords, each giving its Debian package). A missing one
+    fails the test, naming the apt-get line: a skip would let a CI whose install went wrong pass
+    without the test."""
+    found = {name: shutil.which(name) for name in packages}
+    if missing := sorted({packages[name] for name, path in found.items() if not path}):
+        pytest.fail(
+            f"this test needs the Debian packages {', '.join(missing)}: apt-get install {' '.join(missing)} "
+            "(.ci/run installs them)"
+        )
+    return found
+
+
+@pytest.fixture(scope="session")
+def system_programs():
+    return _system_programs
 
 
 @pytest.fixture

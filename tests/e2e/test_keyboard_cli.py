@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import pty
-import shutil
 import signal
 import subprocess
 import sys
@@ -182,11 +181,8 @@ def test_desktop_source_without_display_is_a_clear_error(cli_env, pi05_fc_ckpt, 
     assert r.stderr.strip().splitlines()[-1].startswith("flowcontrol_keyboard:")
 
 
-def test_desktop_source_sees_presses_and_releases_under_xvfb(cli_env, tmp_path):
-    # A failure, not a skip: a CI whose install went wrong must not pass without the desktop test.
-    assert shutil.which("Xvfb") and shutil.which("xdotool"), (
-        "needs the Debian packages xvfb and xdotool: apt-get install xvfb xdotool (.ci/run installs them)"
-    )
+def test_desktop_source_sees_presses_and_releases_under_xvfb(cli_env, system_programs, tmp_path):
+    system_programs(Xvfb="xvfb", xdotool="xdotool")
     display = ":87"
     xvfb = subprocess.Popen(
         ["Xvfb", display, "-screen", "0", "640x480x24", "-nolisten", "tcp"],

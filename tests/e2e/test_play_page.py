@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -21,16 +20,12 @@ BIN = Path(sys.executable).parent
 SEED = 100000  # the shipped two_block policy alone takes the right block here (checked below)
 
 
-def _chrome():
+def _chrome(system_programs):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
-    chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
-    if not (chromium and driver):
-        pytest.fail(
-            "the page tests need Debian's chromium and chromium-driver (apt-get install chromium "
-            "chromium-driver; .ci/run installs them)"
-        )
+    found = system_programs(chromium="chromium", chromedriver="chromium-driver")
+    chromium, driver = found["chromium"], found["chromedriver"]
     opts = webdriver.ChromeOptions()
     opts.binary_location = chromium
     for arg in (
@@ -45,8 +40,8 @@ def _chrome():
 
 
 @pytest.fixture(scope="module")
-def browser():
-    d = _chrome()
+def browser(system_programs):
+    d = _chrome(system_programs)
     yield d
     d.quit()
 

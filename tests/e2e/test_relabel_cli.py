@@ -90,7 +90,7 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
-    from lerobot_flowcontrol.experiments.relabel import miss_window_steps
+    from lerobot_flowcontrol.experiments.relabel import RelabelConfig, miss_window_steps
     from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
     from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import LIFTED_Z, SimulatedOperator
@@ -131,7 +131,7 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
         post,
         env,
         900000,
-        operator=SimulatedOperator("average", seed=7),
+        operator=SimulatedOperator("average", seed=RelabelConfig.operator_seed),  # relabel's default
         on_step=lambda obs, action: run.append(np.array(obs["agent_pos"], copy=True)),
     )
     env.close()
