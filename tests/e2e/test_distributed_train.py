@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,8 @@ from safetensors.torch import load_file
 
 BIN = Path(sys.executable).parent
 HERE = Path(__file__).parent
+# A few steps of a tiny policy: well under a minute when it ends; longer is a hang.
+TRAIN_TIMEOUT_S = 300
 
 
 def _torchrun(*args: str) -> list[str]:
@@ -63,7 +66,7 @@ def _train(
     tmp_path: Path, demos: Path, policy_args: list[str], cli_env
 ) -> tuple[subprocess.CompletedProcess, Path]:
     out = tmp_path / "train"
-    r = subprocess.run(
+    proc = subprocess.Popen(
         _torchrun("--no-python", str(BIN / "lerobot-flowcontrol"), "train")
         + [
             "--dataset.repo_id=local/flowcontrol_two_block",
@@ -79,16 +82,33 @@ def _train(
             "--wandb.enable=false",
             f"--output_dir={out}",
         ],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
         env=cli_env(OMP_NUM_THREADS="1", FLOWCONTROL_TINY_PI="0"),
         cwd=tmp_path,
+        start_new_session=True,  # its own process group: a hung worker is stopped with torchrun
     )
-    assert r.returncode == 0, r.stderr[-3000:]
+    last = out / "checkpoints" / "last"
+    try:
+        stdout, stderr = proc.communicate(timeout=TRAIN_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        # torch's gloo process group can deadlock in its destructor once training is over (a
+        # worker thread waits for the GIL that the freeing thread holds: pytorch/pytorch#56297).
+        # That one hang is let through when the last checkpoint is complete; any other is a failure.
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+        step = last / "training_state" / "training_step.json"
+        done = step.is_file() and json.loads(step.read_text())["step"] == 4
+        assert done, f"torchrun hung before the last checkpoint was written:\n{stderr[-3000:]}"
+        print(f"torchrun hung after the last checkpoint ({TRAIN_TIMEOUT_S} s); stopped", file=sys.stderr)
+    else:
+        assert proc.returncode == 0, stderr[-3000:]
+    r = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
     assert "Effective batch size: 4 x 2 = 8" in r.stderr
     assert "preloaded" in r.stderr  # the package's reader (LeRobot logs the main process only)
     assert "smpl:32" in r.stderr  # 4 steps of the effective batch
-    return r, out / "checkpoints" / "last" / "pretrained_model"
+    return r, last / "pretrained_model"
 
 
 @pytest.mark.slow
