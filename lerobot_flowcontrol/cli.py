@@ -565,14 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser(
         "policy-server",
         add_help=False,
-        help="LeRobot's async-inference policy server, steering with the keys the client sends "
-        "(LeRobot's flags: --host --port --fps ...)",
-    )
-    sub.add_parser(
-        "robot-client",
-        add_help=False,
-        help="LeRobot's async-inference robot client with the person's keys (LeRobot's flags plus "
-        "--key_source, --duration_s)",
+        help="lerobot-policy-server with steering, for lerobot-rollout --inference.type=remote and the "
+        "flowcontrol_tap robot's --robot.key_source (lerobot-policy-server's flags: --config_path ...)",
     )
 
     p = sub.add_parser(
@@ -659,24 +653,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _async_inference(command: str, args: list[str]) -> int:
-    import draccus
-
-    from lerobot_flowcontrol.async_inference import allow_plugin_policies
+def _policy_server(args: list[str]) -> int:
     from lerobot_flowcontrol.plugin import register
 
     register()
-    allow_plugin_policies()
-    if command == "policy-server":
-        from lerobot.async_inference.configs import PolicyServerConfig
+    from lerobot_flowcontrol.remote_inference.server import main as serve_main
 
-        from lerobot_flowcontrol.async_inference.policy_server import serve
-
-        serve(draccus.parse(PolicyServerConfig, args=args))
-    else:
-        from lerobot_flowcontrol.async_inference.robot_client import FlowControlRobotClientConfig, run_client
-
-        run_client(draccus.parse(FlowControlRobotClientConfig, args=args))
+    serve_main(args)
     return 0
 
 
@@ -697,10 +680,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"lerobot-flowcontrol record-sim: error: {e}", file=sys.stderr)
             return 1
         return 0
-    if argv[:1] in (["policy-server"], ["robot-client"]):
-        # LeRobot's async-inference flags (draccus), e.g. --port / --server_address --robot.type=...
+    if argv[:1] == ["policy-server"]:
+        # lerobot-policy-server's flags (draccus): --config_path=FILE, --deployment=..., --model.*
         try:
-            return _async_inference(argv[0], argv[1:])
+            return _policy_server(argv[1:])
         except (FlowControlError, ValueError, FileNotFoundError) as e:
             print(f"lerobot-flowcontrol {argv[0]}: error: {e}", file=sys.stderr)
             return 1

@@ -70,7 +70,7 @@ def main() -> None:
         f"--log_freq={args.log_freq}",
         f"--seed={args.seed}",
         "--num_workers=0",
-        "--wandb.enable=false",
+        "--trackio.enable=false",
         *args.train_args,
     ]
     train = [str(BIN / "lerobot-flowcontrol"), "train"]

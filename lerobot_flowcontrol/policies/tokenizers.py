@@ -118,6 +118,13 @@ def packaged_tokenizer_step():
             else:
                 super().__post_init__()
 
+        def save_artifacts(self, save_directory):
+            # A packaged tokenizer is saved by its name (it ships with the package); LeRobot 0.7
+            # would otherwise write it out as an artifact and replace the name with its path.
+            if self.tokenizer is None and (self.tokenizer_name or "").startswith(PACKAGED_TOKENIZER_PREFIX):
+                return {}
+            return super().save_artifacts(save_directory)
+
     return PackagedTokenizerProcessorStep
 
 

@@ -23,10 +23,36 @@ class FlowControlTapConfig(RobotConfig):
         inner: the inner robot's config as JSON, with its ``type``.
         embodiment: the embodiment the inner robot must fit (``lerobot_flowcontrol.embodiment``);
             None: whichever its features fit. A robot that fits none is refused at connect.
+        key_source: the person's keys at the robot, for a policy served remotely
+            (``lerobot-rollout --inference.type=remote``, which takes no ``--policy``): the kinds of
+            ``--policy.key_source`` (``scripted:`` for none). The tap then adds the steering
+            components of :mod:`lerobot_flowcontrol.teleop.remote_steering` to the observation and
+            ``steer.epoch`` to the action, and executes only actions sampled for the keys held now.
+            None: no steering features (the tap is transparent).
+        keymap / keyboard_speed / keyboard_action_space: as the ``flowcontrol_keyboard`` teleop
+            (the action space defaults to the one the inner robot's actions are).
+        steer_horizon: the served policy's ``steering.tau`` (the user action's steps).
+        environment_state: also send the simulated inner robot's object poses (for a policy with
+            ``observation.environment_state``, as the shipped simulation policies).
     """
 
     inner: str = ""
     embodiment: str | None = None
+    key_source: str | None = None
+    keymap: str = "arrows"
+    keyboard_speed: float | None = None
+    keyboard_action_space: str | None = None
+    steer_horizon: int = 8
+    environment_state: bool = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.steer_horizon < 1:
+            raise InvalidInputError(f"--robot.steer_horizon must be >= 1; got {self.steer_horizon}")
+        if self.environment_state and self.key_source is None:
+            raise InvalidInputError(
+                "--robot.environment_state is sent with the steering to a remote policy: pass --robot.key_source too"
+            )
 
     @property
     def inner_type(self) -> str:

@@ -3,19 +3,36 @@ policy's key source, and logs the steering of the runner's dataset (as the simul
 
 At connect it checks that the inner robot carries an embodiment's joints and actions (by
 feature name), so a robot that flow control cannot steer is refused before anything moves.
+
+With ``--robot.key_source`` the person's keys live here, for a policy served remotely
+(``lerobot-policy-server`` through ``lerobot-flowcontrol policy-server``, driven by
+``lerobot-rollout --inference.type=remote``, which takes no ``--policy``). Each observation then
+carries the user action made from it (keys -> IK on this very observation) as declared
+components of ``observation.state`` (:mod:`lerobot_flowcontrol.teleop.remote_steering`), and each
+action the epoch of keys its chunk was sampled for: an action of an earlier epoch is not executed
+(the robot holds), so a key change takes effect with the first chunk sampled for the new keys.
 """
 
 from __future__ import annotations
 
+import logging
+import time
+
+import numpy as np
 from lerobot.robots.robot import Robot
 from lerobot.robots.utils import make_robot_from_config
 
+from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError
 from lerobot_flowcontrol.data.steer_log import SteerRecorder
 from lerobot_flowcontrol.embodiment import embodiment_for_robot
+from lerobot_flowcontrol.teleop import remote_steering
 from lerobot_flowcontrol.teleop.bus import BUS
+from lerobot_flowcontrol.teleop.policy_source import KeyboardPolicySource
 
 from .config_flowcontrol_tap import FlowControlTapConfig
-from .sim_robot import log_tick
+from .sim_robot import SimulatedRobot, log_tick
+
+logger = logging.getLogger(__name__)
 
 
 class FlowControlTap(Robot):
@@ -33,14 +50,56 @@ class FlowControlTap(Robot):
         self.robot_type = self.inner.name
         self.cameras = getattr(self.inner, "cameras", {})
         self.embodiment = None
+        self.source: KeyboardPolicySource | None = None
+        self.epoch = 0  # key changes so far: what each action's steer.epoch must equal to run
+        self._keys: frozenset = frozenset()
+        self._changed_at: float | None = None
+        self._last_sent: dict | None = None
+        self._measured: dict | None = None
+        #: seconds from the tick the keys changed to the first executed action sampled for them
+        self.latency: list[float] = []
+        self.skipped = 0  # actions of an earlier epoch, not executed
+
+    @property
+    def steers(self) -> bool:
+        return self.config.key_source is not None
+
+    def _riders(self) -> list[str]:
+        if not self.config.environment_state:
+            return []
+        if not isinstance(self.inner, SimulatedRobot):
+            raise InvalidInputError(
+                "--robot.environment_state sends a simulated robot's object poses; the inner robot "
+                f"{self.config.inner_type!r} is not one of the plugin's simulated robots"
+            )
+        from lerobot_flowcontrol.sim.lerobot_env import env_state_dim
+
+        cfg = self.inner.config
+        width = env_state_dim(cfg.task, getattr(cfg, "gap_cm", 4), self.inner.embodiment.name)
+        return remote_steering.rider_names("observation.environment_state", width)
 
     @property
     def observation_features(self) -> dict:
-        return self.inner.observation_features
+        inner = self.inner.observation_features
+        if not self.steers:
+            return inner
+        scalars = {k: v for k, v in inner.items() if v is float}
+        extra = [
+            *self._riders(),
+            *remote_steering.steer_names(list(self.inner.action_features), self.config.steer_horizon),
+        ]
+        # LeRobot packs the scalars into observation.state in this order: the joints first.
+        return {
+            **scalars,
+            **dict.fromkeys(extra, float),
+            **{k: v for k, v in inner.items() if v is not float},
+        }
 
     @property
     def action_features(self) -> dict:
-        return self.inner.action_features
+        if not self.steers:
+            return self.inner.action_features
+        return {**self.inner.action_features, remote_steering.EPOCH: float}
 
     @property
     def is_connected(self) -> bool:
@@ -56,7 +115,22 @@ class FlowControlTap(Robot):
             name=self.config.embodiment,
         )
         self.recorder.log.action_dim = len(self.inner.action_features)
+        if self.steers:
+            self.source = KeyboardPolicySource.build(
+                self.embodiment,
+                self.config.key_source,
+                keymap=self.config.keymap,
+                speed=self.config.keyboard_speed,
+                action_space=self.config.keyboard_action_space or self._inner_action_space(),
+                horizon=self.config.steer_horizon,
+            )
         self.inner.connect(calibrate)
+
+    def _inner_action_space(self) -> str | None:
+        names = list(self.inner.action_features)
+        return next(
+            (s for s in self.embodiment.action_spaces if self.embodiment.action_names(s) == names), None
+        )
 
     @property
     def is_calibrated(self) -> bool:
@@ -71,6 +145,9 @@ class FlowControlTap(Robot):
     def get_observation(self):
         before = BUS.latest()
         obs = self.inner.get_observation()
+        self._measured = {
+            k: float(obs[k]) for k in self.inner.action_features if k.endswith(".pos") and k in obs
+        }
         # An inner robot of this plugin (a simulated one) published its own facts just now: keep them.
         after = BUS.latest()
         inner_extras = after.extras if after is not None and after is not before else {}
@@ -84,12 +161,83 @@ class FlowControlTap(Robot):
                 "embodiment": None if self.embodiment is None else self.embodiment.name,
             },
         )
-        return obs
+        if not self.steers:
+            return obs
+        return {**obs, **self._steering(after if after is not before else None)}
+
+    def _steering(self, inner_pub) -> dict[str, float]:
+        """This tick's steering components: the keys read once, the user action for these joints."""
+        keys = frozenset(self.source.read_keys().held)
+        if keys != self._keys:
+            self._keys = keys
+            self.epoch += 1
+            self._changed_at = time.perf_counter()
+        riders = {}
+        if self.config.environment_state:
+            env_state = None if inner_pub is None else inner_pub.extras.get("environment_state")
+            names = self._riders()
+            if env_state is None or len(env_state) != len(names):
+                raise InvalidInputError(
+                    f"the inner robot published no environment_state of {len(names)} values to send"
+                )
+            riders = dict(zip(names, np.asarray(env_state, dtype=float).tolist(), strict=True))
+        inp = self.source.user_action()
+        names = list(self.inner.action_features)
+        return {**riders, **remote_steering.encode(inp, self.epoch, names, self.config.steer_horizon)}
 
     def send_action(self, action):
         log_tick(self.recorder)
-        return self.inner.send_action(action)
+        if not self.steers:
+            self._last_sent = self.inner.send_action(action)
+            return self._last_sent
+        action = dict(action)
+        epoch = action.pop(remote_steering.EPOCH, None)
+        if epoch is None:  # not the policy's: the runner's own command (a return to the start pose)
+            self._last_sent = self.inner.send_action(action)
+            return self._last_sent
+        if round(float(epoch)) != self.epoch:
+            # Sampled for keys no longer held: the robot holds until a chunk for these arrives.
+            self.skipped += 1
+            self.hold()
+            return {**(self._last_sent or action), remote_steering.EPOCH: float(epoch)}
+        if self._changed_at is not None:
+            self.latency.append(time.perf_counter() - self._changed_at)
+            self._changed_at = None
+        self._last_sent = self.inner.send_action(action)
+        return {**self._last_sent, remote_steering.EPOCH: float(epoch)}
+
+    @property
+    def supports_command_hold(self) -> bool:
+        # Remote inference holds the robot while it waits for actions; so does a stale action here.
+        inner = self.inner
+        return (
+            inner.supports_command_hold or inner.supports_position_hold or isinstance(inner, SimulatedRobot)
+        )
+
+    def hold(self) -> None:
+        """The inner robot's own hold; a simulated robot holds by not stepping; else its last position
+        targets again (before any, the measured ones)."""
+        inner = self.inner
+        if inner.supports_command_hold:
+            inner.hold()
+        elif not isinstance(inner, SimulatedRobot):
+            target = self._last_sent or self._measured
+            if target is None:
+                raise FlowControlRuntimeError(f"{self.name}: nothing to hold before the first observation")
+            self._last_sent = inner.send_action(dict(target))
 
     def disconnect(self) -> None:
+        if self.source is not None:
+            self.source.stop()
+            self._report()
         self.inner.disconnect()
         self.recorder.finish(self.name)
+
+    def _report(self) -> None:
+        """One line: how fast key changes reached the robot, and how many stale actions it held through."""
+        lat = np.asarray(self.latency) * 1000
+        timing = f"mean {lat.mean():.1f} ms, p95 {np.percentile(lat, 95):.1f} ms" if lat.size else "none"
+        logger.info(
+            f"{self.name}: {self.epoch} key changes, {lat.size} reached the robot; key-to-action latency "
+            f"{timing}; {self.skipped} actions sampled for earlier keys not executed"
+        )

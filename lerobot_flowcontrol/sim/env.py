@@ -18,6 +18,8 @@ task's object order) followed by the fixtures' xy.
 
 ``target`` (``two_block``): ``any``, ``left`` or ``right``, which placed block counts as success.
 ``publish_to_bus``: publish each observation for a simulated operator (see :class:`TabletopEnv`).
+``video_size`` (with ``obs_images=False``): the scene camera at that size as ``pixels["video"]``,
+the frame ``lerobot-eval`` makes its videos of; 0 (the default) for none.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ class FlowControlPandaEnv(TabletopEnv):
         obs_images: bool = True,
         target: str = "any",
         publish_to_bus: bool = False,
+        video_size: int = 0,
     ) -> None:
         super().__init__()
         self.publish_to_bus = publish_to_bus
@@ -84,6 +87,7 @@ class FlowControlPandaEnv(TabletopEnv):
         self.task_description = self.task.instruction
         self.image_hw = _image_hw(image_size)
         self.cameras = tuple(cameras) if obs_images else ()
+        self.video_size = 0 if obs_images else int(video_size)
         self.action_mode = action_mode
         self.action_layout = EMBODIMENT.action_layout(action_mode)
         self._ik = EMBODIMENT.kinematics() if action_mode == EE_DELTA else None
@@ -111,10 +115,9 @@ class FlowControlPandaEnv(TabletopEnv):
         self._steps = 0
         self._reached: str = ""
 
-        h, w = self.image_hw
         obs = {}
-        if self.cameras:
-            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
+        if (pixels := self._pixels_space()) is not None:
+            obs["pixels"] = pixels
         obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
         n_env = self.layout.environment_state_dim
         obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)

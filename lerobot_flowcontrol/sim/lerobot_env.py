@@ -15,6 +15,7 @@ from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
 from .env import ACTION_MODES, CAMERAS, _image_hw
 from .panda import EMBODIMENT
 from .so101 import CAMERAS as SO101_CAMERAS, EMBODIMENT as SO101_EMBODIMENT
+from .tabletop import VIDEO_CAMERA
 from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TASKS, make_task, task_for_target
 
 
@@ -32,7 +33,15 @@ def _check_episode_length(steps: int | None, task, fps: int) -> None:
 
 
 def _features(
-    embodiment, task: str, gap_cm: int, robot: str, cameras, obs_images: bool, hw, action_mode=None
+    embodiment,
+    task: str,
+    gap_cm: int,
+    robot: str,
+    cameras,
+    obs_images: bool,
+    hw,
+    action_mode=None,
+    video_size: int = 0,
 ):
     features = {
         "action": PolicyFeature(type=FeatureType.ACTION, shape=(embodiment.action_layout(action_mode).dim,)),
@@ -44,12 +53,19 @@ def _features(
         "agent_pos": "observation.state",
         "environment_state": "observation.environment_state",
     }
-    if obs_images:
-        for cam in cameras:
-            key = f"observation.images.{cam}"
-            features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=(*hw, 3))
-            features_map[key] = key
+    shapes = dict.fromkeys(cameras, (*hw, 3)) if obs_images else {VIDEO_CAMERA: (video_size, video_size, 3)}
+    for cam, shape in shapes.items():
+        key = f"observation.images.{cam}"
+        features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=shape)
+        features_map[key] = key
     return features, features_map
+
+
+def _check_video_size(video_size: int) -> None:
+    if video_size < 1:
+        raise InvalidInputError(
+            f"--env.video_size must be >= 1 (lerobot-eval writes its episode videos from that frame); got {video_size}"
+        )
 
 
 @EnvConfig.register_subclass("flowcontrol_panda")
@@ -57,8 +73,10 @@ def _features(
 class FlowControlPandaEnvConfig(EnvConfig):
     """The simulated DROID-like Panda. ``task``: two_block | five_block | marker_bowl | cup_stack.
 
-    ``image_size`` is the camera height = width (0 is rejected; set ``obs_images=false`` for a
-    state-only run without rendering). ``gap_cm`` (five_block): 0, 2 or 4. ``target`` (two_block):
+    ``image_size`` is the camera height = width (0 is rejected). ``obs_images=false`` gives a
+    state-only observation with one small picture, the scene camera at ``video_size`` as
+    ``observation.images.video``: ``lerobot-eval`` writes its episode videos from the observation's
+    first image and stops on an env without one. ``gap_cm`` (five_block): 0, 2 or 4. ``target`` (two_block):
     ``any``, ``left`` or ``right``, the block whose placing counts as success (``pc_success`` then
     measures intent-following). ``episode_length``: control steps, default the task's time limit.
     ``fps`` is the Panda embodiment's control rate (another value is refused). ``action_mode``: the
@@ -76,6 +94,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
     image_size: int = 224
     cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
     obs_images: bool = True
+    video_size: int = 96
     action_mode: str = "joint_velocity"
     gap_cm: int = 4
     target: str = "any"
@@ -100,8 +119,17 @@ class FlowControlPandaEnvConfig(EnvConfig):
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
             raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
+        _check_video_size(self.video_size)
         self.features, self.features_map = _features(
-            EMBODIMENT, self.task, self.gap_cm, "panda", self.cameras, self.obs_images, hw, self.action_mode
+            EMBODIMENT,
+            self.task,
+            self.gap_cm,
+            "panda",
+            self.cameras,
+            self.obs_images,
+            hw,
+            self.action_mode,
+            self.video_size,
         )
 
     @property
@@ -120,6 +148,7 @@ class FlowControlPandaEnvConfig(EnvConfig):
             "image_size": self.image_size,
             "cameras": tuple(self.cameras),
             "obs_images": self.obs_images,
+            "video_size": self.video_size,
             "action_mode": self.action_mode,
             "gap_cm": self.gap_cm,
             "target": self.target,
@@ -134,7 +163,8 @@ class FlowControlSO101EnvConfig(EnvConfig):
     """The simulated SO-101 arm, in ``so101_follower``'s units (degrees, gripper 0-100).
 
     ``task``: two_block. ``cameras``: front, wrist; ``image_size`` their height = width
-    (``obs_images=false`` for a state-only run without rendering). ``target``: ``any``, ``left`` or
+    (``obs_images=false``: state only, plus the front camera at ``video_size`` as
+    ``observation.images.video`` for ``lerobot-eval``'s videos, as for the Panda). ``target``: ``any``, ``left`` or
     ``right`` (as for the Panda). ``episode_length``: control steps, default the task's time limit.
     ``fps`` is the SO-101 embodiment's control rate (another value is refused). Observations are
     published for simulated operators as for the Panda.
@@ -145,6 +175,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
     image_size: int = 224
     cameras: list[str] = field(default_factory=lambda: list(SO101_CAMERAS))
     obs_images: bool = True
+    video_size: int = 96
     target: str = "any"
     episode_length: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
@@ -163,8 +194,9 @@ class FlowControlSO101EnvConfig(EnvConfig):
         bad = [c for c in self.cameras if c not in SO101_CAMERAS]
         if bad:
             raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(SO101_CAMERAS)}")
+        _check_video_size(self.video_size)
         self.features, self.features_map = _features(
-            SO101_EMBODIMENT, self.task, 4, "so101", self.cameras, self.obs_images, hw
+            SO101_EMBODIMENT, self.task, 4, "so101", self.cameras, self.obs_images, hw, None, self.video_size
         )
 
     @property
@@ -179,6 +211,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
             "image_size": self.image_size,
             "cameras": tuple(self.cameras),
             "obs_images": self.obs_images,
+            "video_size": self.video_size,
             "target": self.target,
             "max_episode_steps": self.episode_length,
             "publish_to_bus": True,

@@ -15,6 +15,8 @@ the grasp point first went down to: below 4 cm within 2.5 cm of its centre), ``t
 Task: ``two_block`` (:class:`~lerobot_flowcontrol.sim.tasks.SO101TwoBlock`); ``target`` (``any``,
 ``left``, ``right``) which placed block counts as success. ``publish_to_bus``: publish each
 observation for a simulated operator (see :class:`~lerobot_flowcontrol.sim.tabletop.TabletopEnv`).
+``video_size`` (with ``obs_images=False``): the front camera at that size as ``pixels["video"]``,
+the frame ``lerobot-eval`` makes its videos of; 0 (the default) for none.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class FlowControlSO101Env(TabletopEnv):
         obs_images: bool = True,
         target: str = "any",
         publish_to_bus: bool = False,
+        video_size: int = 0,
         action_mode: str = "joint_position",
     ) -> None:
         super().__init__()
@@ -79,6 +82,7 @@ class FlowControlSO101Env(TabletopEnv):
         self.task_description = self.task.instruction
         self.image_hw = _image_hw(image_size)
         self.cameras = tuple(cameras) if obs_images else ()
+        self.video_size = 0 if obs_images else int(video_size)
         self.action_mode = action_mode
         self.action_layout = EMBODIMENT.action_layout(action_mode)
         self.render_mode = render_mode
@@ -105,10 +109,9 @@ class FlowControlSO101Env(TabletopEnv):
         self._steps = 0
         self._reached = ""
 
-        h, w = self.image_hw
         obs = {}
-        if self.cameras:
-            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
+        if (pixels := self._pixels_space()) is not None:
+            obs["pixels"] = pixels
         obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
         n_env = self.layout.environment_state_dim
         obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)

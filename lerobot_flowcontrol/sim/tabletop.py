@@ -15,10 +15,14 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from lerobot_flowcontrol.teleop.bus import BUS
 
 from .mujoco_gl import mujoco
+
+#: The camera name of the video frame a camera-less observation carries (``video_size``).
+VIDEO_CAMERA = "video"
 
 
 class TabletopEnv(gym.Env):
@@ -29,6 +33,10 @@ class TabletopEnv(gym.Env):
     _published: int = 0  # observations published: the key sources' tick (see teleop.bus)
     view_size: tuple[int, int] | None = None  # (h, w) of ``render()``'s picture; None: the cameras' size
     _viewer = None  # the renderer at ``view_size``
+    # With no camera in the observation (``obs_images=False``): the scene camera at this height =
+    # width as ``pixels[VIDEO_CAMERA]``, 0 for none. ``lerobot-eval`` (LeRobot 0.7) writes its episode
+    # videos from the observation's first image, and stops on an env that has none.
+    video_size: int = 0
 
     # -- state access ------------------------------------------------------------------------
     def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -69,10 +77,22 @@ class TabletopEnv(gym.Env):
                 res[k] = v
         return res
 
+    def _pixels_space(self) -> spaces.Dict | None:
+        """The observation's ``pixels`` space: the cameras, else the video frame, else none."""
+        if self.cameras:
+            h, w = self.image_hw
+            return spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
+        if self.video_size:
+            v = self.video_size
+            return spaces.Dict({VIDEO_CAMERA: spaces.Box(0, 255, (v, v, 3), np.uint8)})
+        return None
+
     def _obs(self) -> dict[str, Any]:
         obs: dict[str, Any] = {}
         if self.cameras:
             obs["pixels"] = {c: self.render_camera(c) for c in self.cameras}
+        elif self.video_size:
+            obs["pixels"] = {VIDEO_CAMERA: self._render_scene((self.video_size, self.video_size))}
         obs["agent_pos"] = np.r_[self.q, self.gripper].astype(np.float32)
         env = [np.r_[p, qt] for p, qt in (self.object_pose(n) for n in self._obj_names)]
         env += [self._fixture_xy[f] for f in self._fixture_names]
@@ -106,7 +126,9 @@ class TabletopEnv(gym.Env):
     def render(self):
         """The scene camera, at ``view_size`` (h, w) when set (a picture for people, apart from the
         policy's camera size), else at the observation's size."""
-        view = self.view_size
+        return self._render_scene(self.view_size)
+
+    def _render_scene(self, view: tuple[int, int] | None) -> np.ndarray:
         if view is None or tuple(view) == tuple(self.image_hw):
             return self.render_camera(self.scene_camera)
         viewer = self._viewer

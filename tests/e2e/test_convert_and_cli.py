@@ -72,7 +72,7 @@ def test_lerobot_train_trains_and_finetunes_a_tiny_fc_policy(cli_env, policy_typ
         "--steps=2",
         "--batch_size=2",
         "--num_workers=0",
-        "--wandb.enable=false",
+        "--trackio.enable=false",
         "--save_freq=2",
         "--log_freq=1",
     ]

@@ -79,7 +79,7 @@ def _train(
             "--batch_size=4",
             "--num_workers=0",
             "--log_freq=2",
-            "--wandb.enable=false",
+            "--trackio.enable=false",
             f"--output_dir={out}",
         ],
         stdout=subprocess.PIPE,

@@ -137,7 +137,7 @@ def test_lerobot_train_reads_a_video_demo_dataset(cli_env, tmp_path, tokenizer_d
             "--steps=2",
             "--batch_size=2",
             "--num_workers=0",
-            "--wandb.enable=false",
+            "--trackio.enable=false",
             f"--output_dir={tmp_path / 'train'}",
         ],
         capture_output=True,

@@ -79,7 +79,7 @@ def test_lerobot_train_and_eval_on_sim_demos(tmp_path):
             "--save_freq=2",
             "--batch_size=8",
             "--num_workers=0",
-            "--wandb.enable=false",
+            "--trackio.enable=false",
             f"--output_dir={tmp_path / 'train'}",
         ],
         capture_output=True,

@@ -21,7 +21,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("web",),
     ("sim",),
     ("data",),
-    ("robots", "teleoperators", "async_inference"),
+    ("robots", "teleoperators", "remote_inference"),
     ("checkpoints",),
     ("experiments",),
     ("plugin",),

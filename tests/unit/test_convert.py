@@ -23,9 +23,12 @@ BIN = Path(sys.executable).parent
 
 def test_convert_copies_weights_and_processors_unchanged(tiny, pi05_ckpt, tmp_path):
     dst = convert_checkpoint(pi05_ckpt, tmp_path / "fc", steering=SteeringConfig(tau=4, dims=[0, 2]))
-    for f in pi05_ckpt.iterdir():
-        if f.name != "config.json":
-            assert (dst / f.name).read_bytes() == f.read_bytes(), f.name
+    # Files and processor artifacts (LeRobot 0.7 saves the tokenizer as a directory beside them).
+    copied = [f for f in pi05_ckpt.rglob("*") if f.is_file() and f.name != "config.json"]
+    assert any(f.parent != pi05_ckpt for f in copied)  # the tokenizer artifact is among them
+    for f in copied:
+        rel = f.relative_to(pi05_ckpt)
+        assert (dst / rel).read_bytes() == f.read_bytes(), rel
     src_cfg = json.loads((pi05_ckpt / "config.json").read_text())
     dst_cfg = json.loads((dst / "config.json").read_text())
     assert (

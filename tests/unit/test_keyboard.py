@@ -45,8 +45,11 @@ def identity_flow_ckpt(tmp_path_factory, pi05_fc_ckpt):
             policy.model.action_out_proj.weight.zero_()
             policy.model.action_out_proj.bias.zero_()
         policy.save_pretrained(out)
+    # The processors and their artifacts (the tokenizer directory LeRobot 0.7 saves beside them).
     for f in pi05_fc_ckpt.iterdir():
-        if f.name.startswith("policy_"):
+        if f.is_dir():
+            shutil.copytree(f, out / f.name, dirs_exist_ok=True)
+        elif f.name.startswith("policy_"):
             shutil.copy2(f, out / f.name)
     return out
 

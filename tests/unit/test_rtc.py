@@ -85,8 +85,27 @@ def test_lerobot_rtc_is_what_the_composition_relies_on():
         "original_denoise_step_partial",
         "execution_horizon",
     ]
-    src = inspect.getsource(flow_matching.euler_integrate)
-    assert "rtc_processor.denoise_step(" in src and "original_denoise_step_partial=" in src
+    # LeRobot's Euler loop routes each step's velocity through the processor's denoise_step, by
+    # these keywords (0.7 rewrote the loop; a loop that stops calling it bypasses the composition).
+    calls = []
+
+    class Recording(RTCProcessor):
+        def denoise_step(self, **kwargs):
+            calls.append(sorted(kwargs))
+            return super().denoise_step(**kwargs)
+
+    recorder = Recording(RTCConfig(enabled=True, execution_horizon=H))
+    flow_matching.euler_integrate(
+        lambda x_t, t: 0.5 * x_t,
+        torch.randn(1, 16, 4),
+        num_steps=3,
+        rtc_processor=recorder,
+        rtc_enabled=True,
+        inference_delay=DELAY,
+        prev_chunk_left_over=torch.zeros(1, H, 4),
+        execution_horizon=H,
+    )
+    assert calls == [sorted(params[1:])] * 3
     assert hasattr(PI05Policy, "init_rtc_processor")
     # SteeredRTCProcessor leaves unmasked entries to LeRobot: with no mask it is LeRobot's call.
     proc = SteeredRTCProcessor(RTCConfig(enabled=True, execution_horizon=H))

@@ -217,31 +217,85 @@ def test_a_robots_tick_pairs_its_observation_with_the_key_reading(clean_bus, tmp
         robot.disconnect()  # no dataset at the root: a warning, nothing raised
 
 
-def test_the_policy_server_lets_a_key_change_through_lerobots_similarity_filter(tmp_path, monkeypatch):
-    """LeRobot's server skips an observation whose joints moved less than its tolerance; one whose
-    keys changed must be steered at once, and the chunk is tagged with the keys it was made for."""
-    monkeypatch.chdir(tmp_path)  # LeRobot's async-inference loggers open files under ./logs
-    from lerobot.async_inference.configs import PolicyServerConfig
-    from lerobot.async_inference.helpers import TimedObservation
+def _steering_tap(tmp_path, key_source="scripted:left_arrow@0-1"):
+    from lerobot_flowcontrol.robots.config_flowcontrol_tap import FlowControlTapConfig
+    from lerobot_flowcontrol.robots.flowcontrol_tap import FlowControlTap
 
-    from lerobot_flowcontrol.async_inference import KEYS_ATTR, STEER_KEY
-    from lerobot_flowcontrol.async_inference.policy_server import FlowControlPolicyServer
+    inner = '{"type": "flowcontrol_panda_sim", "task": "two_block", "camera_names": [], "seed": 0}'
+    tap = FlowControlTap(
+        FlowControlTapConfig(inner=inner, key_source=key_source, environment_state=True, steer_horizon=8)
+    )
+    return tap
 
-    server = FlowControlPolicyServer(PolicyServerConfig(port=1))
-    server.lerobot_features = {
-        "observation.state": {"dtype": "float32", "shape": (8,), "names": PANDA.state_names}
+
+def test_the_tap_executes_only_actions_sampled_for_the_keys_it_holds(clean_bus, tmp_path):
+    """A press changes the key epoch in the observation it is read with; an action of the epoch
+    before (sampled for the released keys) is held through, one of the new epoch moves the arm."""
+    from lerobot_flowcontrol.teleop import remote_steering
+
+    tap = _steering_tap(tmp_path)
+    tap.connect()
+    try:
+        names = list(tap.observation_features)
+        assert names[:8] == PANDA.state_names and names[8] == "environment_state.0"
+        assert list(tap.action_features)[-1] == remote_steering.EPOCH
+        obs = tap.get_observation()  # the left key is held from t=0
+        assert obs[remote_steering.ACTIVE] == 1.0 and obs[remote_steering.EPOCH] == 1.0
+        assert obs["steer.dim.joint1.vel"] == 1.0 and obs["steer.dim.gripper.pos"] == 0.0
+        assert obs["steer.u0.joint1.vel"] != 0.0  # the IK joint velocity, robot units
+        steps = tap.inner._steps_in_trial
+        move = {**dict.fromkeys(tap.inner.action_features, 0.5)}
+        tap.send_action({**move, remote_steering.EPOCH: 0.0})  # sampled before the press
+        assert tap.inner._steps_in_trial == steps and tap.skipped == 1 and tap.latency == []
+        tap.send_action({**move, remote_steering.EPOCH: 1.0})
+        assert tap.inner._steps_in_trial == steps + 1 and len(tap.latency) == 1
+    finally:
+        tap.disconnect()
+
+
+def test_the_remote_server_and_the_tap_agree_on_the_wire_and_the_server_steers(clean_bus, tmp_path):
+    """The contract the server derives from the checkpoint is the tap's observation and action, name
+    for name; a chunk sampled with the steering components active follows the key, and every
+    action carries the observation's key epoch."""
+    import draccus
+    from lerobot.inference import ObservationSnapshot
+    from lerobot.remote_inference import ServerConfig
+
+    from lerobot_flowcontrol.remote_inference.config import server_config
+    from lerobot_flowcontrol.remote_inference.server import load_steering_deployment
+    from lerobot_flowcontrol.teleop import remote_steering
+
+    raw = server_config(checkpoint_path("pi05_two_block"), deployment="t", listen="tcp/127.0.0.1:1")
+    raw["execution"]["warmup_calls"] = 1
+    cfg = draccus.decode(ServerConfig, raw)  # as lerobot-policy-server reads its --config_path
+    runner, _ = load_steering_deployment(cfg)
+    state = next(f for f in runner.capabilities.features if f.name == "observation.state")
+
+    tap = _steering_tap(tmp_path)
+    tap.connect()
+    try:
+        assert list(state.names) == [k for k, v in tap.observation_features.items() if v is float]
+        assert runner.capabilities.action_feature.names == tuple(tap.action_features)
+        obs = tap.get_observation()
+    finally:
+        tap.disconnect()
+    wire = np.array([obs[n] for n in state.names], dtype=np.float32)
+    images = {
+        f.name: np.zeros(f.shape, dtype=np.uint8) for f in runner.capabilities.features if f.kind == "rgb"
     }
-    raw = dict.fromkeys(PANDA.state_names, 0.0)
 
-    def timed(step, keys):
-        steer = None if keys is None else {"action": [[0.0] * 8], "dims": [0], "keys": keys}
-        return TimedObservation(timestamp=0.0, timestep=step, observation={**raw, STEER_KEY: steer})
+    def chunk(values):
+        torch.manual_seed(0)
+        snap = ObservationSnapshot({**images, "observation.state": values}, 0.0, "put the block in the hole")
+        return runner.predict(snap).canonical_actions
 
-    assert not server._obs_sanity_checks(timed(2, None), timed(1, None))  # LeRobot's: too similar
-    assert server._obs_sanity_checks(timed(2, ["left"]), timed(1, None))  # a press gets through
-    assert not server._obs_sanity_checks(timed(3, ["left"]), timed(2, ["left"]))  # held: as LeRobot
-    assert server._obs_sanity_checks(timed(4, None), timed(3, ["left"]))  # a release gets through
-    assert KEYS_ATTR == "flowcontrol_keys"
+    unsteered = wire.copy()
+    unsteered[state.names.index(remote_steering.ACTIVE)] = 0.0
+    steered, free = chunk(wire), chunk(unsteered)
+    assert steered.shape == (8, 9) and torch.all(steered[:, -1] == 1.0)
+    target = obs["steer.u0.joint1.vel"]
+    assert abs(steered[0, 0] - target) < abs(free[0, 0] - target)
+    assert runner.policy.steering_state.held is None  # the input held for that one chunk only
 
 
 def test_the_policys_key_source_reads_the_keys_once_per_robot_observation(clean_bus):

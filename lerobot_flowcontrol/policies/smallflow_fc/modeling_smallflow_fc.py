@@ -7,12 +7,13 @@ from collections import deque
 
 import torch
 import torch.nn.functional as F  # noqa: N812
+from lerobot.policies.chunk import ChunkPolicySpec, ExecutionMode
 from lerobot.policies.common.flow_matching import euler_integrate, sample_noise, sample_time_beta
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 from torch import Tensor, nn
 
-from lerobot_flowcontrol.core.errors import MissingInputError
+from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
 
 from ..common import nearest_dim, relative_dim
 from ..steerable import FlowSteeringMixin
@@ -158,6 +159,27 @@ class SmallFlowPolicy(PreTrainedPolicy):
 
     def supports_rtc(self) -> bool:
         return True
+
+    def chunk_inference_spec(self) -> ChunkPolicySpec:
+        """LeRobot's chunk runners (``--inference.type=rtc``, remote serving) call
+        :meth:`predict_action_chunk` once per chunk, with the current observation only: every
+        ``obs_history`` slot is then that frame, as whenever the policy is given no history.
+
+        LeRobot's default refuses any ``observation_delta_indices`` other than ``[0]``, which
+        here say how the policy was trained (and how ``select_action`` stacks the frames it saw
+        each tick), not what a chunk call needs.
+        """
+        config = self.config
+        if config.action_history:
+            # The executed actions it conditions on reach only select_action.
+            raise InvalidInputError(
+                f"smallflow_fc with action_history={config.action_history} conditions on the actions "
+                "executed each tick, which chunk inference does not pass"
+            )
+        modes = (ExecutionMode.CHUNK, ExecutionMode.RTC_GUIDED)
+        return ChunkPolicySpec(
+            prediction_steps=config.chunk_size, execution_steps=config.n_action_steps, modes=modes
+        )
 
     def init_rtc_processor(self):
         """As pi0.5's: an RTC processor when ``rtc_config`` is set (``lerobot-rollout

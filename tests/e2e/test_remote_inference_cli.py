@@ -1,0 +1,121 @@
+"""LeRobot's remote inference with flow control, on loopback over Zenoh: ``lerobot-flowcontrol
+policy-server`` (``lerobot-policy-server`` with the steering runner) in one process, ``lerobot-rollout
+--inference.type=remote`` with the ``flowcontrol_tap`` robot around the simulated Panda and a
+scripted key in another. The keys are read at the robot, the user action travels in the declared
+``observation.state``, and the robot executes only actions sampled for the keys it holds."""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from lerobot_flowcontrol.checkpoints import checkpoint_path
+from lerobot_flowcontrol.remote_inference.config import write_server_config
+
+BIN = Path(sys.executable).parent
+SEMANTICS = "flowcontrol/panda/joint_velocity"
+# seed 0: the shipped small pi0.5 goes for the right block on its own
+INNER = '{"type": "flowcontrol_panda_sim", "task": "two_block", "image_size": 32, "camera_names": ["scene", "wrist"], "seed": 0}'
+
+
+def _env() -> dict[str, str]:
+    # The cli_env fixture's, less the tiny pi sizes: the shipped small pi0.5 has its own.
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "FLOWCONTROL_TINY_PI")}
+    env.update(HF_HUB_OFFLINE="1", MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
+    return env
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("remote")
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    config = write_server_config(
+        checkpoint_path("pi05_two_block"), tmp / "server.json", deployment="two_block", listen=endpoint
+    )
+    proc = subprocess.Popen(
+        [str(BIN / "lerobot-flowcontrol"), "policy-server", f"--config_path={config}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=_env(),
+        cwd=tmp,
+    )
+    lines: list[str] = []
+    for line in proc.stdout:
+        lines.append(line)
+        if "Policy server ready" in line:
+            break
+    else:
+        pytest.fail(f"the policy server did not start (rc {proc.wait()}):\n{''.join(lines[-30:])}")
+    # Keep its pipe drained: a full pipe would block the server mid-session.
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    yield endpoint, lines
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+def _rollout(tmp_path, endpoint, key_source):
+    cmd = [
+        str(BIN / "lerobot-rollout"),
+        "--inference.type=remote",
+        f"--inference.endpoint={endpoint}",
+        "--inference.deployment=two_block",
+        f"--inference.semantics={SEMANTICS}",
+        # At or above the 8-step horizon: a chunk is always on its way, so a key change is re-planned
+        # by the next one rather than after the queued actions ran out.
+        "--inference.refill_seconds=1.0",
+        "--robot.type=flowcontrol_tap",
+        f"--robot.inner={INNER}",
+        f"--robot.key_source={key_source}",
+        "--robot.environment_state=true",
+        "--fps=15",
+        "--duration=10",
+        "--strategy.type=base",
+        "--return_to_initial_position=false",
+        "--task=put the block in the hole",
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=tmp_path, timeout=150)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out[-4000:]
+    return out
+
+
+def _report(out: str) -> tuple[int, int, int]:
+    m = re.search(
+        r"flowcontrol_tap: (\d+) key changes, (\d+) reached the robot.*?; (\d+) actions sampled", out
+    )
+    assert m, out[-3000:]
+    return int(m[1]), int(m[2]), int(m[3])
+
+
+def test_a_key_held_at_the_robot_steers_the_remote_policy_to_the_left_block(tmp_path, server):
+    endpoint, _ = server
+    unsteered = _rollout(tmp_path, endpoint, '"scripted:"')
+    assert "trial 0 (seed 0)" in unsteered, unsteered[-3000:]
+    assert "reached block_left" not in unsteered, unsteered[-3000:]
+    assert _report(unsteered)[:2] == (0, 0)
+
+    steered = _rollout(tmp_path, endpoint, "scripted:left_arrow@0-2")
+    assert "reached block_left" in steered, steered[-3000:]
+    # the press and the release each reached the arm through a chunk sampled for the new keys
+    assert _report(steered)[:2] == (2, 2)
+
+
+def test_the_server_states_the_contract_a_steering_robot_must_declare(server):
+    _, lines = server
+    text = "".join(lines)
+    assert "observation.state of 98 components (8 state, 16 riding" in text, text[-3000:]
+    assert "--robot.steer_horizon=8 --robot.environment_state=true" in text
