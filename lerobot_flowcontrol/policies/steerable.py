@@ -17,8 +17,8 @@ breaks one fails loudly): the flow module's ``sample_actions`` passes ``noise=``
 state at t = 1 and calls ``euler_integrate`` with a function that looks ``self.denoise_step`` up on
 the module *at every step* and passes ``x_t=`` and ``timestep=`` by keyword; ``euler_integrate``
 takes ``num_steps`` steps of ``x <- x + dt * v`` with ``dt = -1 / num_steps``; and the parent's
-``select_action`` pops from the queue :attr:`FlowSteeringMixin.queued_actions` names
-(``self._action_queue``; SmolVLA's ``self._queues["action"]``) and samples a fresh chunk through
+``select_action`` pops from the queue LeRobot's ``count_queued_actions`` / ``drop_queued_actions``
+read and clear (``self._action_queue``; SmolVLA's ``self._queues["action"]``) and samples a fresh chunk through
 ``predict_action_chunk`` (``smolvla_fc`` makes SmolVLA's do so). :meth:`FlowSteeringMixin.velocity_hook`
 installs the hook as an instance attribute of the flow module for the duration of a call.
 
@@ -169,11 +169,6 @@ class FlowSteeringMixin:
     @property
     def flow_module(self):
         return getattr(self, self.flow_module_attr)
-
-    @property
-    def queued_actions(self):
-        """The parent's queue of open-loop actions (what re-planning on an input change drops)."""
-        return self._action_queue
 
     @property
     def num_flow_steps(self) -> int:
@@ -498,7 +493,7 @@ class FlowSteeringMixin:
 
     def _select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         st = self.steering_state
-        if getattr(self.config, "replan_on_steering_change", True) and len(self.queued_actions) > 0:
+        if getattr(self.config, "replan_on_steering_change", True) and self.count_queued_actions() > 0:
             held_from_source = st.held is None and self._uses_source()
             if held_from_source:
                 # The source is polled once per tick; hold this reading for predict_action_chunk.
@@ -507,7 +502,7 @@ class FlowSteeringMixin:
             else:
                 current = self._current_input(None, False, batch)
             if not self._same(self._signature(current), st.last_input):
-                self.queued_actions.clear()
+                self.drop_queued_actions()
             try:
                 return super().select_action(batch, **kwargs)
             finally:

@@ -9,11 +9,14 @@ from pathlib import Path
 from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment import get_embodiment
 
+#: The deployment name ``policy-server --policy.path`` serves (``--inference.deployment`` on the robot side).
+DEFAULT_DEPLOYMENT = "flowcontrol"
+
 
 def server_config(
     checkpoint: str | Path,
     *,
-    deployment: str,
+    deployment: str = DEFAULT_DEPLOYMENT,
     listen: str = "tcp/127.0.0.1:7447",
     device: str = "cpu",
     robot_type: str = "flowcontrol_tap",

@@ -204,11 +204,29 @@ def serve(cfg: ServerConfig) -> None:
 
 
 def main(args: list[str]) -> None:
-    """Parse ``lerobot-policy-server``'s flags (``--config_path=FILE`` and overrides) and serve."""
+    """Parse ``lerobot-policy-server``'s flags and serve: ``--config_path=FILE`` (a ``ServerConfig``),
+    or ``--policy.path=CHECKPOINT``, whose config the plugin declares from the checkpoint and its
+    embodiment (:func:`~lerobot_flowcontrol.remote_inference.config.server_config`); either takes
+    ``ServerConfig``'s flags as overrides (``--deployment``, ``--model.device``,
+    ``--zenoh.listen_endpoints``, ...)."""
+    import tempfile
+
     import draccus
     from lerobot.configs.parser import filter_arg, parse_arg
+
+    from .config import DEFAULT_DEPLOYMENT, write_server_config
 
     config_path = parse_arg("config_path", args)
     if config_path:
         args = filter_arg("config_path", args)
-    serve(draccus.parse(config_class=ServerConfig, config_path=config_path, args=args))
+    policy_path = parse_arg("policy.path", args)
+    if policy_path:
+        if config_path:
+            raise InvalidInputError("give --config_path or --policy.path, not both")
+        args = filter_arg("policy.path", args)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = write_server_config(policy_path, f"{tmp}/server.json", deployment=DEFAULT_DEPLOYMENT)
+            cfg = draccus.parse(config_class=ServerConfig, config_path=str(path), args=args)
+    else:
+        cfg = draccus.parse(config_class=ServerConfig, config_path=config_path, args=args)
+    serve(cfg)

@@ -208,23 +208,27 @@ class FlowControlTap(Robot):
 
     @property
     def supports_command_hold(self) -> bool:
-        # Remote inference holds the robot while it waits for actions; so does a stale action here.
-        inner = self.inner
-        return (
-            inner.supports_command_hold or inner.supports_position_hold or isinstance(inner, SimulatedRobot)
-        )
+        # The inner robot's own hold, else its position hold, which the tap then does (a stale
+        # action holds too).
+        return self.inner.supports_command_hold or self.inner.supports_position_hold
+
+    @property
+    def supports_position_hold(self) -> bool:
+        return False  # held through hold(): LeRobot's position hold would bypass the epoch check
 
     def hold(self) -> None:
-        """The inner robot's own hold; a simulated robot holds by not stepping; else its last position
-        targets again (before any, the measured ones)."""
+        """The inner robot's own hold, else its last position targets again (before any, the
+        measured ones)."""
         inner = self.inner
         if inner.supports_command_hold:
             inner.hold()
-        elif not isinstance(inner, SimulatedRobot):
-            target = self._last_sent or self._measured
-            if target is None:
-                raise FlowControlRuntimeError(f"{self.name}: nothing to hold before the first observation")
-            self._last_sent = inner.send_action(dict(target))
+            return
+        if not inner.supports_position_hold:
+            raise FlowControlRuntimeError(f"{self.name}: the inner robot {inner.name!r} declares no hold")
+        target = self._last_sent or self._measured
+        if target is None:
+            raise FlowControlRuntimeError(f"{self.name}: nothing to hold before the first observation")
+        self._last_sent = inner.send_action(dict(target))
 
     def disconnect(self) -> None:
         if self.source is not None:

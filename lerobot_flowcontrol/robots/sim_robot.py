@@ -29,6 +29,9 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
     """
 
     embodiment = None  # an Embodiment, set by each subclass
+    # LeRobot 0.7's runners hold a robot while no action is ready (RTC, remote inference): the
+    # simulated world then waits, as a real arm at rest would wait, so hold() is a tick not stepped.
+    supports_command_hold = True
 
     def __init__(self, config):
         super().__init__(config)
@@ -136,11 +139,20 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
     def send_action(self, action: dict) -> dict:
         log_tick(self.recorder)
         a, sent = self.env_action(action)
+        reached_before = self._info.get("reached")
         self._obs, _, terminated, truncated, self._info = self.env.step(a)
         self._steps_in_trial += 1
+        if self._info.get("reached") and not reached_before:
+            # As it happens, in simulated steps: what an unattended run did, whatever the wall clock.
+            logging.info(
+                f"{self.name}: trial {self.trial} reached {self._info['reached']} at step {self._steps_in_trial}"
+            )
         if (terminated or truncated) and self._ended_at is None:
             self._ended_at = time.monotonic()
         return sent
+
+    def hold(self) -> None:
+        """Nothing moves until the next action (the sim is not stepped)."""
 
     def disconnect(self) -> None:
         self._log_trial()

@@ -17,7 +17,6 @@ from pathlib import Path
 import pytest
 
 from lerobot_flowcontrol.checkpoints import checkpoint_path
-from lerobot_flowcontrol.remote_inference.config import write_server_config
 
 BIN = Path(sys.executable).parent
 SEMANTICS = "flowcontrol/panda/joint_velocity"
@@ -42,11 +41,15 @@ def _free_port() -> int:
 def server(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("remote")
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    config = write_server_config(
-        checkpoint_path("pi05_two_block"), tmp / "server.json", deployment="two_block", listen=endpoint
-    )
+    # What a user types: the checkpoint, with lerobot-policy-server's own flags as overrides.
     proc = subprocess.Popen(
-        [str(BIN / "lerobot-flowcontrol"), "policy-server", f"--config_path={config}"],
+        [
+            str(BIN / "lerobot-flowcontrol"),
+            "policy-server",
+            f"--policy.path={checkpoint_path('pi05_two_block')}",
+            "--deployment=two_block",
+            f'--zenoh.listen_endpoints=["{endpoint}"]',
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

@@ -7,8 +7,10 @@ SO-101 at tau 16, 30/30 on the Panda at tau 8)."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -23,19 +25,39 @@ PANDA_ROBOT = ["--robot.type=flowcontrol_panda_sim", "--robot.task=two_block", "
 BASE_SYNC = ("--strategy.type=base", "--inference.type=sync")
 
 
-def _rollout(cli_env, tmp_path, policy, robot_args, fps, keys=None, seconds=6, run=BASE_SYNC):
-    """``run``: the strategy and inference flags (and whatever else they need)."""
+def _rollout(cli_env, tmp_path, policy, robot_args, fps, keys=None, seconds=6, run=BASE_SYNC, until=None):
+    """``run``: the strategy and inference flags (and whatever else they need). With ``until``, the
+    rollout runs until a line containing it is printed (then Ctrl-C), not for ``seconds``: what it
+    waits for is counted in simulated steps, so a loaded machine only makes it wait longer."""
     cmd = [
         str(BIN / "lerobot-rollout"),
         f"--policy.path={checkpoint_path(policy)}",
         *robot_args,
         f"--fps={fps}",
-        *([f"--duration={seconds}"] if seconds else []),
+        *([f"--duration={seconds if until is None else 600}"] if seconds else []),
         *run,
     ]
     if keys:
         cmd.append(f"--policy.key_source={keys}")
-    return subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
+    if until is None:
+        return subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=cli_env(), cwd=tmp_path
+    )
+    lines = []
+    watchdog = threading.Timer(400, proc.kill)
+    watchdog.start()
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if until in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        watchdog.cancel()
+        proc.kill()
+    return subprocess.CompletedProcess(cmd, proc.returncode, "".join(lines) + (rest or ""), "")
 
 
 @pytest.mark.parametrize("keys", [None, "scripted:left_arrow@0-2"])
@@ -44,21 +66,31 @@ def test_the_shipped_panda_policy_runs_under_lerobot_rollout(cli_env, tmp_path, 
     observation from the robot's features only; the preprocessor now takes the object poses the
     simulated robot publishes."""
     robot = PANDA_ROBOT
-    r = _rollout(cli_env, tmp_path, "two_block", robot, 15, keys)
+    until = "flowcontrol_panda_sim: trial 0 reached" if keys else None
+    r = _rollout(cli_env, tmp_path, "two_block", robot, 15, keys, until=until)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "flowcontrol_panda_sim: trial 0 (seed 0)" in out, out[-3000:]
     if keys:  # held left from the start for 2 s: the arm goes down to the left block
-        assert "reached block_left" in out, out[-3000:]
+        assert "trial 0 reached block_left" in out, out[-3000:]
 
 
 def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli_env, tmp_path):
     inner = json.dumps({"type": "flowcontrol_so101_sim", "camera_names": []})
     robot = ["--robot.type=flowcontrol_tap", f"--robot.inner={inner}"]
-    r = _rollout(cli_env, tmp_path, "so101_two_block", robot, 30, "scripted:left_arrow@0-1.5")
+    r = _rollout(
+        cli_env,
+        tmp_path,
+        "so101_two_block",
+        robot,
+        30,
+        "scripted:left_arrow@0-1.5",
+        until="flowcontrol_so101_sim: trial 0 reached",
+    )
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
-    assert "flowcontrol_so101_sim: trial 0 (seed 0)" in out and "reached block_left" in out, out[-3000:]
+    assert "flowcontrol_so101_sim: trial 0 reached block_left" in out, out[-3000:]
+    assert "flowcontrol_so101_sim: trial 0 (seed 0)" in out, out[-3000:]
 
 
 def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, tmp_path):
@@ -75,6 +107,7 @@ def test_an_episodic_rollout_recording_carries_the_steering_and_labels(cli_env, 
         "--dataset.repo_id=local/rollout_steered",
         f"--dataset.root={root}",
         "--dataset.num_episodes=2",
+        "--dataset.fps=15",  # LeRobot 0.7 checks it against --fps; its default is 30
         f"--dataset.episode_time_s={TwoBlock.max_seconds:g}",
         "--dataset.reset_time_s=1",
         f"--dataset.single_task={TwoBlock.instruction}",

@@ -342,10 +342,17 @@ def test_the_steering_log_shows_in_lerobots_live_display(tmp_path):
         rec.tick(obs, {"is_success": False}, KeyState(frozenset({"left"})), inp)
     rr.disconnect()
     entities = {
-        c.entity_path for c in rr.experimental.RrdReader(str(rrd)).store().schema().component_columns()
+        c.entity_path for c in rr.chunk.RrdReader(str(rrd)).store().schema().component_columns()
     }
     assert {"/steer.active", "/steer.keys", "/steer.cartesian", "/steer.user_action"} <= entities
     # ... and LeRobot's display lays them out in a view of their own.
     names = [v.name for v in log_rerun_data.blueprint.root_container.contents]
     assert names == ["observation", "action", "steering"]
+    # LeRobot 0.7 re-sends its own layout when an entity appears (a camera, a prediction): the
+    # steering view comes back with the next logged tick.
+    log_rerun_data(observation={"joint1.pos": 0.1, "scene": np.zeros((8, 8, 3), np.uint8)})
+    assert "steering" not in [v.name for v in log_rerun_data.blueprint.root_container.contents]
+    rec.tick(obs, {"is_success": False}, KeyState(frozenset({"left"})), inp)
+    names = [v.name for v in log_rerun_data.blueprint.root_container.contents]
+    assert names[-1] == "steering" and "observation" in names
     rec.finish()  # nothing recorded there: a warning, nothing attached

@@ -90,9 +90,9 @@ def test_select_action_steers_and_replans_when_the_input_changes(loaded):
         torch.manual_seed(0)
         fc.select_action(dict(obs))
         fc.select_action(dict(obs))
-        assert len(fc.queued_actions) == fc.config.n_action_steps - 2
+        assert fc.count_queued_actions() == fc.config.n_action_steps - 2
         fc.select_action(dict(obs))  # the input appeared: the queue was dropped and re-planned
-        assert len(fc.queued_actions) == fc.config.n_action_steps - 1
+        assert fc.count_queued_actions() == fc.config.n_action_steps - 1
         assert fc.last_steering_diagnostics is not None
     finally:
         fc.steering_source = None

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
-
 import torch
 from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
 from lerobot.policies.utils import populate_queues
@@ -46,10 +44,6 @@ class SmolVLAFCPolicy(FlowSteeringMixin, _SmolVLAChunksThroughPredict):
     config_class = SmolVLAFCConfig
     name = "smolvla_fc"
     flow_module_attr = "model"
-
-    @property
-    def queued_actions(self) -> deque:
-        return self._queues[ACTION]
 
     @property
     def num_flow_steps(self) -> int:
