@@ -13,7 +13,7 @@ find_python = for c in python3.12 python3.13 python3; do \
 	  if PYENV_VERSION=$$v python3 -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then echo "env PYENV_VERSION=$$v python3"; exit 0; fi; done; \
 	exit 1
 
-.PHONY: demo test test-fast lint venv clean
+.PHONY: demo test test-fast lint venv system clean
 
 $(STAMP): pyproject.toml
 	@if [ ! -x $(PY) ]; then \
@@ -28,8 +28,13 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/lerobot-flowcontrol demo --robot both
 
-# ruff as LeRobot configures it, then every test (unit and end-to-end), with the slowest listed.
-test: lint
+# The system packages the end-to-end tests use (Xvfb, xdotool, Chromium, its driver, the FFmpeg
+# libraries torchcodec loads): installed as root with apt-get when missing, else one line naming them.
+system: $(STAMP)
+	@scripts/setup_system.sh $(PY)
+
+# The system set-up, ruff as LeRobot configures it, then every test (unit and end-to-end), with the slowest listed.
+test: system lint
 	$(PY) -m pytest -q --durations=15
 
 # The unit loop: no subprocess, under 2 minutes (the closed-loop unit tests marked slow run in `make test`).

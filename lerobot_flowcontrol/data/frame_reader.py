@@ -1,11 +1,14 @@
 """A faster frame reader for small LeRobotDatasets, used by ``lerobot-flowcontrol train``.
 
-LeRobot reads every training item through Hugging Face ``datasets`` column views; each view
-deep-copies the feature schema, which costs milliseconds per item with an action chunk and an
-observation history (docs/benchmarks.md). A 1 M parameter policy trains in a fraction of that, so a
-plain ``lerobot-train`` run spends most of its time in the reader. Here the parquet frames are loaded once into torch tensors and served through
-the same three access patterns LeRobot's ``DatasetReader`` uses (row, column, list of rows); the
-items that come out are the same tensors, dtypes included (``tests/unit/test_smallflow.py`` checks it).
+LeRobot 0.7's reader gathers a batch from Arrow in one read per column (0.6 deep-copied the feature
+schema per item, 0.4 s per batch of 128); what is left is the Arrow gather and its conversion to
+torch, per batch. Here the parquet frames are loaded once into torch tensors and served through
+the access patterns LeRobot 0.7's ``DatasetReader`` uses (a list of rows, a one-column view of a
+list of rows, ``.format``; and the row and column of older readers); the items that come out are
+the same tensors, dtypes included (``tests/unit/test_smallflow.py`` checks it, one by one and as a
+batch). Measured in docs/benchmarks.md: 1.2x LeRobot's samples/s on state-only data, more with
+images stored as images.
+
 Camera frames stored as images (``make-demos --images image``) are decoded once and kept as
 uint8, and turned into LeRobot's float [0, 1] CHW tensors per item, up to
 :data:`MAX_IMAGE_BYTES`; datasets with videos, or with more image bytes than that, keep LeRobot's
@@ -89,6 +92,18 @@ class InMemoryFrames:
     @property
     def column_names(self) -> list[str]:
         return list(self.columns)
+
+    @property
+    def format(self) -> dict:
+        """As ``datasets.Dataset.format``: LeRobot 0.7's reader reads the transform there to know when
+        its cached column views are stale. The tensors are already LeRobot's: no transform."""
+        return {"type": None, "format_kwargs": {}, "columns": self.column_names, "output_all_columns": False}
+
+    def select_columns(self, column_names: str | list[str]) -> InMemoryFrames:
+        """A view on some columns (LeRobot 0.7's reader gathers a delta window through one), sharing
+        the tensors."""
+        names = [column_names] if isinstance(column_names, str) else list(column_names)
+        return InMemoryFrames({k: self.columns[k] for k in names})
 
     def __len__(self) -> int:
         return self._len

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -117,7 +118,11 @@ class SteerRecorder:
 
     def __init__(self, action_dim: int, root: str | None = None, priority: int = ROBOT) -> None:
         self.log = SteerLog(action_dim=action_dim)
-        self.root = root or (dataset_root_from_argv() if runner_name() in RECORDING_RUNNERS else None)
+        recording = runner_name() in RECORDING_RUNNERS
+        self.root = root or (dataset_root_from_argv() if recording else None)
+        # Without --dataset.root, LeRobot 0.7 writes to $HF_LEROBOT_HOME/<repo_id>_<date>_<time>
+        # (DatasetRecordConfig.stamp_repo_id): found when the runner is done (see finish).
+        self._stamped_since = time.time() if recording and not root and _stamps_repo_id() else None
         self.priority = priority
         # The runner's live display (--display_data=true) shows the steer.* values as they are logged.
         self.display = display_mode()
@@ -160,6 +165,8 @@ class SteerRecorder:
         if not self.attaches:
             return None
         _CLAIMS.pop(self._key, None)
+        if self._stamped_since is not None and not (Path(self.root) / "meta" / "info.json").is_file():
+            self.root = str(stamped_root(self.root, self._stamped_since) or self.root)
         try:
             report = attach_steering_log(self.root, self.log)
         except InputNotFoundError:
@@ -237,11 +244,101 @@ def dataset_root_from_argv(argv: list[str] | None = None) -> str | None:
     return None
 
 
+def _stamps_repo_id(argv: list[str] | None = None) -> bool:
+    """Whether the runner appends a date-time tag to ``--dataset.repo_id`` (a new dataset, no
+    ``--dataset.root``, no ``--dataset.no_stamp``)."""
+    vals = flag_values(("--dataset.root", "--dataset.no_stamp", "--resume"), argv)
+    on = ("true", "1", "yes")
+    return (
+        "--dataset.root" not in vals
+        and vals.get("--dataset.no_stamp", "false").lower() not in on
+        and vals.get("--resume", "false").lower() not in on
+    )
+
+
+def stamped_root(root: str | Path, since: float) -> Path | None:
+    """The newest ``<root>_YYYYmmdd_HHMMSS`` dataset created since ``since`` (epoch seconds): where
+    LeRobot 0.7 wrote a dataset whose ``--dataset.repo_id`` it stamped; None if there is none."""
+    root = Path(root)
+    found = [
+        p
+        for p in root.parent.glob(f"{root.name}_" + "[0-9]" * 8 + "_" + "[0-9]" * 6)
+        if (p / "meta" / "info.json").is_file() and p.stat().st_mtime >= since - 1
+    ]
+    return max(found, key=lambda p: p.name, default=None)
+
+
 def _load(root: Path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     info = json.loads((root / "meta" / "info.json").read_text())
     return LeRobotDataset(f"local/{root.name}", root=root, video_backend="pyav"), info
+
+
+def _has_frames(root: Path) -> bool:
+    """Whether the dataset has saved episodes with data on disk (a run that failed before its first
+    ``save_episode`` leaves only ``info.json``; LeRobotDataset would then look for it on the Hub)."""
+    info = json.loads((root / "meta" / "info.json").read_text())
+    return info.get("total_episodes", 0) > 0 and any((root / "data").glob("*/*.parquet"))
+
+
+def episode_stats_of(root: str | Path, keys: list[str]) -> list[tuple[int, dict[str, dict[str, np.ndarray]]]]:
+    """``(episode_index, stats)`` of ``keys`` for each episode, computed from the stored frames with
+    LeRobot's ``compute_episode_stats`` on the arrays its writer hands it: a ``shape (1,)`` feature
+    as one value per frame (``(N,)``), wider ones as ``(N, D)``."""
+    import pandas as pd
+    from lerobot.datasets.compute_stats import compute_episode_stats
+
+    root = Path(root)
+    features = json.loads((root / "meta" / "info.json").read_text())["features"]
+    # All files at once, in their order: an episode's frames are taken whole wherever they are stored.
+    df = pd.concat(
+        [
+            pd.read_parquet(p, columns=["episode_index", *keys])
+            for p in sorted((root / "data").glob("*/*.parquet"))
+        ],
+        ignore_index=True,
+    )
+    out = []
+    for ep in sorted(df["episode_index"].unique()):
+        rows = df[df["episode_index"] == ep]
+        data = {}
+        for k in keys:
+            values = rows[k].to_numpy()
+            data[k] = np.stack(values) if hasattr(values[0], "__len__") else np.asarray(values)
+        out.append((int(ep), compute_episode_stats(data, {k: features[k] for k in keys})))
+    return out
+
+
+def write_feature_stats(root: str | Path, keys: list[str]) -> None:
+    """Write ``keys``' stats as LeRobot stores a recorded feature's: per episode, as the
+    ``stats/<feature>/<stat>`` columns of ``meta/episodes`` (what ``LeRobotDatasetMetadata.save_episode``
+    writes), and globally in ``meta/stats.json`` (``aggregate_stats`` of the episodes' stats, which is
+    what the writer's running aggregate gives). ``modify_features`` copies neither for added features,
+    and a policy trained on the dataset normalises with these."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import aggregate_stats
+    from lerobot.datasets.io_utils import load_stats, write_stats
+
+    root = Path(root)
+    if not keys:
+        return
+    per_episode = dict(episode_stats_of(root, keys))
+    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+        table = pq.read_table(path)
+        stale = [c for c in table.column_names if any(c.startswith(f"stats/{k}/") for k in keys)]
+        table = table.drop(stale)
+        episodes = table.column("episode_index").to_pylist()
+        for k in keys:
+            for stat in per_episode[episodes[0]][k]:
+                # As LeRobot's metadata writer serialises them: each array as a list.
+                column = [per_episode[ep][k][stat].tolist() for ep in episodes]
+                table = table.append_column(f"stats/{k}/{stat}", pa.array(column))
+        pq.write_table(table, path, compression="snappy", use_dictionary=True)
+    stats = load_stats(root) or {}
+    stats.update(aggregate_stats(list(per_episode.values())))
+    write_stats(stats, root)
 
 
 def _rewrite(root: Path, add: dict | None, remove: list[str] | None) -> None:
@@ -255,6 +352,8 @@ def _rewrite(root: Path, add: dict | None, remove: list[str] | None) -> None:
     modify_features(
         ds, add_features=add, remove_features=remove or None, output_dir=tmp, repo_id=f"local/{root.name}"
     )
+    # modify_features keeps the stats of the features it copies and writes none for those it adds.
+    write_feature_stats(tmp, list(add or ()))
     for f in keep:
         (tmp / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(root / f, tmp / f)
@@ -306,6 +405,8 @@ def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
         for e in log.entries:
             fh.write(json.dumps(e) + "\n")
     entries = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
+    if not _has_frames(root):
+        return {"frames": 0, "episodes": 0}
     ds, info = _load(root)
     n = ds.num_frames
     if n == 0:

@@ -98,6 +98,7 @@ def make_counted_loop(success_s: float | None = None, progress=None):
         display_data: bool = False,
         display_mode: str = "rerun",
         display_compressed_images: bool = False,
+        timer=None,  # LeRobot 0.7's wall-clock CycleTimer: nothing to pace or time in a counted loop
     ) -> None:
         if dataset is not None and dataset.fps != fps:
             raise ValueError(f"The dataset fps should be equal to requested fps ({dataset.fps} != {fps}).")
@@ -122,15 +123,17 @@ def make_counted_loop(success_s: float | None = None, progress=None):
                 observation_frame = build_dataset_frame(dataset.features, obs_processed, prefix=OBS_STR)
             act = teleop.get_action()
             act_processed = teleop_action_processor((act, obs))
-            robot.send_action(robot_action_processor((act_processed, obs)))
+            sent = robot.send_action(robot_action_processor((act_processed, obs)))
+            # As LeRobot 0.7's loop: a robot that opts in records the command it sent after clamping.
+            recorded_action = sent if getattr(robot, "record_sent_action", False) else act_processed
             if dataset is not None:
-                action_frame = build_dataset_frame(dataset.features, act_processed, prefix=ACTION)
+                action_frame = build_dataset_frame(dataset.features, recorded_action, prefix=ACTION)
                 dataset.add_frame({**observation_frame, **action_frame, "task": single_task})
             if display_data:
                 log_visualization_data(
                     display_mode,
                     observation=obs_processed,
-                    action=act_processed,
+                    action=recorded_action,
                     compress_images=display_compressed_images,
                 )
             if dataset is not None and success_frames_needed and success_frames >= success_frames_needed:

@@ -12,7 +12,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from lerobot_stats_check import assert_stats_as_lerobot_computes
 
+from lerobot_flowcontrol.data.steer_log import ADDED_FEATURES, ENV_STATE
 from lerobot_flowcontrol.sim.panda import HOME_Q
 
 BIN = Path(sys.executable).parent
@@ -97,6 +99,8 @@ def test_lerobot_record_writes_steering_features_and_labels(cli_env, pi05_fc_ckp
     ]
     assert [r["label_source"] for r in recs] == ["keys", "keys"] and all(r["success"] for r in recs)
     assert [r["trials"] for r in recs] == [[0], [1]]  # a fresh sim trial per episode
+    # The attached features have LeRobot's stats, global and per episode (a policy normalises with them).
+    assert_stats_as_lerobot_computes(root, [*ADDED_FEATURES, ENV_STATE], tmp_path)
 
     # LeRobot's own viewer reads the steered dataset (rerun-sdk comes with the package).
     viz = subprocess.run(
@@ -120,9 +124,7 @@ def test_lerobot_record_writes_steering_features_and_labels(cli_env, pi05_fc_ckp
     import rerun as rr
 
     (rrd,) = (tmp_path / "viz").glob("*.rrd")
-    entities = {
-        c.entity_path for c in rr.experimental.RrdReader(str(rrd)).store().schema().component_columns()
-    }
+    entities = {c.entity_path for c in rr.chunk.RrdReader(str(rrd)).store().schema().component_columns()}
     assert {"/action", "/state", "/next.success"} <= entities, entities
 
 
@@ -164,6 +166,8 @@ def test_lerobot_record_resume_and_ctrl_c_keep_finished_episodes(cli_env, pi05_f
     ]
     assert len(recs) == ds.num_episodes
     ds[ds.num_frames - 1]  # the last frame loads
+    # Taken off before the resume and put back after: the stats cover both sessions' episodes.
+    assert_stats_as_lerobot_computes(root, [*ADDED_FEATURES, ENV_STATE], tmp_path)
 
 
 def test_desktop_source_without_display_is_a_clear_error(cli_env, pi05_fc_ckpt, tmp_path):

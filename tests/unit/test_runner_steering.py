@@ -341,9 +341,7 @@ def test_the_steering_log_shows_in_lerobots_live_display(tmp_path):
         rr.set_time("frame_index", sequence=i)
         rec.tick(obs, {"is_success": False}, KeyState(frozenset({"left"})), inp)
     rr.disconnect()
-    entities = {
-        c.entity_path for c in rr.chunk.RrdReader(str(rrd)).store().schema().component_columns()
-    }
+    entities = {c.entity_path for c in rr.chunk.RrdReader(str(rrd)).store().schema().component_columns()}
     assert {"/steer.active", "/steer.keys", "/steer.cartesian", "/steer.user_action"} <= entities
     # ... and LeRobot's display lays them out in a view of their own.
     names = [v.name for v in log_rerun_data.blueprint.root_container.contents]

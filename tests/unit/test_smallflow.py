@@ -314,8 +314,11 @@ def test_in_memory_frames_give_lerobots_items(tmp_path):
 
 
 def _assert_same_items(ref, fast, rows) -> None:
-    for i in rows:
-        a, b = ref[i], fast[i]
+    # One item at a time, and as a batch: a DataLoader asks LeRobot 0.7's reader for whole batches
+    # (``__getitems__``), which gathers each delta window through one-column views.
+    pairs = [(ref[i], fast[i]) for i in rows]
+    pairs += list(zip(ref.__getitems__(list(rows)), fast.__getitems__(list(rows)), strict=True))
+    for i, (a, b) in zip([*rows, *rows], pairs, strict=True):
         assert a.keys() == b.keys()
         for k in a:
             if torch.is_tensor(a[k]):
