@@ -18,15 +18,20 @@ def server_config(
     *,
     deployment: str = DEFAULT_DEPLOYMENT,
     listen: str = "tcp/127.0.0.1:7447",
-    device: str = "cpu",
+    device: str | None = None,
     robot_type: str = "flowcontrol_tap",
 ) -> dict:
     """The ``ServerConfig`` of ``checkpoint``: the policy's own features, named for its embodiment.
 
     The semantics string is ``flowcontrol/<embodiment>/<action space>``; the robot side passes the
-    same to ``--inference.semantics``.
+    same to ``--inference.semantics``. ``device``: the GPU when there is one, else the CPU
+    (``--model.device``). ``listen``: loopback unless given (``--zenoh.listen_endpoints``), so
+    nothing is served to the network by default.
     """
+    import torch
     from lerobot.configs import PreTrainedConfig
+
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
 
     cfg = PreTrainedConfig.from_pretrained(checkpoint)
     emb = get_embodiment(getattr(cfg, "embodiment", None) or "panda")

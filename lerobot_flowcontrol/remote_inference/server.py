@@ -9,8 +9,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
+from lerobot import __version__ as lerobot_version
 from lerobot.inference import ExecutionMode, FeatureSpec, ObservationSnapshot, PolicyRunner
-from lerobot.remote_inference import PolicyServer, ServerConfig, SessionWorker, load_deployment
+from lerobot.remote_inference import (
+    PROTOCOL_VERSION,
+    PolicyServer,
+    ServerConfig,
+    SessionWorker,
+    load_deployment,
+)
 from lerobot.transport import ZenohTransport
 from lerobot.utils.constants import OBS_STATE
 
@@ -163,6 +170,18 @@ def serve(cfg: ServerConfig) -> None:
     from lerobot.utils.utils import init_logging
 
     init_logging(console_level=cfg.log_level)
+    # lerobot-policy-server's own loop (lerobot/scripts/lerobot_policy_server.py), which builds its
+    # runner itself and has no seam for another one: the same steps around the steering runner.
+    logger.info(
+        "Policy server lerobot_version=%s protocol=%s (flow control); deployment=%s model=%s device=%s "
+        "listening on %s",
+        lerobot_version,
+        PROTOCOL_VERSION,
+        cfg.deployment,
+        cfg.model.repo_or_path,
+        cfg.model.device,
+        ", ".join(cfg.zenoh.listen_endpoints) or "-",
+    )
     runner, identity = load_steering_deployment(cfg)
     worker = SessionWorker(
         runner,

@@ -27,6 +27,7 @@ from lerobot_flowcontrol.data.steer_log import SteerRecorder
 from lerobot_flowcontrol.embodiment import embodiment_for_robot
 from lerobot_flowcontrol.teleop import remote_steering
 from lerobot_flowcontrol.teleop.bus import BUS
+from lerobot_flowcontrol.teleop.control_rate import check_control_rate
 from lerobot_flowcontrol.teleop.policy_source import KeyboardPolicySource
 
 from .config_flowcontrol_tap import FlowControlTapConfig
@@ -52,7 +53,7 @@ class FlowControlTap(Robot):
         self.embodiment = None
         self.source: KeyboardPolicySource | None = None
         self.epoch = 0  # key changes so far: what each action's steer.epoch must equal to run
-        self._keys: frozenset = frozenset()
+        self._keys: tuple = ((0.0, 0.0, 0.0), None)  # the steering the keys ask for: direction, gripper
         self._changed_at: float | None = None
         self._last_sent: dict | None = None
         self._measured: dict | None = None
@@ -116,6 +117,8 @@ class FlowControlTap(Robot):
         )
         self.recorder.log.action_dim = len(self.inner.action_features)
         if self.steers:
+            # The keys' clock and the user action's horizon are the embodiment's control ticks.
+            check_control_rate(self.embodiment, what="the flowcontrol_tap key source")
             self.source = KeyboardPolicySource.build(
                 self.embodiment,
                 self.config.key_source,
@@ -167,7 +170,9 @@ class FlowControlTap(Robot):
 
     def _steering(self, inner_pub) -> dict[str, float]:
         """This tick's steering components: the keys read once, the user action for these joints."""
-        keys = frozenset(self.source.read_keys().held)
+        state = self.source.read_keys()
+        # What the keys ask of the arm: a key that does not steer (a y / n label) changes no chunk.
+        keys = (tuple(np.round(state.direction, 6)), state.gripper)
         if keys != self._keys:
             self._keys = keys
             self.epoch += 1

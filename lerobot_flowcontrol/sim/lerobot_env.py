@@ -61,6 +61,22 @@ def _features(
     return features, features_map
 
 
+def _sim_settings(config: EnvConfig, settings: dict, embodiment, action_mode: str, instruction: str) -> dict:
+    """LeRobot's gym settings (``EnvConfig.sim_settings``) with what LeRobot 0.7 cannot read off the
+    env: the task's instruction (the prompt ``lerobot-eval`` gives language policies; without it
+    the env reports its task name, as gymnasium's wrappers do not pass ``task_description`` on),
+    what an action commands, and the embodiment's state and action names."""
+    mode = "position" if action_mode == "joint_position" else "delta"
+    settings["kwargs"]["instruction"] = instruction
+    settings.update(
+        control_mode=mode,
+        semantics=f"{config.type}-{mode}-v1",
+        state_names=tuple(embodiment.state_names),
+        action_names=tuple(embodiment.action_names(action_mode)),
+    )
+    return settings
+
+
 def _check_video_size(video_size: int) -> None:
     if video_size < 1:
         raise InvalidInputError(
@@ -156,6 +172,10 @@ class FlowControlPandaEnvConfig(EnvConfig):
             "publish_to_bus": True,
         }
 
+    def sim_settings(self) -> dict:
+        instruction = task_for_target(self.task, self.gap_cm, "panda", self.target).instruction
+        return _sim_settings(self, super().sim_settings(), EMBODIMENT, self.action_mode, instruction)
+
 
 @EnvConfig.register_subclass("flowcontrol_so101")
 @dataclass
@@ -216,3 +236,7 @@ class FlowControlSO101EnvConfig(EnvConfig):
             "max_episode_steps": self.episode_length,
             "publish_to_bus": True,
         }
+
+    def sim_settings(self) -> dict:
+        instruction = task_for_target(self.task, 4, "so101", self.target).instruction
+        return _sim_settings(self, super().sim_settings(), SO101_EMBODIMENT, "joint_position", instruction)

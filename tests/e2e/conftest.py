@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
+import subprocess
+import threading
 
 import pytest
 
@@ -35,6 +38,40 @@ def _system_programs(**packages: str) -> dict[str, str]:
             "(.ci/run installs them)"
         )
     return found
+
+
+def _run_until(
+    cmd, until: str | tuple[str, ...], env, cwd, timeout_s: float = 400
+) -> subprocess.CompletedProcess:
+    """Run a CLI until it prints a line containing ``until`` (or one of them), then Ctrl-C it (and
+    let it close).
+
+    For LeRobot's wall-clock loops (``lerobot-rollout --duration``): what the test waits for is
+    counted in the loop's own steps, so a loaded machine makes it wait longer, not fail. Stopped
+    after ``timeout_s`` however far it got."""
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=cwd
+    )
+    marks = (until,) if isinstance(until, str) else until
+    lines = []
+    watchdog = threading.Timer(timeout_s, proc.kill)
+    watchdog.start()
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if any(mark in line for mark in marks):
+                proc.send_signal(signal.SIGINT)
+                break
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        watchdog.cancel()
+        proc.kill()
+    return subprocess.CompletedProcess(cmd, proc.returncode, "".join(lines) + (rest or ""), "")
+
+
+@pytest.fixture(scope="session")
+def run_until():
+    return _run_until
 
 
 @pytest.fixture(scope="session")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 from lerobot_stats_check import assert_stats_as_lerobot_computes
+from torchcodec_check import SETUP_HINT, torchcodec_failures
 
 from lerobot_flowcontrol.data.steer_log import ADDED_FEATURES, ENV_STATE
 from lerobot_flowcontrol.sim.panda import HOME_Q
@@ -86,6 +87,8 @@ def test_lerobot_record_writes_steering_features_and_labels(cli_env, pi05_fc_ckp
         _record_cmd(pi05_fc_ckpt, root), capture_output=True, text=True, env=cli_env(), cwd=tmp_path
     )
     assert r.returncode == 0, r.stderr[-3000:]
+    # Issue 44: the real lerobot-record with the teleop prints no torchcodec load failure.
+    assert not torchcodec_failures(r.stdout + r.stderr), SETUP_HINT
     ds = LeRobotDataset("local/steered", root=root, video_backend="pyav")
     assert ds.num_episodes == 2
     for k in ("steer.active", "steer.keys", "steer.cartesian", "steer.user_action", "next.success"):

@@ -48,6 +48,7 @@ def server(tmp_path_factory):
             "policy-server",
             f"--policy.path={checkpoint_path('pi05_two_block')}",
             "--deployment=two_block",
+            "--model.device=cpu",
             f'--zenoh.listen_endpoints=["{endpoint}"]',
         ],
         stdout=subprocess.PIPE,
@@ -70,7 +71,8 @@ def server(tmp_path_factory):
     proc.wait(timeout=30)
 
 
-def _rollout(tmp_path, endpoint, key_source):
+def _rollout(tmp_path, endpoint, key_source, run_until):
+    """Until the first trial reaches a block or ends (counted in simulated steps, whatever the load)."""
     cmd = [
         str(BIN / "lerobot-rollout"),
         "--inference.type=remote",
@@ -85,15 +87,15 @@ def _rollout(tmp_path, endpoint, key_source):
         f"--robot.key_source={key_source}",
         "--robot.environment_state=true",
         "--fps=15",
-        "--duration=10",
+        "--duration=600",
         "--strategy.type=base",
         "--return_to_initial_position=false",
         "--task=put the block in the hole",
     ]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=tmp_path, timeout=150)
-    out = r.stdout + r.stderr
-    assert r.returncode == 0, out[-4000:]
-    return out
+    ends = ("flowcontrol_panda_sim: trial 0 reached", "flowcontrol_panda_sim: trial 0 (seed 0)")
+    r = run_until(cmd, ends, _env(), tmp_path)
+    assert r.returncode == 0, r.stdout[-4000:]
+    return r.stdout
 
 
 def _report(out: str) -> tuple[int, int, int]:
@@ -104,17 +106,18 @@ def _report(out: str) -> tuple[int, int, int]:
     return int(m[1]), int(m[2]), int(m[3])
 
 
-def test_a_key_held_at_the_robot_steers_the_remote_policy_to_the_left_block(tmp_path, server):
+def test_a_key_held_at_the_robot_steers_the_remote_policy_to_the_left_block(tmp_path, server, run_until):
     endpoint, _ = server
-    unsteered = _rollout(tmp_path, endpoint, '"scripted:"')
-    assert "trial 0 (seed 0)" in unsteered, unsteered[-3000:]
-    assert "reached block_left" not in unsteered, unsteered[-3000:]
+    unsteered = _rollout(tmp_path, endpoint, '"scripted:"', run_until)
+    assert "trial 0 reached block_left" not in unsteered, unsteered[-3000:]
     assert _report(unsteered)[:2] == (0, 0)
 
-    steered = _rollout(tmp_path, endpoint, "scripted:left_arrow@0-2")
-    assert "reached block_left" in steered, steered[-3000:]
-    # the press and the release each reached the arm through a chunk sampled for the new keys
-    assert _report(steered)[:2] == (2, 2)
+    # Held for 6 s of ticks (the ticks the robot holds through count too): well past the reach.
+    steered = _rollout(tmp_path, endpoint, "scripted:left_arrow@0-6", run_until)
+    assert "trial 0 reached block_left" in steered, steered[-3000:]
+    # the press reached the arm through a chunk sampled for the new keys
+    changes, reached, _ = _report(steered)
+    assert changes >= 1 and reached == changes, steered[-3000:]
 
 
 def test_the_server_states_the_contract_a_steering_robot_must_declare(server):

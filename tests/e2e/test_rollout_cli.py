@@ -7,10 +7,8 @@ SO-101 at tau 16, 30/30 on the Panda at tau 8)."""
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
@@ -25,10 +23,20 @@ PANDA_ROBOT = ["--robot.type=flowcontrol_panda_sim", "--robot.task=two_block", "
 BASE_SYNC = ("--strategy.type=base", "--inference.type=sync")
 
 
-def _rollout(cli_env, tmp_path, policy, robot_args, fps, keys=None, seconds=6, run=BASE_SYNC, until=None):
+def _rollout(
+    cli_env,
+    tmp_path,
+    policy,
+    robot_args,
+    fps,
+    keys=None,
+    seconds=6,
+    run=BASE_SYNC,
+    until=None,
+    run_until=None,
+):
     """``run``: the strategy and inference flags (and whatever else they need). With ``until``, the
-    rollout runs until a line containing it is printed (then Ctrl-C), not for ``seconds``: what it
-    waits for is counted in simulated steps, so a loaded machine only makes it wait longer."""
+    rollout runs until a line containing it is printed (``run_until``), not for ``seconds``."""
     cmd = [
         str(BIN / "lerobot-rollout"),
         f"--policy.path={checkpoint_path(policy)}",
@@ -41,33 +49,21 @@ def _rollout(cli_env, tmp_path, policy, robot_args, fps, keys=None, seconds=6, r
         cmd.append(f"--policy.key_source={keys}")
     if until is None:
         return subprocess.run(cmd, capture_output=True, text=True, env=cli_env(), cwd=tmp_path, timeout=300)
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=cli_env(), cwd=tmp_path
-    )
-    lines = []
-    watchdog = threading.Timer(400, proc.kill)
-    watchdog.start()
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            if until in line:
-                proc.send_signal(signal.SIGINT)
-                break
-        rest, _ = proc.communicate(timeout=120)
-    finally:
-        watchdog.cancel()
-        proc.kill()
-    return subprocess.CompletedProcess(cmd, proc.returncode, "".join(lines) + (rest or ""), "")
+    return run_until(cmd, until, cli_env(), tmp_path)
 
 
 @pytest.mark.parametrize("keys", [None, "scripted:left_arrow@0-2"])
-def test_the_shipped_panda_policy_runs_under_lerobot_rollout(cli_env, tmp_path, keys):
+def test_the_shipped_panda_policy_runs_under_lerobot_rollout(cli_env, tmp_path, keys, run_until):
     """It used to stop with KeyError 'observation.environment_state': the rollout builds the
     observation from the robot's features only; the preprocessor now takes the object poses the
     simulated robot publishes."""
     robot = PANDA_ROBOT
-    until = "flowcontrol_panda_sim: trial 0 reached" if keys else None
-    r = _rollout(cli_env, tmp_path, "two_block", robot, 15, keys, until=until)
+    until = (
+        ("flowcontrol_panda_sim: trial 0 reached", "flowcontrol_panda_sim: trial 0 (seed 0)")
+        if keys
+        else None
+    )
+    r = _rollout(cli_env, tmp_path, "two_block", robot, 15, keys, until=until, run_until=run_until)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "flowcontrol_panda_sim: trial 0 (seed 0)" in out, out[-3000:]
@@ -75,7 +71,7 @@ def test_the_shipped_panda_policy_runs_under_lerobot_rollout(cli_env, tmp_path, 
         assert "trial 0 reached block_left" in out, out[-3000:]
 
 
-def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli_env, tmp_path):
+def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli_env, tmp_path, run_until):
     inner = json.dumps({"type": "flowcontrol_so101_sim", "camera_names": []})
     robot = ["--robot.type=flowcontrol_tap", f"--robot.inner={inner}"]
     r = _rollout(
@@ -85,7 +81,8 @@ def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli
         robot,
         30,
         "scripted:left_arrow@0-1.5",
-        until="flowcontrol_so101_sim: trial 0 reached",
+        until=("flowcontrol_so101_sim: trial 0 reached", "flowcontrol_so101_sim: trial 0 (seed 0)"),
+        run_until=run_until,
     )
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]

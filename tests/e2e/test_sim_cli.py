@@ -37,6 +37,12 @@ def test_lerobot_eval_runs_a_policy_on_the_env(cli_env, pi05_fc_ckpt, tmp_path):
     assert info["overall"]["n_episodes"] == 2
     assert len(info["per_task"][0]["metrics"]["successes"]) == 2
     assert list((out / "videos").rglob("*.mp4"))
+    # The language policy was prompted with the task's instruction, not the task's name (LeRobot 0.7
+    # reads it from the sim settings: gymnasium's wrappers hide the env's task_description).
+    from lerobot_flowcontrol.sim.tasks import TwoBlock
+
+    prompts = json.loads((out / "task_descriptions.json").read_text())
+    assert set(prompts.values()) == {TwoBlock.instruction}, prompts
     # --eval.recording=true: LeRobot writes the rollouts as datasets (one batch = all episodes).
     rec = tmp_path / "eval_rec"
     r = subprocess.run(

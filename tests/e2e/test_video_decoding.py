@@ -11,20 +11,13 @@ from pathlib import Path
 
 import numpy as np
 from lerobot_stats_check import assert_stats_as_lerobot_computes
+from torchcodec_check import SETUP_HINT, torchcodec_failures
 
 from lerobot_flowcontrol.checkpoints import checkpoint_path
 from lerobot_flowcontrol.data.steer_log import ADDED_FEATURES, ENV_STATE
 from lerobot_flowcontrol.embodiment import PANDA
 
 BIN = Path(sys.executable).parent
-# What LeRobot 0.7.1 prints when torchcodec cannot load FFmpeg, and what older LeRobot / torchcodec
-# print (the 60-line traceback of issue 44).
-TORCHCODEC_FAILURES = (
-    "Could not load libtorchcodec",
-    "TorchCodec could not load the FFmpeg libraries",
-    "Falling back to 'pyav'",
-)
-SETUP_HINT = "run scripts/setup_system.sh as root (or `make test`), which installs the FFmpeg libraries"
 
 
 def test_camera_recording_decodes_with_torchcodec(cli_env, tmp_path):
@@ -62,7 +55,7 @@ def test_camera_recording_decodes_with_torchcodec(cli_env, tmp_path):
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     (root,) = (home / "local").glob("cams_*")
-    found = [m for m in TORCHCODEC_FAILURES if m in out]
+    found = torchcodec_failures(out)
     assert not found, f"{found} in the recording's output: {SETUP_HINT}"
     assert f"steering features and success labels attached to {root}" in out
 

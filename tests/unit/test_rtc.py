@@ -162,3 +162,26 @@ def test_smallflow_fc_has_rtc_as_pi05_has_it_and_the_harness_schedules_it():
         ep = run_rtc_episode(policy, pre, post, env, 0, rtc=rtc, delay=DELAY, key="left")
         assert len(ep.jumps) >= 3  # a chunk switch every n_action_steps steps
     assert policy.rtc_processor is None  # the harness leaves the policy as it found it
+
+
+def test_smallflow_fc_fits_lerobots_chunk_contract_and_refuses_what_it_cannot_take():
+    """LeRobot 0.7's RTC engine and remote serving ask chunk_inference_spec(); its default refuses the
+    observation history smallflow_fc was trained with, which a chunk call fills with the current frame."""
+    from lerobot.inference.rtc import validate_local_chunk_policy
+    from lerobot.policies.chunk import ExecutionMode
+
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.core.errors import InvalidInputError
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+
+    policy, _, _ = load_policy(str(checkpoint_path("two_block")))
+    assert len(policy.config.obs_history) > 1
+    spec = validate_local_chunk_policy(policy)  # what --inference.type=rtc checks before connecting
+    assert spec.current_observation_only and ExecutionMode.RTC_GUIDED in spec.modes
+    assert (spec.prediction_steps, spec.execution_steps) == (
+        policy.config.chunk_size,
+        policy.config.n_action_steps,
+    )
+    policy.config.action_history = 2  # conditions on executed actions, which a chunk call does not pass
+    with pytest.raises(InvalidInputError, match="action_history"):
+        policy.chunk_inference_spec()

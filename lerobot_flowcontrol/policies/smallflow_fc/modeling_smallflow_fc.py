@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
 
@@ -18,6 +19,8 @@ from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
 from ..common import nearest_dim, relative_dim
 from ..steerable import FlowSteeringMixin
 from .configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
+
+logger = logging.getLogger(__name__)
 
 OBS_KEYS = ("observation.state", "observation.environment_state")
 # The last executed (normalised) actions, and which of them do not exist yet (episode start).
@@ -138,6 +141,7 @@ class SmallFlowPolicy(PreTrainedPolicy):
 
     config_class = SmallFlowFCConfig
     name = "smallflow"
+    _warned_chunk_history = False
 
     def __init__(self, config: SmallFlowFCConfig, **kwargs):
         super().__init__(config)
@@ -175,6 +179,14 @@ class SmallFlowPolicy(PreTrainedPolicy):
             raise InvalidInputError(
                 f"smallflow_fc with action_history={config.action_history} conditions on the actions "
                 "executed each tick, which chunk inference does not pass"
+            )
+        if len(config.obs_history) > 1 and not self._warned_chunk_history:
+            self._warned_chunk_history = True
+            logger.warning(
+                "smallflow_fc under chunk inference: its obs_history %s gets the current frame in every "
+                "slot (LeRobot's chunk runners pass one observation per chunk); it acts worse than under "
+                "--inference.type=sync, where it sees each tick (docs/runners.md)",
+                list(config.obs_history),
             )
         modes = (ExecutionMode.CHUNK, ExecutionMode.RTC_GUIDED)
         return ChunkPolicySpec(
