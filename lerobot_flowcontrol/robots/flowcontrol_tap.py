@@ -119,6 +119,14 @@ class FlowControlTap(Robot):
         if self.steers:
             # The keys' clock and the user action's horizon are the embodiment's control ticks.
             check_control_rate(self.embodiment, what="the flowcontrol_tap key source")
+            if self.recorder.root is not None:
+                # LeRobot would record the wire layout (the steering inside observation.state, the
+                # epoch in the action, the held-through stale actions as executed), not the robot's.
+                raise InvalidInputError(
+                    "--robot.key_source steers a remotely served policy and cannot record a dataset: "
+                    "record with the policy in this process (lerobot-rollout --policy.path=... "
+                    "--policy.key_source=..., or lerobot-record with --teleop.type=flowcontrol_keyboard)"
+                )
             self.source = KeyboardPolicySource.build(
                 self.embodiment,
                 self.config.key_source,

@@ -228,6 +228,18 @@ def _steering_tap(tmp_path, key_source="scripted:left_arrow@0-1"):
     return tap
 
 
+def test_a_steering_tap_refuses_to_record(clean_bus, tmp_path):
+    """A recording runner (its --dataset.root) with the keys at the tap would store the wire layout:
+    refused before anything connects."""
+    from lerobot_flowcontrol.core.errors import InvalidInputError
+
+    tap = _steering_tap(tmp_path)
+    tap.recorder.root = str(tmp_path / "ds")  # what lerobot-rollout --dataset.root=... gives it
+    with pytest.raises(InvalidInputError, match="cannot record a dataset"):
+        tap.connect()
+    assert not tap.is_connected
+
+
 def test_the_tap_executes_only_actions_sampled_for_the_keys_it_holds(clean_bus, tmp_path):
     """A press changes the key epoch in the observation it is read with; an action of the epoch
     before (sampled for the released keys) is held through, one of the new epoch moves the arm."""
