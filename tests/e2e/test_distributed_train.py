@@ -105,7 +105,8 @@ def _train(
     else:
         assert proc.returncode == 0, stderr[-3000:]
     r = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
-    assert "Effective batch size: 4 x 2 = 8" in r.stderr
+    # LeRobot 0.7 counts the processes as data-parallel workers (and gradient accumulation steps).
+    assert "Effective batch size: 4 x 2 dp workers x 1 grad accum = 8" in r.stderr, r.stderr[-3000:]
     assert "preloaded" in r.stderr  # the package's reader (LeRobot logs the main process only)
     assert "smpl:32" in r.stderr  # 4 steps of the effective batch
     return r, last / "pretrained_model"
