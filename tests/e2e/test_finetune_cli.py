@@ -324,6 +324,10 @@ def test_pi05_record_select_finetune_through_the_clis(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     before = load_file(str(base / "model.safetensors"))
     after = load_file(str(ft / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
+    # LeRobot 0.7 (transformers 5.22) saves SigLIP's weights one level up (vision_tower.embeddings,
+    # not vision_tower.vision_model.embeddings); the shipped checkpoint keeps the older names.
+    after = {k.replace(".vision_tower.", ".vision_tower.vision_model.", 1): v for k, v in after.items()}
+    assert before.keys() == after.keys()
     changed = {k for k in before if not torch.equal(before[k], after[k])}
     assert changed and all(".paligemma." not in k for k in changed), sorted(changed)[:5]  # expert only
     assert any("gemma_expert" in k for k in changed)
