@@ -260,6 +260,7 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
         "--dataset.repo_id=local/rollout_browser",
         f"--dataset.root={root}",
         "--dataset.num_episodes=1",
+        "--dataset.fps=15",  # LeRobot 0.7 checks it against --fps; its default is 30
         "--dataset.episode_time_s=8",
         "--dataset.reset_time_s=0.5",
         "--dataset.single_task=put the block in the hole",
