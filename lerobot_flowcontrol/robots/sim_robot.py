@@ -39,6 +39,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self.env = None
         self.cameras = dict.fromkeys(config.camera_names)
         self.trial = -1
+        self._logged_trial = -1
         self._ended_at: float | None = None
         self._info: dict = {}
         self._obs: dict | None = None
@@ -85,9 +86,11 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self._new_trial()
 
     def _log_trial(self) -> None:
-        """One line per finished trial: how an unattended run (``lerobot-rollout``) went."""
-        if self.trial < 0 or not getattr(self, "_steps_in_trial", 0):
+        """One line per trial, when it ends (or is cut short): how an unattended run
+        (``lerobot-rollout``) went."""
+        if self.trial < 0 or not getattr(self, "_steps_in_trial", 0) or self._logged_trial == self.trial:
             return
+        self._logged_trial = self.trial
         info = self._info
         logging.info(
             f"{self.name}: trial {self.trial} (seed {self.config.seed + self.trial}): "
@@ -149,6 +152,7 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
             )
         if (terminated or truncated) and self._ended_at is None:
             self._ended_at = time.monotonic()
+            self._log_trial()
         return sent
 
     def hold(self) -> None:
