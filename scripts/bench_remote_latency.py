@@ -82,16 +82,20 @@ def local(policy_path: str, keys: str, seconds: float) -> np.ndarray:
 
 
 def remote(policy_path: str, keys: str, seconds: float, port: int) -> tuple[int, float, float]:
-    from lerobot_flowcontrol.remote_inference.config import write_server_config
+    from lerobot_flowcontrol.remote_inference.config import server_config
 
     endpoint = f"tcp/127.0.0.1:{port}"
+    semantics = server_config(policy_path)["semantics"]  # what the server declares for the checkpoint
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with tempfile.TemporaryDirectory() as tmp:
-        config = write_server_config(
-            policy_path, Path(tmp) / "server.json", deployment="bench", listen=endpoint
-        )
         server = subprocess.Popen(
-            [str(BIN / "lerobot-flowcontrol"), "policy-server", f"--config_path={config}"],
+            [
+                str(BIN / "lerobot-flowcontrol"),
+                "policy-server",
+                f"--policy.path={policy_path}",
+                "--deployment=bench",
+                f'--zenoh.listen_endpoints=["{endpoint}"]',
+            ],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -104,7 +108,6 @@ def remote(policy_path: str, keys: str, seconds: float, port: int) -> tuple[int,
                     break
             else:
                 raise SystemExit("the policy server did not start")
-            semantics = json.loads(config.read_text())["semantics"]
             r = subprocess.run(
                 [
                     str(BIN / "lerobot-rollout"),

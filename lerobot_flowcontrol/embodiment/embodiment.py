@@ -166,6 +166,11 @@ class Embodiment:
     def action_names(self, action_space: str) -> list[str]:
         return list(self.action_layout(action_space).names)
 
+    def action_space_of(self, action_names) -> str | None:
+        """The action space whose action names are ``action_names`` (in order); None if none is."""
+        names = list(action_names)
+        return next((s for s in self.action_spaces if self.action_names(s) == names), None)
+
     def check_action_space(self, action_space: str) -> None:
         if action_space not in self.action_spaces:
             raise EmbodimentMismatchError(

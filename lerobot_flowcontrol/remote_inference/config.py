@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment import get_embodiment
+from lerobot_flowcontrol.policies.common import policy_action_space_for
 
 #: The deployment name ``policy-server --policy.path`` serves (``--inference.deployment`` on the robot side).
 DEFAULT_DEPLOYMENT = "flowcontrol"
@@ -35,15 +35,9 @@ def server_config(
 
     cfg = PreTrainedConfig.from_pretrained(checkpoint)
     emb = get_embodiment(getattr(cfg, "embodiment", None) or "panda")
-    action_names = list(getattr(cfg, "action_feature_names", None) or [])
-    if not action_names:
-        space = getattr(cfg, "keyboard_action_space", None) or emb.action_spaces[0]
-        action_names = emb.action_names(space)
-    space = next((s for s in emb.action_spaces if emb.action_names(s) == action_names), None)
-    if space is None:
-        raise InvalidInputError(
-            f"{checkpoint}: its action names {action_names} are no action space of {emb.name}"
-        )
+    # The action space the policy acts (and is steered) in, as the keyboard path finds it.
+    space = policy_action_space_for(emb, cfg)
+    action_names = emb.action_names(space)
     semantics = f"flowcontrol/{emb.name}/{space}"
     features = []
     for name, feature in cfg.input_features.items():

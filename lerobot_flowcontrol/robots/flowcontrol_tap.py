@@ -60,6 +60,14 @@ class FlowControlTap(Robot):
         #: seconds from the tick the keys changed to the first executed action sampled for them
         self.latency: list[float] = []
         self.skipped = 0  # actions of an earlier epoch, not executed
+        # The wire's component names, fixed by the inner robot and the config: made once, not per tick.
+        self._action_names = list(self.inner.action_features)
+        self._rider_names = self._riders() if self.steers else []
+        self._steer_names = (
+            remote_steering.steer_names(self._action_names, config.steer_horizon) if self.steers else []
+        )
+        # Its last position targets are what hold() resends when the inner robot has no hold of its own.
+        self._holds_positions = self.inner.supports_position_hold and not self.inner.supports_command_hold
 
     @property
     def steers(self) -> bool:
@@ -85,14 +93,10 @@ class FlowControlTap(Robot):
         if not self.steers:
             return inner
         scalars = {k: v for k, v in inner.items() if v is float}
-        extra = [
-            *self._riders(),
-            *remote_steering.steer_names(list(self.inner.action_features), self.config.steer_horizon),
-        ]
         # LeRobot packs the scalars into observation.state in this order: the joints first.
         return {
             **scalars,
-            **dict.fromkeys(extra, float),
+            **dict.fromkeys([*self._rider_names, *self._steer_names], float),
             **{k: v for k, v in inner.items() if v is not float},
         }
 
@@ -115,7 +119,7 @@ class FlowControlTap(Robot):
             getattr(self.inner, "config", None),
             name=self.config.embodiment,
         )
-        self.recorder.log.action_dim = len(self.inner.action_features)
+        self.recorder.log.action_dim = len(self._action_names)
         if self.steers:
             # The keys' clock and the user action's horizon are the embodiment's control ticks.
             check_control_rate(self.embodiment, what="the flowcontrol_tap key source")
@@ -132,16 +136,11 @@ class FlowControlTap(Robot):
                 self.config.key_source,
                 keymap=self.config.keymap,
                 speed=self.config.keyboard_speed,
-                action_space=self.config.keyboard_action_space or self._inner_action_space(),
+                action_space=self.config.keyboard_action_space
+                or self.embodiment.action_space_of(self._action_names),
                 horizon=self.config.steer_horizon,
             )
         self.inner.connect(calibrate)
-
-    def _inner_action_space(self) -> str | None:
-        names = list(self.inner.action_features)
-        return next(
-            (s for s in self.embodiment.action_spaces if self.embodiment.action_names(s) == names), None
-        )
 
     @property
     def is_calibrated(self) -> bool:
@@ -156,9 +155,8 @@ class FlowControlTap(Robot):
     def get_observation(self):
         before = BUS.latest()
         obs = self.inner.get_observation()
-        self._measured = {
-            k: float(obs[k]) for k in self.inner.action_features if k.endswith(".pos") and k in obs
-        }
+        if self._holds_positions:
+            self._measured = {k: float(obs[k]) for k in self._action_names if k in obs}
         # An inner robot of this plugin (a simulated one) published its own facts just now: keep them.
         after = BUS.latest()
         inner_extras = after.extras if after is not None and after is not before else {}
@@ -168,7 +166,7 @@ class FlowControlTap(Robot):
             **{
                 "tick": self.ticks,
                 **inner_extras,
-                "action_names": list(self.inner.action_features),
+                "action_names": self._action_names,
                 "embodiment": None if self.embodiment is None else self.embodiment.name,
             },
         )
@@ -186,17 +184,17 @@ class FlowControlTap(Robot):
             self.epoch += 1
             self._changed_at = time.perf_counter()
         riders = {}
-        if self.config.environment_state:
+        if self._rider_names:
             env_state = None if inner_pub is None else inner_pub.extras.get("environment_state")
-            names = self._riders()
-            if env_state is None or len(env_state) != len(names):
+            if env_state is None or len(env_state) != len(self._rider_names):
                 raise InvalidInputError(
-                    f"the inner robot published no environment_state of {len(names)} values to send"
+                    f"the inner robot published no environment_state of {len(self._rider_names)} values to send"
                 )
-            riders = dict(zip(names, np.asarray(env_state, dtype=float).tolist(), strict=True))
-        inp = self.source.user_action()
-        names = list(self.inner.action_features)
-        return {**riders, **remote_steering.encode(inp, self.epoch, names, self.config.steer_horizon)}
+            riders = dict(zip(self._rider_names, np.asarray(env_state, dtype=float).tolist(), strict=True))
+        values = remote_steering.encode(
+            self.source.user_action(), self.epoch, len(self._action_names), self.config.steer_horizon
+        )
+        return {**riders, **dict(zip(self._steer_names, values, strict=True))}
 
     def send_action(self, action):
         log_tick(self.recorder)

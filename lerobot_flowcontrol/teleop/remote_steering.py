@@ -54,11 +54,10 @@ def rider_names(feature: str, width: int) -> list[str]:
     return [f"{short}.{i}" for i in range(width)]
 
 
-def encode(
-    inp: SteeringInput | None, epoch: int, action_names: Sequence[str], horizon: int
-) -> dict[str, float]:
-    """The steering components for one observation: ``inp`` (None: no key that steers) of ``epoch``."""
-    a = len(action_names)
+def encode(inp: SteeringInput | None, epoch: int, action_dim: int, horizon: int) -> list[float]:
+    """The steering components' values for one observation, in :func:`steer_names` order: ``inp``
+    (None: no key that steers) of ``epoch``."""
+    a = action_dim
     u = np.zeros((horizon, a), dtype=np.float32)
     mask = np.zeros(a, dtype=np.float32)
     if inp is not None:
@@ -69,8 +68,7 @@ def encode(
             )
         u[:] = action
         mask[list(inp.dims)] = 1.0
-    values = [1.0 if inp is not None else 0.0, float(epoch), *mask.tolist(), *u.reshape(-1).tolist()]
-    return dict(zip(steer_names(action_names, horizon), values, strict=True))
+    return [1.0 if inp is not None else 0.0, float(epoch), *mask.tolist(), *u.reshape(-1).tolist()]
 
 
 @dataclass(frozen=True)

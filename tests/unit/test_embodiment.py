@@ -225,3 +225,10 @@ def test_so101_keys_give_joint_targets_in_degrees_that_move_the_gripper_frame_an
             assert np.isfinite(a).all()
             # (float32 actions: within a thousandth of a degree)
             assert np.all(a <= np.rad2deg(kin.q_high) + 1e-3) and np.all(a >= np.rad2deg(kin.q_low) - 1e-3)
+
+
+@pytest.mark.parametrize("emb", [PANDA, SO101])
+def test_an_action_space_is_found_by_its_action_names(emb):
+    for space in emb.action_spaces:
+        assert emb.action_space_of(emb.action_names(space)) == space
+    assert emb.action_space_of(list(reversed(emb.action_names(emb.action_spaces[0])))) is None
