@@ -566,7 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
         "policy-server",
         add_help=False,
         help="lerobot-policy-server with steering, for lerobot-rollout --inference.type=remote and the "
-        "flowcontrol_tap robot's --robot.key_source (lerobot-policy-server's flags: --config_path ...)",
+        "flowcontrol_tap robot's --robot.key_source (--policy.path=CHECKPOINT or --config_path=FILE, then "
+        "lerobot-policy-server's flags)",
     )
 
     p = sub.add_parser(
