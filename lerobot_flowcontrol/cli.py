@@ -208,6 +208,15 @@ def cmd_select_successful(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_recover(args: argparse.Namespace) -> int:
+    from lerobot_flowcontrol.data.recover import recover
+
+    report = recover(args.root)
+    print(f"recovered: {report.summary()}")
+    print(f"record on with: lerobot-record ... --dataset.root={report.root} --resume=true")
+    return 0
+
+
 def cmd_checkpoint(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.checkpoints import checkpoint_path
 
@@ -498,6 +507,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repo-id", default=None, help="repo id of DST (default: local/<DST name>)")
     p.add_argument("--overwrite", action="store_true", help="replace DST if it exists")
     p.set_defaults(func=cmd_select_successful)
+
+    p = sub.add_parser(
+        "recover",
+        help="rebuild a dataset whose lerobot-record was killed, from its crash journal",
+        description="After lerobot-record was killed (kill -9, a power cut, an OOM kill) while a plugin robot "
+        "recorded, rebuild ROOT as a valid LeRobotDataset of every episode it had saved (only the episode in "
+        "progress is lost), with its steering features and labels; the crashed files are moved to "
+        "ROOT.crashed. Then record on with lerobot-record --resume=true.",
+    )
+    p.add_argument("root", help="the dataset root given to lerobot-record (--dataset.root)")
+    p.set_defaults(func=cmd_recover)
 
     from lerobot_flowcontrol.checkpoints import available_checkpoints
 

@@ -41,6 +41,8 @@ from lerobot_flowcontrol.teleop.runner_args import RECORDING_RUNNERS, display_mo
 
 LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
 EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
+#: The episode journal of a recording in progress (``data.journal``): gone once the run ends normally.
+JOURNAL_DIR = "meta/flowcontrol_journal"
 ADDED_FEATURES = ("steer.active", "steer.keys", "steer.cartesian", "steer.user_action", "next.success")
 
 
@@ -104,6 +106,12 @@ def observation_scalars(observation: dict) -> list[str]:
 _CLAIMS: dict[str, tuple[int, object]] = {}
 
 TELEOP, ROBOT = 1, 0  # claim priorities
+
+
+def attaching_recorder(root: str | Path) -> SteerRecorder | None:
+    """The recorder whose log is attached to the dataset at ``root`` (None if none claims it)."""
+    held = _CLAIMS.get(str(Path(root).resolve()))
+    return None if held is None else held[1]
 _NO_KEYS = KeyState()
 
 
@@ -122,7 +130,7 @@ class SteerRecorder:
         self.root = root or (dataset_root_from_argv() if recording else None)
         # Without --dataset.root, LeRobot 0.7 writes to $HF_LEROBOT_HOME/<repo_id>_<date>_<time>
         # (DatasetRecordConfig.stamp_repo_id): found when the runner is done (see finish).
-        self._stamped_since = time.time() if recording and not root and _stamps_repo_id() else None
+        self._stamped_since = time.time() if recording and not root and stamps_repo_id() else None
         self.priority = priority
         # The runner's live display (--display_data=true) shows the steer.* values as they are logged.
         self.display = display_mode()
@@ -173,6 +181,8 @@ class SteerRecorder:
             logging.warning(f"{who}: no dataset at {self.root}; steering log not attached")
             return None
         print(f"{who}: steering features and success labels attached to {self.root} ({report})")
+        # The run ended normally and its dataset is whole: the crash journal has served.
+        shutil.rmtree(Path(self.root) / JOURNAL_DIR, ignore_errors=True)
         if runner_name() in ("lerobot-rollout", "lerobot_rollout") and _pushes_to_hub():
             # lerobot-rollout pushes when it finalises, before the robot disconnects.
             logging.warning(
@@ -244,7 +254,7 @@ def dataset_root_from_argv(argv: list[str] | None = None) -> str | None:
     return None
 
 
-def _stamps_repo_id(argv: list[str] | None = None) -> bool:
+def stamps_repo_id(argv: list[str] | None = None) -> bool:
     """Whether the runner appends a date-time tag to ``--dataset.repo_id`` (a new dataset, no
     ``--dataset.root``, no ``--dataset.no_stamp``)."""
     vals = flag_values(("--dataset.root", "--dataset.no_stamp", "--resume"), argv)

@@ -23,6 +23,7 @@ from lerobot.robots.robot import Robot
 from lerobot.robots.utils import make_robot_from_config
 
 from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError
+from lerobot_flowcontrol.data.journal import journal_for
 from lerobot_flowcontrol.data.steer_log import SteerRecorder
 from lerobot_flowcontrol.embodiment import embodiment_for_robot
 from lerobot_flowcontrol.teleop import remote_steering
@@ -43,6 +44,8 @@ class FlowControlTap(Robot):
     def __init__(self, config: FlowControlTapConfig):  # noqa: D107
         super().__init__(config)
         self.config = config
+        # Claimed before the inner robot is made: the tap's observations and actions are recorded.
+        self.journal = journal_for(self)
         # Made before the inner robot, so the tap's claim on the dataset's log comes first; its
         # width is the embodiment's, known at connect.
         self.recorder = SteerRecorder(action_dim=0)
@@ -171,6 +174,8 @@ class FlowControlTap(Robot):
             },
         )
         if not self.steers:
+            if self.journal is not None:
+                self.journal.observe(obs)
             return obs
         return {**obs, **self._steering(after if after is not before else None)}
 
@@ -198,6 +203,8 @@ class FlowControlTap(Robot):
 
     def send_action(self, action):
         log_tick(self.recorder)
+        if self.journal is not None:
+            self.journal.act(action)
         if not self.steers:
             self._last_sent = self.inner.send_action(action)
             return self._last_sent
@@ -246,6 +253,8 @@ class FlowControlTap(Robot):
             self.source.stop()
             self._report()
         self.inner.disconnect()
+        if self.journal is not None:
+            self.journal.close()
         self.recorder.finish(self.name)
 
     def _report(self) -> None:

@@ -13,6 +13,7 @@ import time
 import numpy as np
 from lerobot.robots.robot import Robot
 
+from lerobot_flowcontrol.data.journal import journal_for
 from lerobot_flowcontrol.data.steer_log import SteerRecorder
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.control_rate import check_control_rate
@@ -45,6 +46,8 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         self._obs: dict | None = None
         self._phases = watch_record_phases()
         self._seen_starts = 0
+        # Before the recorder: a dataset whose last recording crashed is refused before it is touched.
+        self.journal = journal_for(self)
         self.recorder = SteerRecorder(len(self.action_features))
         self.ticks = 0  # observations made: a key source's clock (see teleop.bus)
 
@@ -137,10 +140,14 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
             action_names=list(self.action_features),
             env=self.env,
         )
+        if self.journal is not None:
+            self.journal.observe(obs)
         return obs
 
     def send_action(self, action: dict) -> dict:
         log_tick(self.recorder)
+        if self.journal is not None:
+            self.journal.act(action)
         a, sent = self.env_action(action)
         reached_before = self._info.get("reached")
         self._obs, _, terminated, truncated, self._info = self.env.step(a)
@@ -163,6 +170,8 @@ class SimulatedRobot(NeedsNoCalibration, Robot):
         if self.env is not None:
             self.env.close()
             self.env = None
+        if self.journal is not None:
+            self.journal.close()
         self.recorder.finish(self.name)
 
 
