@@ -114,10 +114,9 @@ class EpisodeJournal:
     def boundary(self, phase: str, episode_index: int | None) -> None:
         if phase == "reset":
             return
-        if self.episode is not None and self._state:
-            if self._saved_episodes() > self.episode:
-                self._write(self.episode)
-            # else lerobot-record discarded it (re-recorded) or never saved it: so does the journal.
+        # An episode lerobot-record discarded (re-recorded) or never saved is dropped here too.
+        if self.episode is not None and self._state and self._saved_episodes() > self.episode:
+            self._write(self.episode)
         self._state, self._action, self._pending = [], [], None
         self.episode = episode_index if phase == "episode" else None
 
@@ -187,7 +186,9 @@ def read_journal(root: str | Path) -> dict[int, dict]:
     for path in sorted((Path(root) / JOURNAL_DIR).glob("episode-*.json")):
         record = json.loads(path.read_text())
         if record.get("format") != FORMAT:
-            raise InvalidInputError(f"{path}: journal format {record.get('format')}, this version reads {FORMAT}")
+            raise InvalidInputError(
+                f"{path}: journal format {record.get('format')}, this version reads {FORMAT}"
+            )
         record["state"] = np.asarray(record["state"], dtype=np.float32)
         record["action"] = np.asarray(record["action"], dtype=np.float32)
         out[int(record["episode_index"])] = record

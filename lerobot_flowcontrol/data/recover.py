@@ -126,7 +126,9 @@ def _columns_from_journal(record: dict, info: dict, task_index: int, start: int)
     cols["index"] = np.arange(start, start + n, dtype=np.int64)
     cols["task_index"] = np.full(n, task_index, dtype=np.int64)
     uncovered = [
-        k for k, ft in features.items() if k not in cols and ft["dtype"] not in ("video", "string", "language")
+        k
+        for k, ft in features.items()
+        if k not in cols and ft["dtype"] not in ("video", "string", "language")
     ]
     if uncovered:
         raise InvalidInputError(
@@ -191,7 +193,7 @@ def recover(root: str | Path) -> RecoveryReport:
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
     from lerobot.datasets.feature_utils import get_hf_features_from_features
     from lerobot.datasets.io_utils import load_tasks
-    from lerobot.datasets.utils import update_chunk_file_indices  # noqa: F401
+    from lerobot.datasets.utils import update_chunk_file_indices
 
     t0 = time.perf_counter()
     root = Path(root)
@@ -264,9 +266,7 @@ def recover(root: str | Path) -> RecoveryReport:
                     raise InvalidInputError(f"episode {ep}: task {task!r} is not in meta/tasks.parquet")
                 cols = _columns_from_journal(record, info, int(tasks.loc[task, "task_index"]), start)
                 ep_tasks = [task]
-                stats = compute_episode_stats(
-                    {k: v for k, v in cols.items()}, {k: features[k] for k in cols}
-                )
+                stats = compute_episode_stats(dict(cols), {k: features[k] for k in cols})
                 steer_entries += record["steer_log"]
                 action_dim = record["steer_action_dim"] or action_dim
             n = len(cols["frame_index"])
@@ -275,7 +275,9 @@ def recover(root: str | Path) -> RecoveryReport:
                 {k: cols[k] for k in hf_features}, features=hf_features, split="train"
             ).with_format("arrow")[:]
             if writer is None:
-                writer = pq.ParquetWriter(data_path, schema=table.schema, compression="snappy", use_dictionary=True)
+                writer = pq.ParquetWriter(
+                    data_path, schema=table.schema, compression="snappy", use_dictionary=True
+                )
             writer.write_table(table, row_group_size=table.num_rows or None)
             episode_meta = {
                 "data/chunk_index": 0,
@@ -301,7 +303,9 @@ def recover(root: str | Path) -> RecoveryReport:
                         # LeRobot's writer started the next file with this episode.
                         chunk, file = update_chunk_file_indices(chunk, file, info["chunks_size"])
                         to_ts = 0.0
-                        path = root / info["video_path"].format(video_key=key, chunk_index=chunk, file_index=file)
+                        path = root / info["video_path"].format(
+                            video_key=key, chunk_index=chunk, file_index=file
+                        )
                         if not path.is_file():
                             raise InvalidInputError(f"episode {ep}: no video of {key} holds its frames")
                         durations[path] = _video_duration(path)

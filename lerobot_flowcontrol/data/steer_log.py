@@ -112,6 +112,8 @@ def attaching_recorder(root: str | Path) -> SteerRecorder | None:
     """The recorder whose log is attached to the dataset at ``root`` (None if none claims it)."""
     held = _CLAIMS.get(str(Path(root).resolve()))
     return None if held is None else held[1]
+
+
 _NO_KEYS = KeyState()
 
 

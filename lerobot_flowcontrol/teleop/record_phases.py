@@ -60,7 +60,9 @@ class RecordPhases(logging.Handler):
             try:
                 listener(self.phase, self.episode_index if self.phase == "episode" else None)
             except Exception:  # noqa: BLE001 - a listener's failure must not end the recording
-                logging.getLogger(__name__).exception(f"a listener of lerobot-record's {self.phase!r} phase failed")
+                logging.getLogger(__name__).exception(
+                    f"a listener of lerobot-record's {self.phase!r} phase failed"
+                )
 
 
 PHASES = RecordPhases()
