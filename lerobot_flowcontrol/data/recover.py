@@ -326,6 +326,12 @@ def recover(root: str | Path) -> RecoveryReport:
             meta.save_episode(ep, n, ep_tasks, stats, episode_meta)
             start += n
         meta.finalize()
+    except BaseException:
+        if writer is not None:
+            writer.close()
+            writer = None
+        shutil.rmtree(out, ignore_errors=True)  # ROOT itself was not touched
+        raise
     finally:
         if writer is not None:
             writer.close()

@@ -28,7 +28,8 @@ class FlowControlKeyboardConfig(TeleoperatorConfig):
         device: torch device for the policy.
         dataset_root: where ``lerobot-record`` writes; default read from its ``--dataset.root``
             (or ``--dataset.repo_id``). The steering log and labels are attached there on exit.
-        seed: torch seed, so the same seed gives the same actions.
+        seed: torch seed, so the same seed gives the same actions: episode N of a recording samples
+            with seed + N, whatever ran before it.
     """
 
     policy_path: str

@@ -225,8 +225,11 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 )
             self._checked_names = list(robot_names)
         if self._phases.episode_starts > self._seen_starts:
-            # A new lerobot-record episode: the policy's queue is dropped, its scripted keys restart.
+            # A new lerobot-record episode: the policy's queue is dropped, its scripted keys restart,
+            # and its noise is seeded by the episode's index, so an episode's actions do not depend
+            # on how many ticks the wall-clock reset phase before it ran.
             self._seen_starts = self._phases.episode_starts
+            torch.manual_seed(self.config.seed + (self._phases.episode_index or 0))
             self.policy.reset()
         state = np.array([float(obs[k]) for k in observation_scalars(obs)], dtype=np.float32)
         task = self.config.task if self.config.task is not None else pub.extras.get("task", "")

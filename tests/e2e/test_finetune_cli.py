@@ -217,14 +217,24 @@ def test_pi05_fc_finetune_config_trains_the_expert_only_and_keeps_base_stats(pi0
 def test_finetune_chain_smoke(tmp_path):
     """scripts/finetune_chain.py --smoke: lerobot-eval -> record-sim (lerobot-record's record() with
     a simulated operator) -> select-successful -> fine-tune -> lerobot-eval of the fine-tuned
-    checkpoint (it loads and acts)."""
+    checkpoint (it loads and acts). The operator-steered evaluations are left out: lerobot-eval with
+    an operator key source is tested in test_eval_steering_cli.py."""
     from lerobot_flowcontrol.checkpoints import available_checkpoints
 
     task = "marker_bowl" if "marker_bowl" in available_checkpoints() else "two_block"
     assert task in available_checkpoints()
     script = Path(__file__).parents[2] / "scripts" / "finetune_chain.py"
     r = subprocess.run(
-        [sys.executable, str(script), "--smoke", "--task", task, "--out", str(tmp_path / "chain")],
+        [
+            sys.executable,
+            str(script),
+            "--smoke",
+            "--no-steered-evals",
+            "--task",
+            task,
+            "--out",
+            str(tmp_path / "chain"),
+        ],
         capture_output=True,
         text=True,
         env=ENV,
@@ -235,7 +245,7 @@ def test_finetune_chain_smoke(tmp_path):
     assert s["recorded"]["episodes"] == 3 and s["selected"]["successful"] >= 1
     assert s["recorded"]["label_sources"]  # labels came from the operator's keys or the sim
     assert s["finetuned"]["episodes"] == 2
-    assert s["base_steered"]["episodes"] == 2 and s["finetuned_steered"]["episodes"] == 2
+    assert "base_steered" not in s and "finetuned_steered" not in s
     assert Path(s["finetuned_policy"], "model.safetensors").is_file()
 
 
