@@ -14,7 +14,7 @@ LeRobot takes, i.e. those starting at t = 1, 1 - 1/N, ..., 1 - (K-1)/N.
 - :mod:`.errors`: :class:`FlowControlError`, the root of every error the package raises.
 """
 
-from .config import BASELINE_MODES, FLOW_CONTROL_MODES, STEER_MODES, SteeringConfig
+from .config import BASELINE_MODES, FLOW_CONTROL_MODES, STEER_MODES, EscalationConfig, SteeringConfig
 from .errors import (
     EmbodimentMismatchError,
     FlowControlError,
@@ -38,6 +38,7 @@ __all__ = [
     "FLOW_CONTROL_MODES",
     "STEER_MODES",
     "ActionNormalizer",
+    "EscalationConfig",
     "EmbodimentMismatchError",
     "FlowControl",
     "FlowControlError",

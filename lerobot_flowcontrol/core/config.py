@@ -14,6 +14,66 @@ STEER_MODES = FLOW_CONTROL_MODES + BASELINE_MODES
 
 
 @dataclass
+class EscalationConfig:
+    """Steering that grows while the robot does not go where the person asks (a late press), and
+    falls back to the initial condition alone once it does.
+
+    The key side measures the disagreement every control tick, for free: the TCP's motion along
+    the held key's direction over the last ``window_s``, as a share of the key's speed. While a
+    direction key is held and that share is below ``follow_ratio``, a pressure rises from 0 to 1
+    in ``rise_s``; while the motion follows, it falls back in ``fall_s``. After a release it is
+    kept for ``memory_s`` (a person taps a key for 0.3-0.7 s and looks), then falls; a key
+    opposite to the last one (the person correcting an overshoot) drops it to 0 at once. The
+    level is the pressure in ``levels`` steps, so a rise re-plans at most ``levels`` times. At
+    level ``l`` in [0, 1] the chunk is sampled with ``K = max(perturb_steps, round(l *
+    max_perturb_steps))`` pushed Euler steps, and the key's speed is ``1 + l * (max_speed_scale -
+    1)`` times its own (the user action's magnitude). Level 0 is plain flow control.
+
+    Attributes:
+        enabled: escalate (True) or keep the level at 0.
+        max_perturb_steps: K at the top level (at most the flow's Euler steps).
+        max_speed_scale: the key speed's multiplier at the top level.
+        rise_s / fall_s: seconds for the pressure to go 0 -> 1 / 1 -> 0.
+        memory_s: seconds the pressure is kept after a release.
+        window_s: seconds of TCP motion the disagreement is measured over.
+        follow_ratio: the share of the key speed along its direction that counts as following.
+        levels: steps of the level (each one a re-plan).
+    """
+
+    enabled: bool = True
+    max_perturb_steps: int = 6
+    max_speed_scale: float = 2.0
+    rise_s: float = 0.6
+    fall_s: float = 0.6
+    memory_s: float = 1.0
+    window_s: float = 0.2
+    follow_ratio: float = 0.5
+    levels: int = 3
+
+    def __post_init__(self) -> None:
+        if self.max_perturb_steps < 0:
+            raise InvalidInputError(f"escalation max_perturb_steps must be >= 0, got {self.max_perturb_steps}")
+        if self.max_speed_scale < 1.0:
+            raise InvalidInputError(f"escalation max_speed_scale must be >= 1, got {self.max_speed_scale}")
+        for name in ("rise_s", "fall_s", "window_s"):
+            if getattr(self, name) <= 0:
+                raise InvalidInputError(f"escalation {name} must be > 0 seconds, got {getattr(self, name)}")
+        if self.memory_s < 0:
+            raise InvalidInputError(f"escalation memory_s must be >= 0 seconds, got {self.memory_s}")
+        if self.levels < 1:
+            raise InvalidInputError(f"escalation levels must be >= 1, got {self.levels}")
+
+    def perturb_steps_at(self, level: float, base: int) -> int:
+        """K for a chunk sampled at ``level`` (never below the configured ``base``)."""
+        if not self.enabled or level <= 0:
+            return base
+        return max(base, round(level * self.max_perturb_steps))
+
+    def speed_scale_at(self, level: float) -> float:
+        return 1.0 + (level * (self.max_speed_scale - 1.0) if self.enabled else 0.0)
+
+
+@dataclass
 class SteeringConfig:
     """How a user action becomes the flow's initial condition.
 
@@ -30,6 +90,7 @@ class SteeringConfig:
         on_invalid: what to do with a NaN/inf user action: ``"raise"`` or ``"ignore"`` (warn and
             run unsteered).
         gamma: noise level for ``mode="partial"`` (a point of the Euler grid, e.g. 0.5 for 10 steps).
+        escalation: stronger steering while the robot does not follow the keys (:class:`EscalationConfig`).
     """
 
     mode: str = "set"
@@ -40,8 +101,11 @@ class SteeringConfig:
     perturb_scale: float = 1.0
     on_invalid: str = "raise"
     gamma: float = 0.5
+    escalation: EscalationConfig = field(default_factory=EscalationConfig)
 
     def __post_init__(self) -> None:
+        if isinstance(self.escalation, dict):  # from a saved config.json
+            self.escalation = EscalationConfig(**self.escalation)
         self.validate()
 
     def validate(self) -> None:

@@ -8,7 +8,8 @@ to the dataset with LeRobot's own ``dataset_tools.modify_features``:
 
 - ``steer.active`` (bool), ``steer.keys`` (int bitmask over ``teleop.keymaps.COMMANDS``),
   ``steer.cartesian`` (3 floats, m/s), ``steer.user_action`` (the embodiment's action width, robot
-  units, the first steered step), ``next.success`` (bool: the sim's success test, or the operator's mark);
+  units, the first steered step), ``steer.level`` (the escalation level in [0, 1], see
+  ``core.config.EscalationConfig``), ``next.success`` (bool: the sim's success test, or the operator's mark);
 - ``meta/flowcontrol_episodes.jsonl``: one record per episode with ``success`` and its source
   (``keys`` when the operator marked it with y / n, else ``sim``).
 
@@ -43,7 +44,14 @@ LOG_FILE = "meta/flowcontrol_steer_log.jsonl"
 EPISODES_FILE = "meta/flowcontrol_episodes.jsonl"
 #: The episode journal of a recording in progress (``data.journal``): gone once the run ends normally.
 JOURNAL_DIR = "meta/flowcontrol_journal"
-ADDED_FEATURES = ("steer.active", "steer.keys", "steer.cartesian", "steer.user_action", "next.success")
+ADDED_FEATURES = (
+    "steer.active",
+    "steer.keys",
+    "steer.cartesian",
+    "steer.user_action",
+    "steer.level",
+    "next.success",
+)
 
 
 def added_features(action_dim: int) -> dict[str, dict]:
@@ -53,6 +61,7 @@ def added_features(action_dim: int) -> dict[str, dict]:
         "steer.keys": {"dtype": "int64", "shape": (1,), "names": None},
         "steer.cartesian": {"dtype": "float32", "shape": (3,), "names": ["vx", "vy", "vz"]},
         "steer.user_action": {"dtype": "float32", "shape": (action_dim,), "names": None},
+        "steer.level": {"dtype": "float32", "shape": (1,), "names": None},
         "next.success": {"dtype": "bool", "shape": (1,), "names": None},
     }
 
@@ -77,6 +86,7 @@ class SteerLog:
         is_success: bool,
         trial: int = -1,
         environment_state=None,
+        level: float = 0.0,
     ) -> None:
         self.entries.append(
             {
@@ -93,6 +103,7 @@ class SteerLog:
                 else [float(x) for x in user_action],
                 "is_success": bool(is_success),
                 "trial": int(trial),
+                "level": float(level),
             }
         )
 
@@ -166,6 +177,7 @@ class SteerRecorder:
             is_success=bool(extras.get("is_success", False)),
             trial=int(extras.get("trial", -1)),
             environment_state=extras.get("environment_state"),
+            level=0.0 if steering_input is None else float(getattr(steering_input, "level", 0.0)),
         )
         if self.display is not None:
             show_steering(self.log.entries[-1], self.display)
@@ -202,6 +214,7 @@ def show_steering(entry: dict, mode: str = "rerun") -> None:
         "steer.keys": np.array([float(entry["keys"])]),
         "steer.cartesian": np.asarray(entry["cartesian"], dtype=float),
         "steer.user_action": np.asarray(entry["user_action"], dtype=float),
+        "steer.level": np.array([entry.get("level", 0.0)]),
     }
     if mode == "rerun":
         import rerun as rr
@@ -430,13 +443,15 @@ def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
     idx = _align(states, log_states) if len(entries) else np.full(n, -1)
 
     def col(key, default, dtype):
-        return np.asarray([entries[k][key] if k >= 0 else default for k in idx], dtype=dtype)
+        # .get: a log written before a field existed (an older session of a resumed dataset)
+        return np.asarray([entries[k].get(key, default) if k >= 0 else default for k in idx], dtype=dtype)
 
     active = col("active", False, bool)[:, None]
     keys = col("keys", 0, np.int64)[:, None]
     cart = col("cartesian", [0.0] * 3, np.float32)
     width = log.action_dim
     user = col("user_action", [0.0] * width, np.float32)
+    level = col("level", 0.0, np.float32)[:, None]
     sim_success = col("is_success", False, bool)
     marks = [entries[k]["mark"] if k >= 0 else None for k in idx]
     success = sim_success.copy()
@@ -470,6 +485,7 @@ def attach_steering_log(root: str | Path, log: SteerLog) -> dict:
         "steer.keys": (keys, specs["steer.keys"]),
         "steer.cartesian": (cart, specs["steer.cartesian"]),
         "steer.user_action": (user, specs["steer.user_action"]),
+        "steer.level": (level, specs["steer.level"]),
         "next.success": (success[:, None], specs["next.success"]),
     }
     env_rows = [entries[k].get("environment_state") if k >= 0 else None for k in idx]

@@ -128,7 +128,9 @@ def steer_with_keys(policy, steering: KeyboardSteering, env, keys: KeyState, tau
     if inp is None:
         policy.clear_steering()
     else:
-        policy.set_steering(torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature)
+        policy.set_steering(
+            torch.from_numpy(inp.action), dims=inp.dims, signature=inp.signature, level=inp.level
+        )
     return inp
 
 
@@ -209,7 +211,10 @@ def run_episode(
     policy.reset()
     policy.clear_steering()
     torch.manual_seed(seed)
-    steering = steering or KeyboardSteering(env.embodiment, KeyboardSteeringConfig(action_space=space))
+    steering = steering or KeyboardSteering(
+        env.embodiment, KeyboardSteeringConfig(action_space=space, escalation=policy.config.steering.escalation)
+    )
+    steering.reset()
     picked: set[str] = set()
     steered = steps = 0
     align: list = []

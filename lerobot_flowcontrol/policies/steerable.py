@@ -91,6 +91,7 @@ class HeldInput:
     normalized: bool = False
     dims: list[int] | None = None  # overrides steering.dims for this input
     signature: Any = None  # what re-planning compares (e.g. the held keys)
+    level: float = 0.0  # the escalation level (steering.escalation): K rises with it
 
 
 @dataclass
@@ -107,6 +108,7 @@ class SteeringState:
     # What the queued chunk was made with (signature or values); re-planning compares to it.
     last_input: Any = None
     mask: tuple[tuple, Tensor] | None = None  # (key, mask): rebuilt only when its inputs change
+    last_perturb_steps: int | None = None  # K of the last steered chunk (escalated or not)
     observers: list[ChunkObserver] = field(default_factory=list)
     load_report: dict = field(default_factory=dict)
 
@@ -209,13 +211,15 @@ class FlowSteeringMixin:
         normalized: bool = False,
         dims: list[int] | None = None,
         signature: Any = None,
+        level: float = 0.0,
     ) -> None:
         """Hold a steering input (raw robot units unless ``normalized``) until cleared.
 
         ``action`` is ``(A,)``, ``(T, A)`` or batched; ``dims`` overrides ``steering.dims`` for it.
         ``signature`` (hashable, e.g. the held keys) is what re-planning compares: a keyboard input
         whose IK action drifts with the joint state is "unchanged" while the same keys are held.
-        Without it the action values themselves are compared.
+        Without it the action values themselves are compared. ``level``: the escalation level in
+        [0, 1] the input was made at; its chunk is pushed for ``steering.escalation``'s K.
         """
         self.steering_state.held = (
             None
@@ -225,6 +229,7 @@ class FlowSteeringMixin:
                 normalized,
                 None if dims is None else list(dims),
                 signature,
+                float(level),
             )
         )
 
@@ -359,6 +364,7 @@ class FlowSteeringMixin:
             False,
             list(dims) if dims is not None else None,
             getattr(u, "signature", None),
+            float(getattr(u, "level", 0.0)),
         )
 
     def normalize_steering_action(self, u: Tensor) -> Tensor:
@@ -423,8 +429,11 @@ class FlowSteeringMixin:
         u_full = expand_user_action(u_norm, shape, start)
         num_steps = kwargs.get("num_steps") or self.num_flow_steps
         sampler = _ParentSampler(self, super().predict_action_chunk, batch, kwargs, num_steps)
+        k = cfg.escalation.perturb_steps_at(inp.level, cfg.perturb_steps)
+        run_cfg = cfg if k == cfg.perturb_steps else replace(cfg, perturb_steps=k)
+        st.last_perturb_steps = k
         with rtc.without_guidance_on(mask) if rtc is not None else contextlib.nullcontext():
-            chunk = STRATEGIES[cfg.mode].sample(sampler, noise, u_full, mask, cfg)
+            chunk = STRATEGIES[cfg.mode].sample(sampler, noise, u_full, mask, run_cfg)
         # Computed when first read: most control loops never look at them.
         st.diagnostics = chunk.diagnostics
         self._notify(batch, chunk.actions, True)

@@ -3,10 +3,11 @@ from __future__ import annotations
 import ast
 import contextlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from lerobot.robots.config import RobotConfig
 
+from lerobot_flowcontrol.core.config import EscalationConfig
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
 
@@ -34,6 +35,9 @@ class FlowControlTapConfig(RobotConfig):
         steer_horizon: the served policy's ``steering.tau`` (the user action's steps).
         environment_state: also send the simulated inner robot's object poses (for a policy with
             ``observation.environment_state``, as the shipped simulation policies).
+        escalation: how the keys' escalation level rises and falls here, at the robot (the
+            served policy turns the level it receives into K with its own ``steering.escalation``);
+            ``--robot.escalation.enabled=false`` sends level 0.
     """
 
     inner: str = ""
@@ -44,6 +48,7 @@ class FlowControlTapConfig(RobotConfig):
     keyboard_action_space: str | None = None
     steer_horizon: int = 8
     environment_state: bool = False
+    escalation: EscalationConfig = field(default_factory=EscalationConfig)
 
     def __post_init__(self):
         super().__post_init__()

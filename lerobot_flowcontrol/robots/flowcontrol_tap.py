@@ -56,7 +56,7 @@ class FlowControlTap(Robot):
         self.embodiment = None
         self.source: KeyboardPolicySource | None = None
         self.epoch = 0  # key changes so far: what each action's steer.epoch must equal to run
-        self._keys: tuple = ((0.0, 0.0, 0.0), None)  # the steering the keys ask for: direction, gripper
+        self._keys: tuple = ((0.0, 0.0, 0.0), None, 0.0)  # what the keys ask for: direction, gripper, level
         self._changed_at: float | None = None
         self._last_sent: dict | None = None
         self._measured: dict | None = None
@@ -142,6 +142,7 @@ class FlowControlTap(Robot):
                 action_space=self.config.keyboard_action_space
                 or self.embodiment.action_space_of(self._action_names),
                 horizon=self.config.steer_horizon,
+                escalation=self.config.escalation,
             )
         self.inner.connect(calibrate)
 
@@ -182,8 +183,10 @@ class FlowControlTap(Robot):
     def _steering(self, inner_pub) -> dict[str, float]:
         """This tick's steering components: the keys read once, the user action for these joints."""
         state = self.source.read_keys()
-        # What the keys ask of the arm: a key that does not steer (a y / n label) changes no chunk.
-        keys = (tuple(np.round(state.direction, 6)), state.gripper)
+        inp = self.source.user_action()
+        # What the keys ask of the arm (a key that does not steer, a y / n label, changes no chunk),
+        # and the escalation level they are pressed at (a level step re-plans, as a key change).
+        keys = (tuple(np.round(state.direction, 6)), state.gripper, 0.0 if inp is None else inp.level)
         if keys != self._keys:
             self._keys = keys
             self.epoch += 1
@@ -196,9 +199,7 @@ class FlowControlTap(Robot):
                     f"the inner robot published no environment_state of {len(self._rider_names)} values to send"
                 )
             riders = dict(zip(self._rider_names, np.asarray(env_state, dtype=float).tolist(), strict=True))
-        values = remote_steering.encode(
-            self.source.user_action(), self.epoch, len(self._action_names), self.config.steer_horizon
-        )
+        values = remote_steering.encode(inp, self.epoch, len(self._action_names), self.config.steer_horizon)
         return {**riders, **dict(zip(self._steer_names, values, strict=True))}
 
     def send_action(self, action):

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 from lerobot.utils.constants import OBS_STATE
 
+from lerobot_flowcontrol.core.config import EscalationConfig
 from lerobot_flowcontrol.core.errors import (
     EmbodimentMismatchError,
     FlowControlError,
@@ -68,6 +69,7 @@ class KeyboardPolicySource:
         self.last_keys = KeyState()
         self.last_input: SteeringInput | None = None
         self._tick: int | None = None  # the robot's tick the keys were last read at
+        self._ticks_read = 1  # control ticks the last read advanced (the escalation's clock)
         self.keys.start()
 
     @classmethod
@@ -80,12 +82,14 @@ class KeyboardPolicySource:
         speed: float | None,
         action_space: str | None,
         horizon: int,
+        escalation: EscalationConfig | None = None,
     ) -> KeyboardPolicySource:
-        """Keys of ``key_source`` (at the embodiment's rate) through its IK; the teleop and
-        ``--policy.key_source`` both build their source here."""
+        """Keys of ``key_source`` (at the embodiment's rate) through its IK, escalating as the
+        policy's ``steering.escalation`` says; the teleop, ``--policy.key_source`` and the tap all
+        build their source here."""
         keys = make_key_source(key_source, fps=embodiment.control_hz, keymap=keymap)
         steering = KeyboardSteering(
-            embodiment, KeyboardSteeringConfig(speed=speed, action_space=action_space)
+            embodiment, KeyboardSteeringConfig(speed=speed, action_space=action_space, escalation=escalation)
         )
         return cls(keys, steering, horizon=horizon)
 
@@ -101,11 +105,18 @@ class KeyboardPolicySource:
             speed=config.keyboard_speed,
             action_space=config.keyboard_action_space,
             horizon=config.steering.tau,
+            escalation=config.steering.escalation,
         )
 
+    @property
+    def level(self) -> float:
+        """The escalation level of the last reading (0: plain flow control)."""
+        return self.steering.level
+
     def restart(self) -> None:
-        """A new episode: scripted keys start from their beginning."""
+        """A new episode: scripted keys start from their beginning, the escalation from 0."""
         self._tick = None
+        self.steering.reset()
         if hasattr(self.keys, "reset_clock"):
             self.keys.reset_clock()
 
@@ -141,12 +152,14 @@ class KeyboardPolicySource:
             )
         for _ in range(ticks):
             self.last_keys = self.keys.poll()
+        self._ticks_read = ticks
         return self.last_keys
 
     def user_action(self, observation: Mapping | None = None) -> SteeringInput | None:
         """The user action of the keys last read, for the joint state of ``observation`` (or the bus's)."""
         q, gripper = self.joint_state(observation)
-        self.last_input = self.steering.user_action(q, gripper, self.last_keys, self.horizon)
+        ticks, self._ticks_read = self._ticks_read, 0  # a second call in the same tick: no time passed
+        self.last_input = self.steering.user_action(q, gripper, self.last_keys, self.horizon, ticks)
         BUS.publish_steering(self.last_keys, self.last_input)
         return self.last_input
 

@@ -11,6 +11,7 @@ state-only policies, its object poses:
 - ``steer.epoch``: the count of key changes so far; the server copies it onto every action of the
   chunk it samples (the extra action component ``steer.epoch``), and the robot executes only
   actions of the current epoch;
+- ``steer.level``: the escalation level of the keys (``steering.escalation``), in [0, 1];
 - ``steer.dim.<action>``: 1 for each action dimension the input steers;
 - ``steer.u<t>.<action>``: the user action, robot units, step ``t`` of ``tau``.
 
@@ -31,6 +32,8 @@ from .user_action import SteeringInput
 
 ACTIVE = "steer.active"
 EPOCH = "steer.epoch"
+LEVEL = "steer.level"
+_HEAD = 3  # active, epoch, level
 
 
 def steer_names(action_names: Sequence[str], horizon: int) -> list[str]:
@@ -42,6 +45,7 @@ def steer_names(action_names: Sequence[str], horizon: int) -> list[str]:
     return [
         ACTIVE,
         EPOCH,
+        LEVEL,
         *(f"steer.dim.{a}" for a in action_names),
         *(f"steer.u{t}.{a}" for t in range(horizon) for a in action_names),
     ]
@@ -68,32 +72,35 @@ def encode(inp: SteeringInput | None, epoch: int, action_dim: int, horizon: int)
             )
         u[:] = action
         mask[list(inp.dims)] = 1.0
-    return [1.0 if inp is not None else 0.0, float(epoch), *mask.tolist(), *u.reshape(-1).tolist()]
+    level = 0.0 if inp is None else float(inp.level)
+    return [1.0 if inp is not None else 0.0, float(epoch), level, *mask.tolist(), *u.reshape(-1).tolist()]
 
 
 @dataclass(frozen=True)
 class RemoteSteering:
     """The steering of one observation, decoded: ``action`` (T, A) robot units and the steered
-    ``dims`` when ``active``, and the ``epoch`` its actions belong to."""
+    ``dims`` when ``active``, the escalation ``level``, and the ``epoch`` its actions belong to."""
 
     active: bool
     epoch: float
     dims: list[int]
     action: np.ndarray
+    level: float = 0.0
 
 
 def decode(values: np.ndarray, action_dim: int, horizon: int) -> RemoteSteering:
     """Inverse of :func:`encode` on the components' values, in :func:`steer_names` order."""
     values = np.asarray(values, dtype=np.float32)
-    if values.shape != (2 + action_dim * (1 + horizon),):
+    if values.shape != (_HEAD + action_dim * (1 + horizon),):
         raise InvalidInputError(
-            f"{values.size} steering components; {2 + action_dim * (1 + horizon)} expected "
+            f"{values.size} steering components; {_HEAD + action_dim * (1 + horizon)} expected "
             f"(action dim {action_dim}, horizon {horizon})"
         )
-    mask = values[2 : 2 + action_dim]
+    mask = values[_HEAD : _HEAD + action_dim]
     return RemoteSteering(
         active=bool(values[0] > 0.5),
         epoch=float(values[1]),
         dims=[int(i) for i in np.flatnonzero(mask > 0.5)],
-        action=values[2 + action_dim :].reshape(horizon, action_dim).copy(),
+        action=values[_HEAD + action_dim :].reshape(horizon, action_dim).copy(),
+        level=float(values[2]),
     )

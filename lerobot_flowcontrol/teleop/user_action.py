@@ -16,21 +16,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_flowcontrol.core.config import EscalationConfig
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
 from lerobot_flowcontrol.embodiment import ACTION_SPACES, EE_DELTA, JOINT_VELOCITY, Embodiment, Kinematics
 
+from .escalation import Escalation
 from .keymaps import KeyState
 
 
 @dataclass
 class KeyboardSteeringConfig:
     """``speed``: end-effector speed of a held direction key (m/s); ``action_space``: the policy's.
-
-    None: the embodiment's (its ``key_speed``, its first action space).
+    None: the embodiment's (its ``key_speed``, its first action space). ``escalation``: the
+    policy's ``steering.escalation`` (None: none, the level stays 0).
     """
 
     speed: float | None = None
     action_space: str | None = None
+    escalation: EscalationConfig | None = None
 
     def __post_init__(self):
         if self.action_space is not None and self.action_space not in ACTION_SPACES:
@@ -46,7 +49,8 @@ class SteeringInput:
     action: np.ndarray  # (T, action_dim) robot units
     dims: list[int]
     cartesian: np.ndarray  # (3,) commanded end-effector velocity, m/s
-    signature: object = None  # what re-planning compares (the held keys)
+    signature: object = None  # what re-planning compares (the held keys, and the level)
+    level: float = 0.0  # the escalation level the action was made at (0: plain flow control)
 
 
 class KeyboardSteering:
@@ -65,6 +69,17 @@ class KeyboardSteering:
         self.action_space = self.layout.space
         self.kin = kinematics or embodiment.kinematics()
         self.view_yaw = 0.0  # rad about the base z axis: 0 = keys in the base frame
+        esc = self.config.escalation
+        self.escalation = Escalation(esc, embodiment.control_hz) if esc is not None and esc.enabled else None
+
+    def reset(self) -> None:
+        """A new episode: the escalation starts again from 0."""
+        if self.escalation is not None:
+            self.escalation.reset()
+
+    @property
+    def level(self) -> float:
+        return 0.0 if self.escalation is None else self.escalation.level
 
     def cartesian_velocity(self, keys: KeyState) -> np.ndarray:
         """The held direction at the key speed, in the robot's base frame; with a ``view_yaw`` the
@@ -76,9 +91,11 @@ class KeyboardSteering:
         return v
 
     def user_action(
-        self, q: np.ndarray, gripper: float, keys: KeyState, horizon: int
+        self, q: np.ndarray, gripper: float, keys: KeyState, horizon: int, ticks: int = 1
     ) -> SteeringInput | None:
-        """The user action for the current joint state ``q`` (robot units), or None when no key is held."""
+        """The user action for the current joint state ``q`` (robot units), or None when no key is
+        held. ``ticks``: control ticks since the last call (the escalation advances by them; 0 when
+        the same tick is asked again)."""
         emb = self.embodiment
         q = np.asarray(q, dtype=float)
         if q.shape != (emb.n_joints,):
@@ -86,9 +103,16 @@ class KeyboardSteering:
                 f"the {emb.name} embodiment has {emb.n_joints} arm joints {list(emb.joints)}, "
                 f"but the joint state has {q.size} values"
             )
+        v = self.cartesian_velocity(keys) if keys.active else np.zeros(3)
+        level = 0.0
+        if self.escalation is not None:
+            tcp = self.kin.fk(emb.joints_to_rad(q))[0]
+            for _ in range(ticks):
+                self.escalation.update(tcp, v)
+            level = self.escalation.level
+            v = v * self.config.escalation.speed_scale_at(level)
         if not keys.active:
             return None
-        v = self.cartesian_velocity(keys)
         layout = self.layout
         dims = list(layout.arm_dims) if np.any(v) else []
         g = keys.gripper
@@ -112,4 +136,6 @@ class KeyboardSteering:
                     np.clip(q_rad[None] + steps * qdot[None], self.kin.q_low, self.kin.q_high)
                 )
         action = np.concatenate([arm, np.full((horizon, 1), g_val)], axis=1).astype(np.float32)
-        return SteeringInput(action=action, dims=dims, cartesian=v, signature=keys.held)
+        # A level step re-plans, as a key change does; at level 0 the keys alone are compared.
+        signature = (keys.held, level) if level > 0 else keys.held
+        return SteeringInput(action=action, dims=dims, cartesian=v, signature=signature, level=level)

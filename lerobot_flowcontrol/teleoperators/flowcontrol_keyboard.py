@@ -151,6 +151,7 @@ class FlowControlKeyboard(NeedsNoCalibration, Teleoperator):
                 speed=self.config.speed,
                 action_space=self.action_space,
                 horizon=self.policy.config.steering.tau,
+                escalation=self.policy.config.steering.escalation,
             )
         except KeySourceUnavailable as e:
             # A clear message, not a traceback: nothing has been recorded yet.

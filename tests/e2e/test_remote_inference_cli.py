@@ -121,5 +121,5 @@ def test_a_key_held_at_the_robot_steers_the_remote_policy_to_the_left_block(tmp_
 def test_the_server_states_the_contract_a_steering_robot_must_declare(server):
     _, lines = server
     text = "".join(lines)
-    assert "observation.state of 98 components (8 state, 16 riding" in text, text[-3000:]
+    assert "observation.state of 99 components (8 state, 16 riding" in text, text[-3000:]
     assert "--robot.steer_horizon=8 --robot.environment_state=true" in text

@@ -1,0 +1,70 @@
+"""The escalation level: how much harder steering pushes while the robot does not follow the keys.
+
+:class:`Escalation` is updated once per control tick with the TCP position and the Cartesian
+velocity the held keys ask for, and gives the level in [0, 1] that
+:class:`~lerobot_flowcontrol.core.config.EscalationConfig` describes (and turns into K and a key
+speed). It measures what a person sees: whether the gripper moves the way they press.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from lerobot_flowcontrol.core.config import EscalationConfig
+
+
+class Escalation:
+    """The escalation state of one key source (one robot)."""
+
+    def __init__(self, config: EscalationConfig, control_hz: float) -> None:
+        self.config = config
+        self.dt = 1.0 / control_hz
+        self.window = max(1, round(config.window_s * control_hz))
+        self._tcp: deque[np.ndarray] = deque(maxlen=self.window + 1)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: no pressure, no motion seen."""
+        self.pressure = 0.0
+        self._released_for = math.inf
+        self._last_direction: np.ndarray | None = None
+        self._tcp.clear()
+        #: The TCP's speed along the held direction over the window, m/s (None: not measured).
+        self.following_speed: float | None = None
+
+    @property
+    def level(self) -> float:
+        if not self.config.enabled:
+            return 0.0
+        n = self.config.levels
+        return math.floor(self.pressure * n + 1e-9) / n
+
+    def update(self, tcp: np.ndarray, velocity: np.ndarray) -> float:
+        """One control tick: the TCP position (m) and the velocity the keys ask for (m/s, before
+        any escalation); returns the level."""
+        cfg = self.config
+        self._tcp.append(np.asarray(tcp, dtype=float))
+        speed = float(np.linalg.norm(velocity))
+        self.following_speed = None
+        if speed > 0:
+            direction = np.asarray(velocity, dtype=float) / speed
+            if self._last_direction is not None and float(direction @ self._last_direction) < 0:
+                self.pressure = 0.0  # the person turned back: the arm went too far
+            self._last_direction = direction
+            self._released_for = 0.0
+            if len(self._tcp) > self.window:
+                moved = self._tcp[-1] - self._tcp[0]
+                self.following_speed = float(moved @ direction) / (self.window * self.dt)
+                if self.following_speed < cfg.follow_ratio * speed:
+                    self.pressure += self.dt / cfg.rise_s
+                else:
+                    self.pressure -= self.dt / cfg.fall_s
+        else:
+            self._released_for += self.dt
+            if self._released_for > cfg.memory_s:
+                self.pressure -= self.dt / cfg.fall_s
+        self.pressure = min(1.0, max(0.0, self.pressure))
+        return self.level

@@ -1,0 +1,151 @@
+"""Escalation (steering.escalation): it rises while the arm does not go where the key asks, falls
+once it does, keeps its level across a short release, drops on a reversal, and never touches a
+chunk sampled without a key."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_flowcontrol.core.config import EscalationConfig, SteeringConfig
+from lerobot_flowcontrol.teleop.escalation import Escalation
+from lerobot_flowcontrol.teleop.keymaps import KeyState
+
+HZ = 15
+LEFT = np.array([0.0, 0.1, 0.0])  # what "left" asks at the Panda's key speed, m/s
+
+
+def _run(esc: Escalation, ticks: int, velocity, tcp_speed=0.0, start=None):
+    tcp = np.zeros(3) if start is None else start
+    levels = []
+    for _ in range(ticks):
+        tcp = tcp + np.asarray(velocity) / max(np.linalg.norm(velocity), 1e-9) * tcp_speed / HZ
+        levels.append(esc.update(tcp, velocity))
+    return levels, tcp
+
+
+def test_the_level_rises_in_steps_while_the_arm_does_not_follow():
+    esc = Escalation(EscalationConfig(), HZ)
+    levels, _ = _run(esc, 15, LEFT, tcp_speed=0.0)  # 1 s held, the arm does not move
+    assert levels[0] == 0.0
+    assert sorted(set(levels)) == [0.0, 1 / 3, 2 / 3, 1.0]
+    assert levels == sorted(levels) and levels[-1] == 1.0
+    # Full after rise_s (0.6 s) of measured disagreement, not before the window has filled.
+    assert levels.index(1.0) <= round((0.2 + 0.6) * HZ) + 1
+
+
+def test_the_level_falls_once_the_arm_follows():
+    esc = Escalation(EscalationConfig(), HZ)
+    _, tcp = _run(esc, 15, LEFT, tcp_speed=0.0)
+    levels, _ = _run(esc, 15, LEFT, tcp_speed=0.1, start=tcp)  # now moving left at the key speed
+    assert levels[-1] == 0.0 and levels[0] > 0.0
+
+
+def test_a_short_release_keeps_the_level_and_a_long_one_lets_it_fall():
+    esc = Escalation(EscalationConfig(memory_s=1.0), HZ)
+    _run(esc, 15, LEFT)
+    before = esc.level
+    released, _ = _run(esc, 8, np.zeros(3))  # ~0.5 s, as an operator's tap
+    assert released[-1] == before == 1.0
+    released, _ = _run(esc, 30, np.zeros(3))
+    assert released[-1] == 0.0
+
+
+def test_pressing_the_opposite_way_drops_the_level():
+    esc = Escalation(EscalationConfig(), HZ)
+    _run(esc, 15, LEFT)
+    assert esc.level == 1.0
+    assert esc.update(np.zeros(3), -LEFT) == 0.0
+
+
+def test_disabled_escalation_stays_at_zero():
+    esc = Escalation(EscalationConfig(enabled=False), HZ)
+    levels, _ = _run(esc, 30, LEFT)
+    assert set(levels) == {0.0}
+
+
+def test_the_level_sets_k_and_the_key_speed():
+    cfg = EscalationConfig(max_perturb_steps=6, max_speed_scale=2.0)
+    assert [cfg.perturb_steps_at(lv, 0) for lv in (0.0, 1 / 3, 2 / 3, 1.0)] == [0, 2, 4, 6]
+    assert cfg.perturb_steps_at(1 / 3, 4) == 4  # never below the configured K
+    assert cfg.speed_scale_at(1.0) == 2.0 and cfg.speed_scale_at(0.0) == 1.0
+    assert SteeringConfig(escalation={"enabled": False}).escalation.enabled is False
+    with pytest.raises(Exception, match="max_speed_scale"):
+        EscalationConfig(max_speed_scale=0.5)
+
+
+def test_keyboard_steering_speeds_up_and_re_plans_with_the_level():
+    from lerobot_flowcontrol.embodiment import get_embodiment
+    from lerobot_flowcontrol.sim.panda import HOME_Q
+    from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
+
+    emb = get_embodiment("panda")
+    steering = KeyboardSteering(emb, KeyboardSteeringConfig(escalation=EscalationConfig()))
+    keys = KeyState(frozenset({"left"}))
+    first = steering.user_action(HOME_Q, 0.04, keys, 8)
+    assert first.level == 0.0 and first.signature == keys.held
+    for _ in range(15):  # the joints never move: the arm does not follow
+        inp = steering.user_action(HOME_Q, 0.04, keys, 8)
+    assert inp.level == 1.0 and inp.signature == (keys.held, 1.0)
+    np.testing.assert_allclose(inp.cartesian, 2.0 * first.cartesian)
+    assert steering.user_action(HOME_Q, 0.04, keys, 8, ticks=0).level == 1.0  # same tick: no time
+    steering.reset()
+    assert steering.level == 0.0
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy
+
+    return load_policy(str(checkpoint_path("two_block")))
+
+
+def _batch(policy, pre):
+    from lerobot_flowcontrol.experiments.rollouts import observation_batch, policy_env_kwargs
+    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+
+    env = FlowControlPandaEnv(task="two_block", **policy_env_kwargs(policy))
+    obs, _ = env.reset(seed=3)
+    batch = pre(observation_batch(obs, env))
+    env.close()
+    return batch
+
+
+def test_escalation_changes_no_chunk_sampled_without_a_key(shipped):
+    policy, pre, _ = shipped
+    batch = _batch(policy, pre)
+    chunks = []
+    for enabled in (True, False):
+        policy.config.steering.escalation = EscalationConfig(enabled=enabled)
+        policy.steering_source = lambda obs: None  # a key source with no key held
+        torch.manual_seed(0)
+        chunks.append(policy.predict_action_chunk(dict(batch)))
+        policy.steering_source = None
+    policy.config.steering.escalation = EscalationConfig()
+    torch.manual_seed(0)
+    from lerobot_flowcontrol.policies.steerable import FlowSteeringMixin
+
+    parent = super(FlowSteeringMixin, policy).predict_action_chunk(dict(batch))
+    assert torch.equal(chunks[0], chunks[1]) and torch.equal(chunks[0], parent)
+
+
+def test_a_chunk_at_a_level_is_sampled_with_its_k(shipped):
+    policy, pre, _ = shipped
+    batch = _batch(policy, pre)
+    u = torch.zeros(8, policy.action_dim)
+    u[:, 1] = 0.5
+    cfg = policy.config.steering
+    out = {}
+    for name, level, k in (("level 2/3", 2 / 3, 0), ("K=4", 0.0, 4), ("level 0", 0.0, 0)):
+        cfg.perturb_steps = k
+        policy.set_steering(u, level=level)
+        torch.manual_seed(0)
+        out[name] = policy.predict_action_chunk(dict(batch))
+        out[name + " K"] = policy.steering_state.last_perturb_steps
+        policy.clear_steering()
+    cfg.perturb_steps = 0
+    assert out["level 2/3 K"] == 4 and out["level 0 K"] == 0
+    assert torch.equal(out["level 2/3"], out["K=4"])
+    assert not torch.equal(out["level 2/3"], out["level 0"])
