@@ -257,6 +257,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         presses=args.presses,
         eval_episodes=args.eval_episodes,
         browser_presses=args.browser_presses,
+        escalation_episodes=args.escalation_episodes,
     )
     return 0
 
@@ -545,6 +546,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=20,
         help="key presses timed through the play page in headless Chromium (0: skip; needs chromium "
         "and chromium-driver) (default: 20)",
+    )
+    p.add_argument(
+        "--escalation-episodes",
+        type=int,
+        default=6,
+        help="late-press episodes measuring each escalation level's distance to the policy's own samples "
+        "(0: skip) (default: 6)",
     )
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: cpu)")
     p.set_defaults(func=cmd_bench)

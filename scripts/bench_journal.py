@@ -48,7 +48,8 @@ def bench_journal(seconds: list[float]) -> None:
             log.info(f"Recording episode {ep}")
             n = int(s * FPS)
             obs = [
-                {**{f"joint{j}.pos": float(v) for j, v in enumerate(rng.normal(size=8))}, **images} for _ in range(n)
+                {**{f"joint{j}.pos": float(v) for j, v in enumerate(rng.normal(size=8))}, **images}
+                for _ in range(n)
             ]
             act = [{f"joint{j}.vel": float(v) for j, v in enumerate(rng.normal(size=8))} for _ in range(n)]
             t0 = time.perf_counter()

@@ -52,7 +52,9 @@ class EscalationConfig:
 
     def __post_init__(self) -> None:
         if self.max_perturb_steps < 0:
-            raise InvalidInputError(f"escalation max_perturb_steps must be >= 0, got {self.max_perturb_steps}")
+            raise InvalidInputError(
+                f"escalation max_perturb_steps must be >= 0, got {self.max_perturb_steps}"
+            )
         if self.max_speed_scale < 1.0:
             raise InvalidInputError(f"escalation max_speed_scale must be >= 1, got {self.max_speed_scale}")
         for name in ("rise_s", "fall_s", "window_s"):

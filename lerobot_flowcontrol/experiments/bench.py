@@ -114,6 +114,69 @@ def steering_cost_shipped(
     return rows
 
 
+def escalation_cost(
+    episodes: int = 6, repeats: int = 30, device: str = "cpu", name: str = "two_block", onset_s: float = 2.0
+) -> list[dict]:
+    """What each escalation level costs, on a shipped policy: closed-loop episodes with "left"
+    pressed late (from ``onset_s``, held until the arm is near the left block), every fresh chunk's
+    distance to the nearest of 8 of the policy's own samples (the baselines table's measure) by the
+    K its level gave it, and the steered / unsteered chunk-time ratio at that K (interleaved calls)."""
+    from collections import defaultdict
+
+    from .rollouts import press_left_until_near_left_block
+
+    policy, pre, post = load_policy(str(checkpoint_path(name)), device=device)
+    policy.config.steering.tau = 16
+    env = FlowControlPandaEnv(name, obs_images=False)
+    by_k: dict[int, list[float]] = defaultdict(list)
+    unsteered: list[float] = []
+    for i in range(episodes):
+        res = run_episode(
+            policy,
+            pre,
+            post,
+            env,
+            900000 + i,
+            operator=press_left_until_near_left_block(start_s=onset_s),
+            sample_distance=8,
+        )
+        for steered, d, k in res.sample_distance:
+            (by_k[k] if steered else unsteered).append(d)
+    o, _ = env.reset(seed=0)
+    obs = pre(observation_batch(o, env))
+    u = policy.action_normalizer.unnormalize(torch.full((policy.action_dim,), 0.5)).to(device)
+    esc = policy.config.steering.escalation
+    rows = [
+        {
+            "K": None,
+            "level": None,
+            "chunks": len(unsteered),
+            "distance": float(np.mean(unsteered or [np.nan])),
+        }
+    ]
+    for level in [i / esc.levels for i in range(esc.levels + 1)]:
+        k = esc.perturb_steps_at(level, policy.config.steering.perturb_steps)
+        policy.set_steering(u, level=level)
+        try:
+            a, b = _time_calls(
+                lambda: policy.sample_unsteered(obs), lambda: policy.predict_action_chunk(obs), repeats
+            )
+        finally:
+            policy.clear_steering()
+        d = by_k.get(k, [])
+        rows.append(
+            {
+                "K": k,
+                "level": level,
+                "speed_scale": esc.speed_scale_at(level),
+                "chunks": len(d),
+                "distance": float(np.mean(d)) if d else float("nan"),
+                "ratio": statistics.median(b) / statistics.median(a),
+            }
+        )
+    return rows
+
+
 def ik_solve_time(repeats: int = 500) -> float:
     """Median time of one damped-least-squares IK solve (keyboard command -> joint velocities), ms."""
     kin = EMBODIMENT.kinematics()
@@ -294,6 +357,7 @@ def main(
     presses: int = 20,
     eval_episodes: int = 5,
     browser_presses: int = 20,
+    escalation_episodes: int = 6,
 ) -> None:
     print("Steering overhead: median predict_action_chunk time, interleaved calls, same model and input")
     for k in (0, 4):
@@ -312,6 +376,18 @@ def main(
             f"  {r['model']}, mode={r['mode']} K={r['K']}: unsteered {r['unsteered_ms']:.2f} ms, "
             f"steered {r['steered_ms']:.2f} ms, ratio {r['ratio']:.3f}"
         )
+    if escalation_episodes:
+        rows = escalation_cost(episodes=escalation_episodes, repeats=repeats, device=device)
+        base = rows[0]
+        print(
+            f"Escalation (shipped two_block, left pressed from 2 s, {escalation_episodes} episodes): unsteered "
+            f"chunks' distance to the policy's own samples {base['distance']:.3f} ({base['chunks']} chunks)"
+        )
+        for r in rows[1:]:
+            print(
+                f"  level {r['level']:.2f} (K={r['K']}, key speed x{r['speed_scale']:.2f}): distance "
+                f"{r['distance']:.3f} over {r['chunks']} chunks, chunk time ratio {r['ratio']:.3f}"
+            )
     print(f"IK solve (Pinocchio DLS, {EMBODIMENT.n_joints} joints): {ik_solve_time():.3f} ms median")
 
     rates = step_rates()

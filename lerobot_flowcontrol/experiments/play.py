@@ -121,7 +121,10 @@ class PlaySession:
             self.env.view_size = (cfg.image_size, cfg.image_size)
         self.embodiment = self.env.embodiment
         self.keymap = get_keymap(cfg.keymap)
-        self.steering = KeyboardSteering(self.embodiment, KeyboardSteeringConfig(action_space=space))
+        self.steering = KeyboardSteering(
+            self.embodiment,
+            KeyboardSteeringConfig(action_space=space, escalation=self.policy.config.steering.escalation),
+        )
         self.key_frame = "base"
         self.page = page or SteeringPage(
             cfg.host, cfg.port, mode="play", title=f"flow control: {cfg.task}", keymap=self.keymap
@@ -142,6 +145,7 @@ class PlaySession:
         self._obs, _ = self.env.reset(seed=seed)
         self.policy.reset()
         self.policy.clear_steering()
+        self.steering.reset()
         torch.manual_seed(seed)
         self.alignment = None
 
@@ -182,6 +186,11 @@ class PlaySession:
             if not 0 <= k <= self.policy.num_flow_steps:
                 raise InvalidInputError(f"K must be 0..{self.policy.num_flow_steps}")
             st.perturb_steps = k
+        if "escalation" in cmd:
+            if not isinstance(cmd["escalation"], bool):
+                raise InvalidInputError("escalation must be true or false")
+            st.escalation.enabled = cmd["escalation"]
+            self.steering.reset()
         if "mode" in cmd:
             if cmd["mode"] not in STEERING_MODES:
                 raise InvalidInputError(f"mode must be one of {STEERING_MODES}")
@@ -263,6 +272,9 @@ class PlaySession:
             "paused": self.paused,
             "tau": st.tau,
             "perturb_steps": st.perturb_steps,
+            "escalation": st.escalation.enabled,
+            "level": self.steering.level,
+            "level_k": self.policy.steering_state.last_perturb_steps,
             "mode": st.mode,
             "speed": self.steering.speed,
             "key_frame": self.key_frame,

@@ -89,7 +89,8 @@ class SampleDistanceProbe:
     draws ``samples`` unsteered chunks for the same (history-stacked) observation
     (``policy.sample_unsteered``, which leaves the RNG stream and the steering state alone, so the
     episode is exactly the one it would have been without the probe) and records the RMS distance,
-    in normalised action units over the executed steps, from the chunk to the nearest of them.
+    in normalised action units over the executed steps, from the chunk to the nearest of them,
+    as ``(steered, distance, K)`` (K: the chunk's pushed Euler steps, escalated or not; 0 unsteered).
     """
 
     def __init__(self, policy, samples: int = 8) -> None:
@@ -110,7 +111,8 @@ class SampleDistanceProbe:
         ref = self.policy.sample_unsteered(rep)
         n = self.policy.config.n_action_steps
         d = (ref[:, :n] - out[:, :n].repeat_interleave(self.samples, 0)).pow(2).mean(dim=(1, 2)).sqrt()
-        self.records.append((steered, float(d.min())))
+        k = (self.policy.steering_state.last_perturb_steps or 0) if steered else 0
+        self.records.append((steered, float(d.min()), k))
 
     def __enter__(self) -> SampleDistanceProbe:
         self._observing = self.policy.observe_chunks(self)
@@ -212,7 +214,8 @@ def run_episode(
     policy.clear_steering()
     torch.manual_seed(seed)
     steering = steering or KeyboardSteering(
-        env.embodiment, KeyboardSteeringConfig(action_space=space, escalation=policy.config.steering.escalation)
+        env.embodiment,
+        KeyboardSteeringConfig(action_space=space, escalation=policy.config.steering.escalation),
     )
     steering.reset()
     picked: set[str] = set()
@@ -294,6 +297,6 @@ def summarize(results: list[EpisodeResult], objects=("block_left", "block_right"
     out["mean_seconds"] = float(np.mean([r.seconds for r in results])) if results else 0.0
     recs = [rec for r in results for rec in r.sample_distance]
     if recs:  # over the steered chunks; over all chunks when nothing was steered
-        steered = [d for s, d in recs if s]
-        out["sample_distance"] = float(np.mean(steered if steered else [d for _, d in recs]))
+        steered = [d for s, d, _ in recs if s]
+        out["sample_distance"] = float(np.mean(steered if steered else [d for _, d, _ in recs]))
     return out

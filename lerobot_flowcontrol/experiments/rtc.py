@@ -62,7 +62,12 @@ def run_rtc_episode(
     )
     policy.init_rtc_processor()
     emb = env.embodiment
-    steering = KeyboardSteering(emb, KeyboardSteeringConfig(action_space=policy.action_layout.space))
+    steering = KeyboardSteering(
+        emb,
+        KeyboardSteeringConfig(
+            action_space=policy.action_layout.space, escalation=policy.config.steering.escalation
+        ),
+    )
     obs, info = env.reset(seed=seed)
     policy.reset()
     policy.clear_steering()

@@ -139,7 +139,9 @@ class SteeringRunner:
             # Plain chunks do not read them; the policy's own width is what a runner checks.
             kwargs[name] = None
         if steering.active:
-            self.policy.set_steering(torch.from_numpy(steering.action), dims=steering.dims, level=steering.level)
+            self.policy.set_steering(
+                torch.from_numpy(steering.action), dims=steering.dims, level=steering.level
+            )
         try:
             chunk = self.runner.predict(inner, **kwargs)
         finally:

@@ -37,6 +37,7 @@ class SteeringReading:
     keys: Any
     input: Any = None
     stamp: float = 0.0
+    level: float = 0.0  # the escalation level (also while no key is held: it is kept a while)
 
 
 class ObservationBus:
@@ -55,9 +56,9 @@ class ObservationBus:
         with self._lock:
             return self._latest
 
-    def publish_steering(self, keys: Any, steering_input: Any = None) -> None:
+    def publish_steering(self, keys: Any, steering_input: Any = None, level: float = 0.0) -> None:
         with self._lock:
-            self._steering = SteeringReading(keys, steering_input, time.monotonic())
+            self._steering = SteeringReading(keys, steering_input, time.monotonic(), level)
 
     def latest_steering(self) -> SteeringReading | None:
         with self._lock:

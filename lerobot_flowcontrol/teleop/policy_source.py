@@ -160,7 +160,7 @@ class KeyboardPolicySource:
         q, gripper = self.joint_state(observation)
         ticks, self._ticks_read = self._ticks_read, 0  # a second call in the same tick: no time passed
         self.last_input = self.steering.user_action(q, gripper, self.last_keys, self.horizon, ticks)
-        BUS.publish_steering(self.last_keys, self.last_input)
+        BUS.publish_steering(self.last_keys, self.last_input, self.steering.level)
         return self.last_input
 
     def __call__(self, observation: Mapping | None = None) -> SteeringInput | None:

@@ -70,7 +70,8 @@ class KeyboardSteering:
         self.kin = kinematics or embodiment.kinematics()
         self.view_yaw = 0.0  # rad about the base z axis: 0 = keys in the base frame
         esc = self.config.escalation
-        self.escalation = Escalation(esc, embodiment.control_hz) if esc is not None and esc.enabled else None
+        # Made whenever there is a config: ``enabled`` may be switched while it runs (the play page).
+        self.escalation = Escalation(esc, embodiment.control_hz) if esc is not None else None
 
     def reset(self) -> None:
         """A new episode: the escalation starts again from 0."""
@@ -105,7 +106,7 @@ class KeyboardSteering:
             )
         v = self.cartesian_velocity(keys) if keys.active else np.zeros(3)
         level = 0.0
-        if self.escalation is not None:
+        if self.escalation is not None and self.escalation.config.enabled:
             tcp = self.kin.fk(emb.joints_to_rad(q))[0]
             for _ in range(ticks):
                 self.escalation.update(tcp, v)

@@ -75,8 +75,14 @@ class BrowserKeySource:
                 for k, v in pub.observation.items()
                 if isinstance(v, np.ndarray) and v.ndim == 3 and v.shape[-1] == 3
             }
+        reading = BUS.latest_steering()  # the last tick's, as the key source made it
         self.page.publish(
-            {"held_commands": sorted(keys.held), "mark": keys.mark, "tick": None if pub is None else pub.seq},
+            {
+                "held_commands": sorted(keys.held),
+                "mark": keys.mark,
+                "tick": None if pub is None else pub.seq,
+                "level": 0.0 if reading is None else reading.level,
+            },
             frames,
         )
         return keys

@@ -122,6 +122,8 @@ def test_bench_prints_every_figure():
             "3",
             "--eval-episodes",
             "1",
+            "--escalation-episodes",
+            "1",
         ],
         capture_output=True,
         text=True,
@@ -137,5 +139,7 @@ def test_bench_prints_every_figure():
         "Env step (env_2_cameras",
         "Key press -> first steered action",
         "episodes/min",
+        "Escalation (shipped two_block",
+        "level 1.00 (K=",
     ):
         assert label in r.stdout, (label, r.stdout[-2000:])

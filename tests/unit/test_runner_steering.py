@@ -308,6 +308,14 @@ def test_the_remote_server_and_the_tap_agree_on_the_wire_and_the_server_steers(c
     target = obs["steer.u0.joint1.vel"]
     assert abs(steered[0, 0] - target) < abs(free[0, 0] - target)
     assert runner.policy.steering_state.held is None  # the input held for that one chunk only
+    # The escalation level rides with the keys: the server samples at the K it gives.
+    assert obs[remote_steering.LEVEL] == 0.0 and runner.policy.steering_state.last_perturb_steps == 0
+    escalated = wire.copy()
+    escalated[state.names.index(remote_steering.LEVEL)] = 1.0
+    chunk(escalated)
+    steering = runner.policy.config.steering
+    k = steering.escalation.perturb_steps_at(1.0, steering.perturb_steps)
+    assert k > 0 and runner.policy.steering_state.last_perturb_steps == k
 
 
 def test_the_policys_key_source_reads_the_keys_once_per_robot_observation(clean_bus):

@@ -443,10 +443,10 @@ def test_sample_distance_probe_leaves_the_episode_unchanged():
     chunks = probed.sample_distance
     assert (
         len(chunks) >= round(probed.seconds * 15 / 8)
-        and any(s for s, _ in chunks)
-        and not all(s for s, _ in chunks)
+        and any(s for s, _, _ in chunks)
+        and not all(s for s, _, _ in chunks)
     )
-    assert all(d >= 0 for _, d in chunks)
+    assert all(d >= 0 for _, d, _ in chunks)
 
 
 def test_velocity_hook_nests_and_restores_the_parents_method_on_exceptions():

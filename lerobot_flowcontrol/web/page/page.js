@@ -8,7 +8,7 @@ const wsUrl = `${location.protocol === "https:" ? "wss" : "ws"}://${location.hos
 // Keys the browser would otherwise act on (scrolling, focus moves).
 const CAPTURED = new Set(["ArrowUp", "ArrowDown", "ArrowLeft", "ArrowRight", "Space", "ShiftLeft", "ShiftRight",
   "ControlLeft", "ControlRight"]);
-const SETTINGS = ["tau", "perturb_steps", "mode", "speed", "key_frame"];
+const SETTINGS = ["tau", "perturb_steps", "escalation", "mode", "speed", "key_frame"];
 
 let ws = null;
 let role = "viewer";
@@ -92,12 +92,21 @@ function onStatus(s) {
     res.className = s.success ? "result-success" : (s.result === "running" ? "" : "result-failure");
   }
   if ("alignment" in s) $("alignment").textContent = s.alignment === null ? "-" : s.alignment.toFixed(2);
+  if ("level" in s) {
+    // The escalation level: how much harder the keys push while the robot does not follow them.
+    $("level").value = s.level;
+    $("level-text").textContent = s.level > 0 && s.level_k !== undefined && s.level_k !== null
+      ? `${s.level.toFixed(2)} (K ${s.level_k})` : s.level.toFixed(2);
+    document.body.dataset.level = String(s.level);
+  }
   $("counts-steered").textContent = fmtCounts(s.counts_steered);
   $("counts-unsteered").textContent = fmtCounts(s.counts_unsteered);
   $("paused").hidden = !s.paused;
   for (const k of SETTINGS) {
     const el = $(k);
-    if (el && k in s && document.activeElement !== el) el.value = s[k];
+    if (el && k in s && document.activeElement !== el) {
+      if (el.type === "checkbox") el.checked = Boolean(s[k]); else el.value = s[k];
+    }
   }
   if ("speed" in s) $("speed-value").textContent = Number(s.speed).toFixed(2);
   document.body.dataset.tcpY = s.tcp_y === undefined ? "" : String(s.tcp_y);
@@ -130,7 +139,7 @@ for (const k of SETTINGS) {
   const el = $(k);
   if (!el) continue;
   el.addEventListener("change", () => {
-    const v = el.type === "number" || el.type === "range" ? Number(el.value) : el.value;
+    const v = el.type === "checkbox" ? el.checked : (el.type === "number" || el.type === "range" ? Number(el.value) : el.value);
     send({ type: "settings", [k]: v });
     el.blur();
   });
