@@ -21,13 +21,15 @@ class EscalationConfig:
     The key side measures the disagreement every control tick, for free: the TCP's motion along
     the held key's direction over the last ``window_s``, as a share of the key's speed. While a
     direction key is held and that share is below ``follow_ratio``, a pressure rises from 0 to 1
-    in ``rise_s``; while the motion follows, it falls back in ``fall_s``. After a release it is
+    in ``rise_s`` with the arm at rest, up to three times faster with the arm moving away from
+    the key; while the motion follows, it falls back in ``fall_s``. After a release it is
     kept for ``memory_s`` (a person taps a key for 0.3-0.7 s and looks), then falls; a key
     opposite to the last one (the person correcting an overshoot) drops it to 0 at once. The
     level is the pressure in ``levels`` steps, so a rise re-plans at most ``levels`` times. At
     level ``l`` in [0, 1] the chunk is sampled with ``K = max(perturb_steps, round(l *
-    max_perturb_steps))`` pushed Euler steps, and the key's speed is ``1 + l * (max_speed_scale -
-    1)`` times its own (the user action's magnitude). Level 0 is plain flow control.
+    max_perturb_steps))`` pushed Euler steps (velocity and delta action spaces only: the push adds
+    the user action per step, which an absolute joint position would overshoot), and the key's
+    speed is ``1 + l * (max_speed_scale - 1)`` times its own. Level 0 is plain flow control.
 
     Attributes:
         enabled: escalate (True) or keep the level at 0.
@@ -41,9 +43,9 @@ class EscalationConfig:
     """
 
     enabled: bool = True
-    max_perturb_steps: int = 6
-    max_speed_scale: float = 2.0
-    rise_s: float = 0.6
+    max_perturb_steps: int = 10
+    max_speed_scale: float = 3.0
+    rise_s: float = 0.3
     fall_s: float = 0.6
     memory_s: float = 1.0
     window_s: float = 0.2

@@ -60,7 +60,13 @@ from lerobot_flowcontrol.core.initial_condition import (
 from lerobot_flowcontrol.core.normalization import ActionNormalizer
 from lerobot_flowcontrol.core.strategy import FlowControl, SteeringStrategy, VelocityHook
 from lerobot_flowcontrol.core.velocity import SteeringDiagnostics
-from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, ActionLayout, Embodiment, get_embodiment
+from lerobot_flowcontrol.embodiment import (
+    DEFAULT_EMBODIMENT,
+    JOINT_POSITION,
+    ActionLayout,
+    Embodiment,
+    get_embodiment,
+)
 
 from .common import policy_action_space_for
 from .key_sources import build_steering_source
@@ -429,7 +435,12 @@ class FlowSteeringMixin:
         u_full = expand_user_action(u_norm, shape, start)
         num_steps = kwargs.get("num_steps") or self.num_flow_steps
         sampler = _ParentSampler(self, super().predict_action_chunk, batch, kwargs, num_steps)
-        k = cfg.escalation.perturb_steps_at(inp.level, cfg.perturb_steps)
+        k = cfg.perturb_steps
+        if inp.level > 0 and self.action_layout.space != JOINT_POSITION:
+            # The push adds the user action at every pushed step: toward a velocity or a delta that
+            # is a stronger intent, but an absolute position would be overshot K-fold. A position
+            # policy escalates by the key's speed alone (its user action's target moves further).
+            k = cfg.escalation.perturb_steps_at(inp.level, cfg.perturb_steps)
         run_cfg = cfg if k == cfg.perturb_steps else replace(cfg, perturb_steps=k)
         st.last_perturb_steps = k
         with rtc.without_guidance_on(mask) if rtc is not None else contextlib.nullcontext():

@@ -51,6 +51,10 @@ class Escalation:
         self.following_speed = None
         if speed > 0:
             direction = np.asarray(velocity, dtype=float) / speed
+            if self._released_for > 0:
+                # A press starts: what the arm did before it says nothing of how it answers it.
+                self._tcp.clear()
+                self._tcp.append(np.asarray(tcp, dtype=float))
             if self._last_direction is not None and float(direction @ self._last_direction) < 0:
                 self.pressure = 0.0  # the person turned back: the arm went too far
             self._last_direction = direction
@@ -58,8 +62,11 @@ class Escalation:
             if len(self._tcp) > self.window:
                 moved = self._tcp[-1] - self._tcp[0]
                 self.following_speed = float(moved @ direction) / (self.window * self.dt)
-                if self.following_speed < cfg.follow_ratio * speed:
-                    self.pressure += self.dt / cfg.rise_s
+                deficit = cfg.follow_ratio * speed - self.following_speed
+                if deficit > 0:
+                    # At rest the pressure rises in rise_s; moving away from the key, up to 3x faster.
+                    rate = min(3.0, deficit / (cfg.follow_ratio * speed))
+                    self.pressure += rate * self.dt / cfg.rise_s
                 else:
                     self.pressure -= self.dt / cfg.fall_s
         else:

@@ -119,6 +119,9 @@ def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block
         ActionChains(browser).send_keys(Keys.SPACE).perform()  # go on (it started paused)
         # One second of simulation time (15 control ticks) held, as a person would press.
         _wait(lambda: int(_data(browser, "step") or 0) >= 15, what="15 control ticks")
+        # The escalation level is shown live (0 while the arm follows the key, up to 1 while it does not).
+        assert 0.0 <= float(_data(browser, "level")) <= 1.0
+        assert _text(browser, "level-text") != ""
         ActionChains(browser).key_up(Keys.ARROW_LEFT).perform()
         released_at = int(_data(browser, "step"))
         y_release = float(_data(browser, "tcp-y"))

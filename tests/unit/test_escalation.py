@@ -149,3 +149,36 @@ def test_a_chunk_at_a_level_is_sampled_with_its_k(shipped):
     assert out["level 2/3 K"] == 4 and out["level 0 K"] == 0
     assert torch.equal(out["level 2/3"], out["K=4"])
     assert not torch.equal(out["level 2/3"], out["level 0"])
+
+
+def test_a_joint_position_policy_escalates_by_the_key_speed_not_k():
+    """The push adds the user action per pushed step; an absolute position would be overshot."""
+    from lerobot_flowcontrol.checkpoints import checkpoint_path
+    from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch, policy_env_kwargs
+    from lerobot_flowcontrol.sim.so101_env import FlowControlSO101Env
+
+    policy, pre, _ = load_policy(str(checkpoint_path("so101_two_block")))
+    assert policy.action_layout.space == "joint_position"
+    env = FlowControlSO101Env("two_block", **policy_env_kwargs(policy))
+    obs, _ = env.reset(seed=3)
+    batch = pre(observation_batch(obs, env))
+    env.close()
+    u = torch.as_tensor(np.tile(env.q, (policy.config.steering.tau, 1)), dtype=torch.float32)
+    u = torch.cat([u, torch.zeros(len(u), policy.action_dim - u.shape[1])], dim=1)
+    policy.set_steering(u, level=1.0)
+    policy.predict_action_chunk(batch)
+    policy.clear_steering()
+    assert policy.steering_state.last_perturb_steps == policy.config.steering.perturb_steps
+
+
+def test_a_press_is_judged_on_the_motion_since_it_began():
+    """The arm rushing the other way before the press does not count against the press."""
+    esc = Escalation(EscalationConfig(), HZ)
+    _run(esc, 10, np.zeros(3))  # no key
+    tcp = np.zeros(3)
+    for _ in range(10):  # moving right fast, no key held
+        tcp = tcp - LEFT / HZ * 3
+        esc.update(tcp, np.zeros(3))
+    # The press: from now on the arm follows at the key speed; the level never rises.
+    levels, _ = _run(esc, 15, LEFT, tcp_speed=0.1, start=tcp)
+    assert set(levels) == {0.0}
