@@ -64,6 +64,8 @@ class EscalationConfig:
                 raise InvalidInputError(f"escalation {name} must be > 0 seconds, got {getattr(self, name)}")
         if self.memory_s < 0:
             raise InvalidInputError(f"escalation memory_s must be >= 0 seconds, got {self.memory_s}")
+        if not 0.0 < self.follow_ratio <= 1.0:
+            raise InvalidInputError(f"escalation follow_ratio must be in (0, 1], got {self.follow_ratio}")
         if self.levels < 1:
             raise InvalidInputError(f"escalation levels must be >= 1, got {self.levels}")
 

@@ -178,6 +178,9 @@ class EpisodeJournal:
 
     def close(self) -> None:
         self._phases.unsubscribe(self.boundary)
+        for key, (_, journal) in list(_JOURNALS.items()):
+            if journal is self:
+                del _JOURNALS[key]
 
 
 def read_journal(root: str | Path) -> dict[int, dict]:

@@ -218,7 +218,8 @@ def recover(root: str | Path) -> RecoveryReport:
     if missing:
         raise InvalidInputError(
             f"{root}: episodes {missing} of the {total} saved are neither in a readable data file nor in the "
-            "journal; nothing was changed"
+            "journal (recorded by a robot that is not the plugin's, or under another runner than "
+            "lerobot-record?); nothing was changed"
         )
     from_journal = [ep for ep in range(total) if ep not in readable]
     if image_keys and from_journal:
@@ -262,8 +263,13 @@ def recover(root: str | Path) -> RecoveryReport:
             else:
                 record = journal[ep]
                 task = record["task"]
+                if task is None and len(tasks) == 1:
+                    task = str(tasks.index[0])  # --dataset.single_task came from a --config_path file
                 if task not in tasks.index:
-                    raise InvalidInputError(f"episode {ep}: task {task!r} is not in meta/tasks.parquet")
+                    raise InvalidInputError(
+                        f"episode {ep}: its task {task!r} is not one of meta/tasks.parquet's {list(tasks.index)}; "
+                        "nothing was changed"
+                    )
                 cols = _columns_from_journal(record, info, int(tasks.loc[task, "task_index"]), start)
                 ep_tasks = [task]
                 stats = compute_episode_stats(dict(cols), {k: features[k] for k in cols})
@@ -307,7 +313,12 @@ def recover(root: str | Path) -> RecoveryReport:
                             video_key=key, chunk_index=chunk, file_index=file
                         )
                         if not path.is_file():
-                            raise InvalidInputError(f"episode {ep}: no video of {key} holds its frames")
+                            raise InvalidInputError(
+                                f"episode {ep}: no video of {key} holds its frames (recorded with "
+                                "--dataset.video_encoding_batch_size > 1, its frames are still PNGs under "
+                                f"{root / 'images' / key}); nothing was changed: recover a copy without its last "
+                                "episodes' journal files, or encode those frames first"
+                            )
                         durations[path] = _video_duration(path)
                     place = (chunk, file, to_ts, to_ts + n / fps)
                     stats[key] = _video_stats(
@@ -367,7 +378,9 @@ def recover(root: str | Path) -> RecoveryReport:
         from_journal=from_journal,
         kept=sorted(readable),
     )
-    if steer_entries and action_dim:
-        report.steering = attach_steering_log(root, SteerLog(action_dim=action_dim, entries=steer_entries))
+    if steer_entries or (root / LOG_FILE).is_file():
+        # Also when every episode was readable: the session's start took the attached features off.
+        width = action_dim or int(features["action"]["shape"][0])
+        report.steering = attach_steering_log(root, SteerLog(action_dim=width, entries=steer_entries))
     report.seconds = time.perf_counter() - t0
     return report

@@ -155,7 +155,6 @@ def escalation_cost(
         }
     ]
     for level in [i / esc.levels for i in range(esc.levels + 1)]:
-        k = esc.perturb_steps_at(level, policy.config.steering.perturb_steps)
         policy.set_steering(u, level=level)
         try:
             a, b = _time_calls(
@@ -163,6 +162,7 @@ def escalation_cost(
             )
         finally:
             policy.clear_steering()
+        k = policy.steering_state.last_perturb_steps  # what the policy used (none for a position policy)
         d = by_k.get(k, [])
         rows.append(
             {

@@ -123,10 +123,13 @@ class SampleDistanceProbe:
         self._observing.__exit__(*exc)
 
 
-def steer_with_keys(policy, steering: KeyboardSteering, env, keys: KeyState, tau: int | None = None):
-    """One tick of the keyboard path in the sim: the keys' user action at the env's joint state,
-    set on the policy (or steering cleared when no key acts). Returns the input, or None."""
-    inp = steering.user_action(env.q, env.gripper, keys, tau or max(1, policy.config.steering.tau))
+def steer_with_keys(
+    policy, steering: KeyboardSteering, env, keys: KeyState, tau: int | None = None, ticks: int = 1
+):
+    """One reading of the keyboard path in the sim, ``ticks`` control ticks after the last: the keys'
+    user action at the env's joint state, set on the policy (or steering cleared when no key acts).
+    Returns the input, or None."""
+    inp = steering.user_action(env.q, env.gripper, keys, tau or max(1, policy.config.steering.tau), ticks)
     if inp is None:
         policy.clear_steering()
     else:

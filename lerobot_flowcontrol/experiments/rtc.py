@@ -77,6 +77,7 @@ def run_rtc_episode(
     last_raw = None
     jumps: list[float] = []
     steps = 0
+    last_read: int | None = None
     terminated = truncated = False
     try:
         while not (terminated or truncated):
@@ -84,7 +85,10 @@ def run_rtc_episode(
             policy.observe(batch)
             if len(queue) <= delay:
                 held = frozenset({key}) if key and steps < press_s * emb.control_hz else frozenset()
-                steer_with_keys(policy, steering, env, KeyState(held), policy.config.steering.tau)
+                # Read once per chunk: the escalation's clock advances by the ticks since the last read.
+                ticks = steps - last_read if last_read is not None else 1
+                last_read = steps
+                steer_with_keys(policy, steering, env, KeyState(held), policy.config.steering.tau, ticks)
                 rest = [a for a, _ in queue] + beyond
                 left = torch.stack(rest, dim=1) if (rtc and rest) else None
                 with torch.no_grad():

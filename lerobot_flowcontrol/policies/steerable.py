@@ -436,11 +436,14 @@ class FlowSteeringMixin:
         num_steps = kwargs.get("num_steps") or self.num_flow_steps
         sampler = _ParentSampler(self, super().predict_action_chunk, batch, kwargs, num_steps)
         k = cfg.perturb_steps
-        if inp.level > 0 and self.action_layout.space != JOINT_POSITION:
+        if inp.level > 0:
+            layout = self.action_layout
             # The push adds the user action at every pushed step: toward a velocity or a delta that
-            # is a stronger intent, but an absolute position would be overshot K-fold. A position
-            # policy escalates by the key's speed alone (its user action's target moves further).
-            k = cfg.escalation.perturb_steps_at(inp.level, cfg.perturb_steps)
+            # is a stronger intent, but an absolute position (the joints of a position policy, a
+            # gripper opening) would be overshot K-fold. Those escalate by the key's speed alone.
+            absolute = layout.space == JOINT_POSITION or layout.gripper_dim in (dims or [])
+            if not absolute:
+                k = cfg.escalation.perturb_steps_at(inp.level, cfg.perturb_steps)
         run_cfg = cfg if k == cfg.perturb_steps else replace(cfg, perturb_steps=k)
         st.last_perturb_steps = k
         with rtc.without_guidance_on(mask) if rtc is not None else contextlib.nullcontext():

@@ -57,6 +57,7 @@ class FlowControlTap(Robot):
         self.source: KeyboardPolicySource | None = None
         self.epoch = 0  # key changes so far: what each action's steer.epoch must equal to run
         self._keys: tuple = ((0.0, 0.0, 0.0), None, 0.0)  # what the keys ask for: direction, gripper, level
+        self._trial = None  # the inner simulated robot's trial the escalation belongs to
         self._changed_at: float | None = None
         self._last_sent: dict | None = None
         self._measured: dict | None = None
@@ -182,15 +183,21 @@ class FlowControlTap(Robot):
 
     def _steering(self, inner_pub) -> dict[str, float]:
         """This tick's steering components: the keys read once, the user action for these joints."""
+        trial = None if inner_pub is None else inner_pub.extras.get("trial")
+        if trial != self._trial:  # a new simulated episode: the escalation starts from 0
+            self._trial = trial
+            self.source.steering.reset()
         state = self.source.read_keys()
         inp = self.source.user_action()
         # What the keys ask of the arm (a key that does not steer, a y / n label, changes no chunk),
-        # and the escalation level they are pressed at (a level step re-plans, as a key change).
-        keys = (tuple(np.round(state.direction, 6)), state.gripper, 0.0 if inp is None else inp.level)
-        if keys != self._keys:
-            self._keys = keys
+        # and the escalation level: a rise re-plans, as a key change does; a fall does not, since
+        # holding the arm for a fresh chunk would read as not following and raise it again.
+        level = 0.0 if inp is None else inp.level
+        keys = (tuple(np.round(state.direction, 6)), state.gripper)
+        if keys != self._keys[:2] or level > self._keys[2]:
             self.epoch += 1
             self._changed_at = time.perf_counter()
+        self._keys = (*keys, level)
         riders = {}
         if self._rider_names:
             env_state = None if inner_pub is None else inner_pub.extras.get("environment_state")

@@ -9,6 +9,7 @@ speed). It measures what a person sees: whether the gripper moves the way they p
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 
 import numpy as np
@@ -23,17 +24,23 @@ class Escalation:
         self.config = config
         self.dt = 1.0 / control_hz
         self.window = max(1, round(config.window_s * control_hz))
-        self._tcp: deque[np.ndarray] = deque(maxlen=self.window + 1)
+        # (ticks since the press began, TCP): a reading may come several ticks after the last one
+        # (a policy sampling once per chunk under RTC); speeds are over the ticks that passed.
+        self._tcp: deque[tuple[int, np.ndarray]] = deque()
+        self._ticks = 0
+        self._lock = threading.Lock()  # reset() may come from another thread than update()
         self.reset()
 
     def reset(self) -> None:
         """A new episode: no pressure, no motion seen."""
-        self.pressure = 0.0
-        self._released_for = math.inf
-        self._last_direction: np.ndarray | None = None
-        self._tcp.clear()
-        #: The TCP's speed along the held direction over the window, m/s (None: not measured).
-        self.following_speed: float | None = None
+        with self._lock:
+            self.pressure = 0.0
+            self._released_for = math.inf
+            self._last_direction: np.ndarray | None = None
+            self._tcp.clear()
+            self._ticks = 0
+            #: The TCP's speed along the held direction over the window, m/s (None: not measured).
+            self.following_speed: float | None = None
 
     @property
     def level(self) -> float:
@@ -42,36 +49,47 @@ class Escalation:
         n = self.config.levels
         return math.floor(self.pressure * n + 1e-9) / n
 
-    def update(self, tcp: np.ndarray, velocity: np.ndarray) -> float:
-        """One control tick: the TCP position (m) and the velocity the keys ask for (m/s, before
+    def update(self, tcp: np.ndarray, velocity: np.ndarray, ticks: int = 1) -> float:
+        """A reading ``ticks`` control ticks after the last one (1: the next tick; 0: the same tick
+        again, nothing changes): the TCP position (m) and the velocity the keys ask for (m/s, before
         any escalation); returns the level."""
+        if ticks <= 0:
+            return self.level
+        with self._lock:
+            self._update(np.asarray(tcp, dtype=float), np.asarray(velocity, dtype=float), ticks)
+        return self.level
+
+    def _update(self, tcp: np.ndarray, velocity: np.ndarray, ticks: int) -> None:
         cfg = self.config
-        self._tcp.append(np.asarray(tcp, dtype=float))
+        elapsed = ticks * self.dt
         speed = float(np.linalg.norm(velocity))
         self.following_speed = None
         if speed > 0:
-            direction = np.asarray(velocity, dtype=float) / speed
+            direction = velocity / speed
             if self._released_for > 0:
                 # A press starts: what the arm did before it says nothing of how it answers it.
                 self._tcp.clear()
-                self._tcp.append(np.asarray(tcp, dtype=float))
+                self._ticks = 0
             if self._last_direction is not None and float(direction @ self._last_direction) < 0:
                 self.pressure = 0.0  # the person turned back: the arm went too far
             self._last_direction = direction
             self._released_for = 0.0
-            if len(self._tcp) > self.window:
-                moved = self._tcp[-1] - self._tcp[0]
-                self.following_speed = float(moved @ direction) / (self.window * self.dt)
+            self._ticks += ticks if self._tcp else 0
+            self._tcp.append((self._ticks, tcp))
+            while len(self._tcp) > 2 and self._ticks - self._tcp[1][0] >= self.window:
+                self._tcp.popleft()
+            span = self._ticks - self._tcp[0][0]
+            if span >= self.window:
+                self.following_speed = float((tcp - self._tcp[0][1]) @ direction) / (span * self.dt)
                 deficit = cfg.follow_ratio * speed - self.following_speed
                 if deficit > 0:
                     # At rest the pressure rises in rise_s; moving away from the key, up to 3x faster.
                     rate = min(3.0, deficit / (cfg.follow_ratio * speed))
-                    self.pressure += rate * self.dt / cfg.rise_s
+                    self.pressure += rate * elapsed / cfg.rise_s
                 else:
-                    self.pressure -= self.dt / cfg.fall_s
+                    self.pressure -= elapsed / cfg.fall_s
         else:
-            self._released_for += self.dt
+            self._released_for += elapsed
             if self._released_for > cfg.memory_s:
-                self.pressure -= self.dt / cfg.fall_s
+                self.pressure -= elapsed / cfg.fall_s
         self.pressure = min(1.0, max(0.0, self.pressure))
-        return self.level

@@ -94,7 +94,8 @@ def decode(values: np.ndarray, action_dim: int, horizon: int) -> RemoteSteering:
     if values.shape != (_HEAD + action_dim * (1 + horizon),):
         raise InvalidInputError(
             f"{values.size} steering components; {_HEAD + action_dim * (1 + horizon)} expected "
-            f"(action dim {action_dim}, horizon {horizon})"
+            f"(action dim {action_dim}, horizon {horizon}): give the robot's --robot.steer_horizon the "
+            "served policy's steering.tau, and run the same plugin version at both ends"
         )
     mask = values[_HEAD : _HEAD + action_dim]
     return RemoteSteering(

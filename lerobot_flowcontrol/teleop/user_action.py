@@ -108,9 +108,9 @@ class KeyboardSteering:
         level = 0.0
         if self.escalation is not None and self.escalation.config.enabled:
             tcp = self.kin.fk(emb.joints_to_rad(q))[0]
-            for _ in range(ticks):
-                self.escalation.update(tcp, v)
-            level = self.escalation.level
+            self.escalation.update(tcp, v, ticks)
+            # Only a direction escalates: a gripper key alone asks for an absolute opening.
+            level = self.escalation.level if np.any(v) else 0.0
             v = v * self.config.escalation.speed_scale_at(level)
         if not keys.active:
             return None

@@ -31,7 +31,7 @@ def test_the_level_rises_in_steps_while_the_arm_does_not_follow():
     assert levels[0] == 0.0
     assert sorted(set(levels)) == [0.0, 1 / 3, 2 / 3, 1.0]
     assert levels == sorted(levels) and levels[-1] == 1.0
-    # Full after rise_s (0.6 s) of measured disagreement, not before the window has filled.
+    # Full after rise_s (0.3 s) of measured disagreement, not before the window has filled.
     assert levels.index(1.0) <= round((0.2 + 0.6) * HZ) + 1
 
 
@@ -68,6 +68,8 @@ def test_disabled_escalation_stays_at_zero():
 def test_the_level_sets_k_and_the_key_speed():
     cfg = EscalationConfig(max_perturb_steps=6, max_speed_scale=2.0)
     assert [cfg.perturb_steps_at(lv, 0) for lv in (0.0, 1 / 3, 2 / 3, 1.0)] == [0, 2, 4, 6]
+    with pytest.raises(Exception, match="follow_ratio"):
+        EscalationConfig(follow_ratio=0.0)
     assert cfg.perturb_steps_at(1 / 3, 4) == 4  # never below the configured K
     assert cfg.speed_scale_at(1.0) == 2.0 and cfg.speed_scale_at(0.0) == 1.0
     assert SteeringConfig(escalation={"enabled": False}).escalation.enabled is False
@@ -88,7 +90,9 @@ def test_keyboard_steering_speeds_up_and_re_plans_with_the_level():
     for _ in range(15):  # the joints never move: the arm does not follow
         inp = steering.user_action(HOME_Q, 0.04, keys, 8)
     assert inp.level == 1.0 and inp.signature == (keys.held, 1.0)
-    np.testing.assert_allclose(inp.cartesian, 2.0 * first.cartesian)
+    np.testing.assert_allclose(inp.cartesian, EscalationConfig().speed_scale_at(1.0) * first.cartesian)
+    grip = steering.user_action(HOME_Q, 0.04, KeyState(frozenset({"gripper_close"})), 8)
+    assert grip.level == 0.0  # a gripper key alone is not escalated (its target is absolute)
     assert steering.user_action(HOME_Q, 0.04, keys, 8, ticks=0).level == 1.0  # same tick: no time
     steering.reset()
     assert steering.level == 0.0
@@ -137,8 +141,10 @@ def test_a_chunk_at_a_level_is_sampled_with_its_k(shipped):
     u = torch.zeros(8, policy.action_dim)
     u[:, 1] = 0.5
     cfg = policy.config.steering
+    k_at = cfg.escalation.perturb_steps_at(2 / 3, 0)
+    assert 0 < k_at < cfg.escalation.max_perturb_steps
     out = {}
-    for name, level, k in (("level 2/3", 2 / 3, 0), ("K=4", 0.0, 4), ("level 0", 0.0, 0)):
+    for name, level, k in (("level 2/3", 2 / 3, 0), ("K", 0.0, k_at), ("level 0", 0.0, 0)):
         cfg.perturb_steps = k
         policy.set_steering(u, level=level)
         torch.manual_seed(0)
@@ -146,8 +152,8 @@ def test_a_chunk_at_a_level_is_sampled_with_its_k(shipped):
         out[name + " K"] = policy.steering_state.last_perturb_steps
         policy.clear_steering()
     cfg.perturb_steps = 0
-    assert out["level 2/3 K"] == 4 and out["level 0 K"] == 0
-    assert torch.equal(out["level 2/3"], out["K=4"])
+    assert out["level 2/3 K"] == k_at and out["level 0 K"] == 0
+    assert torch.equal(out["level 2/3"], out["K"])
     assert not torch.equal(out["level 2/3"], out["level 0"])
 
 
@@ -182,3 +188,17 @@ def test_a_press_is_judged_on_the_motion_since_it_began():
     # The press: from now on the arm follows at the key speed; the level never rises.
     levels, _ = _run(esc, 15, LEFT, tcp_speed=0.1, start=tcp)
     assert set(levels) == {0.0}
+
+
+def test_a_reading_several_ticks_apart_measures_over_the_ticks_that_passed():
+    """A policy that reads the keys once per chunk (RTC): following motion is still following."""
+    per_tick, per_chunk = Escalation(EscalationConfig(), HZ), Escalation(EscalationConfig(), HZ)
+    tcp = np.zeros(3)
+    for i in range(24):
+        tcp = tcp + LEFT / HZ  # the arm follows at the key speed
+        per_tick.update(tcp, LEFT)
+        if i % 4 == 3:
+            per_chunk.update(tcp, LEFT, ticks=4)
+    assert per_tick.level == per_chunk.level == 0.0
+    assert per_chunk.following_speed == pytest.approx(0.1)
+    assert per_chunk.update(tcp, LEFT, ticks=0) == 0.0  # the same tick again: nothing changes

@@ -31,7 +31,7 @@ def recording(tmp_path, monkeypatch, caplog):
     )
     monkeypatch.setattr(journal_mod, "_JOURNALS", {})
     yield root
-    for _, j in journal_mod._JOURNALS.values():
+    for _, j in list(journal_mod._JOURNALS.values()):
         j.close()
 
 
