@@ -1,6 +1,7 @@
 """A crash while recording loses at most the episode in progress: ``lerobot-record`` with the
 plugin's teleop on the simulated Panda, killed with SIGKILL during its third episode, then
-``lerobot-flowcontrol recover``, ``lerobot-record --resume=true`` and ``select-successful``.
+``lerobot-flowcontrol recover``, ``lerobot-record --resume=true`` (ended with Ctrl-C) and
+``select-successful``.
 
 The oracles do not depend on how a loaded machine paced the wall-clock episodes: the simulation is
 deterministic, so replaying a recovered episode's actions from its trial's seed must give its
@@ -24,6 +25,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from lerobot_stats_check import assert_stats_as_lerobot_computes
 
 from lerobot_flowcontrol.checkpoints import checkpoint_path
 from lerobot_flowcontrol.data.steer_log import ADDED_FEATURES, ENV_STATE, EPISODES_FILE, JOURNAL_DIR
@@ -148,15 +150,19 @@ def test_killed_recordings_keep_their_saved_episodes_and_resume(tmp_path):
         _check_recovered(mode, root)
 
     with ThreadPoolExecutor(2) as pool:
-        resumes = {
-            m: pool.submit(_run, _record_cmd(root, 1, m == "cam", resume=True)) for m, root in roots.items()
-        }
+        # Recording on after the recovery, ended with Ctrl-C in its second episode (how most
+        # sessions end): the one it saved is kept, the one in progress is not.
+        resumes = {m: pool.submit(_resume_and_interrupt, root) for m, root in roots.items()}
         for mode, root in roots.items():
-            r = resumes[mode].result()
-            assert r.returncode == 0, r.stderr[-3000:]
+            resumes[mode].result()
             resumed = _load(root)
             assert resumed.num_episodes == 3 and "steer.active" in resumed.features
             assert not (root / JOURNAL_DIR).exists()
+            resumed[resumed.num_frames - 1]  # the last frame loads
+            labels = [json.loads(line) for line in (root / EPISODES_FILE).read_text().splitlines()]
+            assert len(labels) == 3
+            # Taken off before the resume and put back after: the stats cover all three episodes.
+            assert_stats_as_lerobot_computes(root, [*ADDED_FEATURES, ENV_STATE], tmp_path / f"{mode}_stats")
         cmd = [str(BIN / "lerobot-flowcontrol"), "select-successful"]
         selects = {
             m: pool.submit(_run, [*cmd, str(root), str(root) + "_selected", "--stats", "dataset"])
@@ -169,6 +175,32 @@ def test_killed_recordings_keep_their_saved_episodes_and_resume(tmp_path):
             kept = sum(x["success"] for x in labels)
             assert kept >= 1 and f"kept {kept} of 3 episodes" in r.stdout, r.stdout
             assert _load(Path(str(root) + "_selected")).num_episodes == kept
+
+
+def _resume_and_interrupt(root: Path) -> str:
+    proc = subprocess.Popen(
+        _record_cmd(root, 4, "cam" in root.name, resume=True),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=_env(),
+    )
+    watchdog = threading.Timer(400, proc.kill)
+    watchdog.start()
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if "Recording episode 3" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        rest, _ = proc.communicate(timeout=180)
+    finally:
+        watchdog.cancel()
+        proc.kill()
+    out = "".join(lines) + (rest or "")
+    assert proc.returncode == 0 and "Recording episode 3" in out, out[-3000:]
+    return out
 
 
 # The scripted keys in control ticks at 15 fps: left held over ticks 2-7, "y" from tick 9.

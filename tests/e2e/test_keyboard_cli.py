@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import pty
-import signal
 import subprocess
 import sys
 import time
@@ -129,48 +128,6 @@ def test_lerobot_record_writes_steering_features_and_labels(cli_env, pi05_fc_ckp
     (rrd,) = (tmp_path / "viz").glob("*.rrd")
     entities = {c.entity_path for c in rr.chunk.RrdReader(str(rrd)).store().schema().component_columns()}
     assert {"/action", "/state", "/next.success"} <= entities, entities
-
-
-def test_lerobot_record_resume_and_ctrl_c_keep_finished_episodes(cli_env, pi05_fc_ckpt, tmp_path):
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    root = tmp_path / "steered"
-    r = subprocess.run(
-        _record_cmd(pi05_fc_ckpt, root, episodes=1, seconds=1),
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    p = subprocess.Popen(
-        _record_cmd(pi05_fc_ckpt, root, episodes=20, seconds=1, extra=("--resume=true",)),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
-    )
-    # Interrupt once the second session has saved an episode of its own.
-    deadline = time.time() + 120
-    lines = []
-    while time.time() < deadline:
-        line = p.stdout.readline()
-        lines.append(line)
-        if "Recording episode 2" in line:
-            break
-    p.send_signal(signal.SIGINT)
-    out, _ = p.communicate(timeout=120)
-    ds = LeRobotDataset("local/steered", root=root, video_backend="pyav")
-    assert ds.num_episodes >= 2, "".join(lines)[-2000:] + out[-2000:]
-    assert "steer.active" in ds.features
-    recs = [
-        json.loads(line) for line in (root / "meta" / "flowcontrol_episodes.jsonl").read_text().splitlines()
-    ]
-    assert len(recs) == ds.num_episodes
-    ds[ds.num_frames - 1]  # the last frame loads
-    # Taken off before the resume and put back after: the stats cover both sessions' episodes.
-    assert_stats_as_lerobot_computes(root, [*ADDED_FEATURES, ENV_STATE], tmp_path)
 
 
 def test_desktop_source_without_display_is_a_clear_error(cli_env, pi05_fc_ckpt, tmp_path):
