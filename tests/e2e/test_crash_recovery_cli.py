@@ -199,7 +199,10 @@ def _resume_and_interrupt(root: Path) -> str:
         watchdog.cancel()
         proc.kill()
     out = "".join(lines) + (rest or "")
-    assert proc.returncode == 0 and "Recording episode 3" in out, out[-3000:]
+    # lerobot-record finalises the dataset on Ctrl-C and then exits with the KeyboardInterrupt.
+    assert "Recording episode 3" in out and "steering features and success labels attached" in out, out[
+        -3000:
+    ]
     return out
 
 
