@@ -55,7 +55,10 @@ class FlowControlTap(Robot):
         self.cameras = getattr(self.inner, "cameras", {})
         self.embodiment = None
         self.source: KeyboardPolicySource | None = None
-        self.epoch = 0  # key changes so far: what each action's steer.epoch must equal to run
+        # Re-plans asked for so far (key changes and escalation rises): what each action's
+        # steer.epoch must equal to run.
+        self.epoch = 0
+        self.key_changes = 0  # of them, changes of the keys themselves (what the latency is of)
         self._keys: tuple = ((0.0, 0.0, 0.0), None, 0.0)  # what the keys ask for: direction, gripper, level
         self._trial = None  # the inner simulated robot's trial the escalation belongs to
         self._changed_at: float | None = None
@@ -196,7 +199,10 @@ class FlowControlTap(Robot):
         keys = (tuple(np.round(state.direction, 6)), state.gripper)
         if keys != self._keys[:2] or level > self._keys[2]:
             self.epoch += 1
-            self._changed_at = time.perf_counter()
+            if keys != self._keys[:2]:
+                self.key_changes += 1
+                self._changed_at = time.perf_counter()
+            # A rise before the keys' first action arrived: that action is the newer epoch's.
         self._keys = (*keys, level)
         riders = {}
         if self._rider_names:
@@ -270,6 +276,6 @@ class FlowControlTap(Robot):
         lat = np.asarray(self.latency) * 1000
         timing = f"mean {lat.mean():.1f} ms, p95 {np.percentile(lat, 95):.1f} ms" if lat.size else "none"
         logger.info(
-            f"{self.name}: {self.epoch} key changes, {lat.size} reached the robot; key-to-action latency "
+            f"{self.name}: {self.key_changes} key changes, {lat.size} reached the robot; key-to-action latency "
             f"{timing}; {self.skipped} actions sampled for earlier keys not executed"
         )

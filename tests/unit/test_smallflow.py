@@ -27,9 +27,10 @@ SHIPPED_AUTONOMOUS_SUCCESS = (
 MARKER_BOWL_SEEDS = range(100000, 100008)
 MARKER_BOWL_AUTONOMOUS = (5, 5)
 # The shipped five_block at 4 cm on Fig. 5's first seeds (100000-100007), steered by the `average`
-# operator at one thread: the intended block placed; re-measure when retrained.
+# operator at one thread with the shipped steering (escalation on): the intended block placed;
+# re-measure when retrained or when the steering defaults change.
 FIVE_BLOCK_SEEDS = range(100000, 100008)
-FIVE_BLOCK_AVERAGE_PLACED = 6
+FIVE_BLOCK_AVERAGE_PLACED = 7
 
 
 def _policy(seed=0, **kw):
