@@ -95,10 +95,9 @@ class EpisodeJournal:
         if self._phases.phase != "episode":
             self._pending = None
             return
-        names = observation_scalars(observation)
-        if self._names is None:
-            self._names = (names, [])
-        self._pending = [float(observation[k]) for k in names]
+        if self._names is None:  # the robot's features are fixed: its scalar names once
+            self._names = (observation_scalars(observation), [])
+        self._pending = [float(observation[k]) for k in self._names[0]]
 
     def act(self, action: dict) -> None:
         """The action the robot is sent for that observation: with it, one recorded frame."""

@@ -39,8 +39,6 @@ from lerobot_flowcontrol.core.errors import InputNotFoundError, InvalidInputErro
 from .journal import read_journal
 from .steer_log import EPISODES_FILE, JOURNAL_DIR, LOG_FILE, SteerLog, attach_steering_log
 
-_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
-
 
 @dataclass
 class RecoveryReport:
@@ -236,7 +234,7 @@ def recover(root: str | Path) -> RecoveryReport:
     meta = LeRobotDatasetMetadata.create(
         repo_id=f"local/{root.name}",
         fps=fps,
-        features={k: v for k, v in features.items() if k not in _DEFAULT_KEYS},
+        features=features,  # LeRobot's own default columns among them: create() sets those anyway
         robot_type=info.get("robot_type"),
         root=out,
         use_videos=bool(video_keys),

@@ -49,22 +49,28 @@ class Escalation:
         n = self.config.levels
         return math.floor(self.pressure * n + 1e-9) / n
 
-    def update(self, tcp: np.ndarray, velocity: np.ndarray, ticks: int = 1) -> float:
+    def update(self, tcp: np.ndarray | None, velocity: np.ndarray, ticks: int = 1) -> float:
         """A reading ``ticks`` control ticks after the last one (1: the next tick; 0: the same tick
-        again, nothing changes): the TCP position (m) and the velocity the keys ask for (m/s, before
-        any escalation); returns the level."""
+        again, nothing changes): the TCP position (m; may be None while no direction is asked) and
+        the velocity the keys ask for (m/s, before any escalation); returns the level."""
         if ticks <= 0:
             return self.level
         with self._lock:
-            self._update(np.asarray(tcp, dtype=float), np.asarray(velocity, dtype=float), ticks)
+            self._update(
+                None if tcp is None else np.asarray(tcp, dtype=float),
+                np.asarray(velocity, dtype=float),
+                ticks,
+            )
         return self.level
 
-    def _update(self, tcp: np.ndarray, velocity: np.ndarray, ticks: int) -> None:
+    def _update(self, tcp: np.ndarray | None, velocity: np.ndarray, ticks: int) -> None:
         cfg = self.config
         elapsed = ticks * self.dt
         speed = float(np.linalg.norm(velocity))
         self.following_speed = None
         if speed > 0:
+            if tcp is None:
+                raise ValueError("Escalation.update needs the TCP position while a direction is held")
             direction = velocity / speed
             if self._released_for > 0:
                 # A press starts: what the arm did before it says nothing of how it answers it.

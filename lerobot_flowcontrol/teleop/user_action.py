@@ -107,7 +107,8 @@ class KeyboardSteering:
         v = self.cartesian_velocity(keys) if keys.active else np.zeros(3)
         level = 0.0
         if self.escalation is not None and self.escalation.config.enabled:
-            tcp = self.kin.fk(emb.joints_to_rad(q))[0]
+            # The TCP is only read while a direction is held: no key, no forward kinematics.
+            tcp = self.kin.fk(emb.joints_to_rad(q))[0] if np.any(v) else None
             self.escalation.update(tcp, v, ticks)
             # Only a direction escalates: a gripper key alone asks for an absolute opening.
             level = self.escalation.level if np.any(v) else 0.0

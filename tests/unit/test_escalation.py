@@ -97,6 +97,12 @@ def test_keyboard_steering_speeds_up_and_re_plans_with_the_level():
     steering.reset()
     assert steering.level == 0.0
 
+    def no_fk(q):
+        raise AssertionError("forward kinematics ran with no key held")
+
+    steering.kin.fk = no_fk  # the control loop with no key held pays nothing for escalation
+    assert steering.user_action(HOME_Q, 0.04, KeyState(), 8) is None
+
 
 @pytest.fixture(scope="module")
 def shipped():
