@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import threading
+import time
 
 import pytest
 
@@ -41,10 +42,16 @@ def _system_programs(**packages: str) -> dict[str, str]:
 
 
 def _run_until(
-    cmd, until: str | tuple[str, ...], env, cwd, timeout_s: float = 400
+    cmd,
+    until: str | tuple[str, ...],
+    env,
+    cwd,
+    timeout_s: float = 400,
+    sig: int = signal.SIGINT,
+    after_s: float = 0.0,
 ) -> subprocess.CompletedProcess:
     """Run a CLI until it prints a line containing ``until`` (or one of them), then Ctrl-C it (and
-    let it close).
+    let it close); ``sig`` another signal (SIGKILL: a crash), ``after_s`` seconds after the line.
 
     For LeRobot's wall-clock loops (``lerobot-rollout --duration``): what the test waits for is
     counted in the loop's own steps, so a loaded machine makes it wait longer, not fail. Stopped
@@ -60,7 +67,8 @@ def _run_until(
         for line in proc.stdout:
             lines.append(line)
             if any(mark in line for mark in marks):
-                proc.send_signal(signal.SIGINT)
+                time.sleep(after_s)
+                proc.send_signal(sig)
                 break
         rest, _ = proc.communicate(timeout=120)
     finally:

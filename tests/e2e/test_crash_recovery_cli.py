@@ -16,8 +16,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -73,29 +71,19 @@ def _run(cmd: list[str]) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=600)
 
 
-def _record_and_kill(root: Path, cameras: bool) -> str:
-    """Record 4 episodes; SIGKILL once the second is journalled and the third has recorded a while."""
-    proc = subprocess.Popen(
-        _record_cmd(root, 4, cameras), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env()
+def _record_and_kill(run_until, root: Path, cameras: bool) -> str:
+    """Record 4 episodes; SIGKILL once the second is journalled and the third has recorded 1 s."""
+    r = run_until(
+        _record_cmd(root, 4, cameras),
+        "episode 1 journalled for crash recovery",
+        _env(),
+        root.parent,
+        sig=signal.SIGKILL,
+        after_s=1.0,
     )
-    watchdog = threading.Timer(400, proc.kill)
-    watchdog.start()
-    lines = []
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            if "episode 1 journalled for crash recovery" in line:
-                time.sleep(1.0)  # into the third episode
-                os.kill(proc.pid, signal.SIGKILL)
-                break
-        proc.wait(timeout=60)
-    finally:
-        watchdog.cancel()
-        proc.kill()
-    out = "".join(lines)
-    assert proc.returncode == -signal.SIGKILL, out[-3000:]
-    assert "Recording episode 2" in out, out[-3000:]
-    return out
+    assert r.returncode == -signal.SIGKILL, r.stdout[-3000:]
+    assert "Recording episode 2" in r.stdout, r.stdout[-3000:]
+    return r.stdout
 
 
 def _frames(ds, ep: int) -> list[dict]:
@@ -132,12 +120,14 @@ def _decoded_in_order(video: Path) -> np.ndarray:
         return np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])
 
 
-def test_killed_recordings_keep_their_saved_episodes_and_resume(tmp_path):
+def test_killed_recordings_keep_their_saved_episodes_and_resume(tmp_path, run_until):
     """A state-only and a camera recording killed in episode 3, side by side (each CLI's start-up is
     most of its time)."""
     roots = {"state": tmp_path / "state_steered", "cam": tmp_path / "cam_steered"}
     with ThreadPoolExecutor(2) as pool:
-        for crash in [pool.submit(_record_and_kill, root, mode == "cam") for mode, root in roots.items()]:
+        for crash in [
+            pool.submit(_record_and_kill, run_until, root, mode == "cam") for mode, root in roots.items()
+        ]:
             crash.result()
     for mode, root in roots.items():
         # The crash LeRobot leaves: the data file has no footer, no episode metadata was written.
@@ -152,7 +142,7 @@ def test_killed_recordings_keep_their_saved_episodes_and_resume(tmp_path):
     with ThreadPoolExecutor(2) as pool:
         # Recording on after the recovery, ended with Ctrl-C in its second episode (how most
         # sessions end): the one it saved is kept, the one in progress is not.
-        resumes = {m: pool.submit(_resume_and_interrupt, root) for m, root in roots.items()}
+        resumes = {m: pool.submit(_resume_and_interrupt, run_until, root) for m, root in roots.items()}
         for mode, root in roots.items():
             resumes[mode].result()
             resumed = _load(root)
@@ -177,33 +167,14 @@ def test_killed_recordings_keep_their_saved_episodes_and_resume(tmp_path):
             assert _load(Path(str(root) + "_selected")).num_episodes == kept
 
 
-def _resume_and_interrupt(root: Path) -> str:
-    proc = subprocess.Popen(
-        _record_cmd(root, 4, "cam" in root.name, resume=True),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=_env(),
+def _resume_and_interrupt(run_until, root: Path) -> str:
+    r = run_until(
+        _record_cmd(root, 4, "cam" in root.name, resume=True), "Recording episode 3", _env(), root.parent
     )
-    watchdog = threading.Timer(400, proc.kill)
-    watchdog.start()
-    lines = []
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            if "Recording episode 3" in line:
-                proc.send_signal(signal.SIGINT)
-                break
-        rest, _ = proc.communicate(timeout=180)
-    finally:
-        watchdog.cancel()
-        proc.kill()
-    out = "".join(lines) + (rest or "")
     # lerobot-record finalises the dataset on Ctrl-C and then exits with the KeyboardInterrupt.
-    assert "Recording episode 3" in out and "steering features and success labels attached" in out, out[
-        -3000:
-    ]
-    return out
+    assert "Recording episode 3" in r.stdout, r.stdout[-3000:]
+    assert "steering features and success labels attached" in r.stdout, r.stdout[-3000:]
+    return r.stdout
 
 
 # The scripted keys in control ticks at 15 fps: left held over ticks 2-7, "y" from tick 9.
