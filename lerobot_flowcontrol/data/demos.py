@@ -124,8 +124,8 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
     if cfg.robot not in SIM_ROBOTS:
         raise InvalidInputError(f"--robot must be one of {SIM_ROBOTS}, got {cfg.robot!r}")
     robot = sim_robot(cfg.robot)
-    if cfg.task not in robot.tasks:
-        raise InvalidInputError(f"the simulated {cfg.robot} has the tasks {robot.tasks}; got {cfg.task!r}")
+    if cfg.task not in robot.task_names:
+        raise InvalidInputError(f"the simulated {cfg.robot} has the tasks {robot.task_names}; got {cfg.task!r}")
     if cfg.robot != "panda" and cfg.gap_cm != DemoConfig.gap_cm:
         raise InvalidInputError("--gap-cm is five_block's, a Panda task: leave it out with --robot so101")
     out = Path(cfg.out)

@@ -19,7 +19,7 @@ from lerobot_flowcontrol.core.config import SteeringConfig
 from lerobot_flowcontrol.policies.tiny import tiny_observation, tiny_pi_models
 from lerobot_flowcontrol.robots.config_flowcontrol_panda_sim import FlowControlPandaSimConfig
 from lerobot_flowcontrol.robots.flowcontrol_panda_sim import FlowControlPandaSim
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.teleoperators.config_flowcontrol_keyboard import FlowControlKeyboardConfig
 from lerobot_flowcontrol.teleoperators.flowcontrol_keyboard import FlowControlKeyboard
 

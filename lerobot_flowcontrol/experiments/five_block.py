@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.operators import SimulatedOperator
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.tasks import FIVE_COLORS
 
 from .rollouts import run_episode

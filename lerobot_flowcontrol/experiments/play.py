@@ -100,9 +100,9 @@ class PlaySession:
         if cfg.robot not in SIM_ROBOTS:
             raise InvalidInputError(f"--robot must be one of {SIM_ROBOTS}, got {cfg.robot!r}")
         robot = sim_robot(cfg.robot)
-        if cfg.task not in robot.tasks:
+        if cfg.task not in robot.task_names:
             raise InvalidInputError(
-                f"the simulated {cfg.robot} has the tasks {robot.tasks}; got {cfg.task!r}"
+                f"the simulated {cfg.robot} has the tasks {robot.task_names}; got {cfg.task!r}"
             )
         self.cfg = cfg
         if cfg.threads:

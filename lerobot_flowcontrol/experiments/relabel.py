@@ -41,9 +41,9 @@ import numpy as np
 from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError, OutputExistsError
 from lerobot_flowcontrol.data.demos import demo_features
 from lerobot_flowcontrol.data.steer_log import EPISODES_FILE
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.operators import LIFTED_Z, SKILLS, SimulatedOperator
 from lerobot_flowcontrol.sim.robots import sim_robot_of
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
 from .rollouts import load_policy, policy_env_kwargs, run_episode
 

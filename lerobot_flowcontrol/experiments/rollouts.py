@@ -14,8 +14,8 @@ import numpy as np
 import torch
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.robots import sim_robot_of
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.teleop.keymaps import KeyState
 from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
 

@@ -33,7 +33,7 @@ class FlowControlPandaSimConfig(RobotConfig):
 
     def __post_init__(self):
         from lerobot_flowcontrol.embodiment import PANDA
-        from lerobot_flowcontrol.sim.tasks import task_for_target
+        from lerobot_flowcontrol.sim.robots import task_for_target
 
         super().__post_init__()
         if self.action_mode not in PANDA.action_spaces:

@@ -32,8 +32,9 @@ class FlowControlSO101SimConfig(RobotConfig):
 
     def __post_init__(self):
         from lerobot_flowcontrol.embodiment import SO101
-        from lerobot_flowcontrol.sim.so101 import CAMERAS
-        from lerobot_flowcontrol.sim.tasks import SO101_TASKS, task_for_target
+        from lerobot_flowcontrol.sim import SO101_TASKS
+        from lerobot_flowcontrol.sim.robots import task_for_target
+        from lerobot_flowcontrol.sim.robots.so101 import CAMERAS
 
         super().__post_init__()
         SO101.check_robot_config(self.type, self)

@@ -10,7 +10,7 @@ sim's facts (success test, trial number, object state) for the flow-control tele
 
 from __future__ import annotations
 
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
 from .config_flowcontrol_panda_sim import FlowControlPandaSimConfig
 from .sim_robot import SimulatedRobot

@@ -13,7 +13,7 @@ import functools
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError
-from lerobot_flowcontrol.sim.so101_env import FlowControlSO101Env
+from lerobot_flowcontrol.sim.robots.so101 import FlowControlSO101Env
 
 from .config_flowcontrol_so101_sim import FlowControlSO101SimConfig
 from .sim_robot import SimulatedRobot

@@ -6,18 +6,19 @@ gymnasium ids ``gym_flowcontrol_panda/<task>`` and ``gym_flowcontrol_so101/<task
 ``--env.type=flowcontrol_panda`` / ``flowcontrol_so101`` with ``--env.task=<task>`` resolve to) and :func:`lerobot_flowcontrol.sim.operators.register`.
 """
 
-from .tasks import SO101_TASKS, TASKS
+from .tasks import TASKS
 
 GYM_NAMESPACE = "gym_flowcontrol_panda"
 SO101_GYM_NAMESPACE = "gym_flowcontrol_so101"
+SO101_TASKS = ("two_block",)  # the SO-101 arm's (``SO101Arm.task_names``; no MuJoCo on import)
 
 
 def register_gym_envs() -> None:
     import gymnasium as gym
 
     for namespace, tasks, entry in (
-        (GYM_NAMESPACE, TASKS, "lerobot_flowcontrol.sim.env:FlowControlPandaEnv"),
-        (SO101_GYM_NAMESPACE, SO101_TASKS, "lerobot_flowcontrol.sim.so101_env:FlowControlSO101Env"),
+        (GYM_NAMESPACE, TASKS, "lerobot_flowcontrol.sim.robots.panda:FlowControlPandaEnv"),
+        (SO101_GYM_NAMESPACE, SO101_TASKS, "lerobot_flowcontrol.sim.robots.so101:FlowControlSO101Env"),
     ):
         for task in tasks:
             gym_id = f"{namespace}/{task}"

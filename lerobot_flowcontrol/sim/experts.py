@@ -1,13 +1,16 @@
-"""Scripted experts: IK-based pick-and-place for each task, with controllable choices and noise.
+"""The scripted expert: IK-based pick-and-place for each task, with controllable choices and noise,
+for any arm.
 
-An expert reads the simulator's true state (it is privileged) and outputs the env's action: a
-Cartesian twist toward waypoints, as 7 joint velocities from damped-least-squares IK (Pinocchio)
-plus the gripper, or with ``action_mode="ee_delta"`` as the twist's TCP delta over one control
-period plus the gripper (the env's IK then gives the same joint velocities). Choices (which block, which marker, cup order) are drawn per episode from
-:class:`ExpertConfig`; variety comes from a random speed, approach height, a lateral via point in
-transit and small grasp offsets, so no two demos are identical. ``act`` returns the clean expert
-action; :class:`ExecutionNoise` perturbs what is *executed* (not what is recorded), so demos
-also show the expert recovering from deviations (DART-style).
+An expert reads the simulator's true state (it is privileged). Its waypoints, choices and timing
+are the same for every arm; the arm gives its numbers (:class:`PickPlace`: heights, tolerances,
+holds) and turns each step's Cartesian motion toward the waypoint into its command
+(``SimRobot.expert_command``: the Panda's joint velocities from damped-least-squares IK or its
+TCP delta, the SO-101's joint targets from position IK). Choices (which block, which marker, cup
+order) are drawn per episode from :class:`ExpertConfig`; variety comes from a random speed,
+approach height, a lateral via point in transit and small grasp offsets, so no two demos are
+identical. ``act`` returns the clean expert action; :class:`ExecutionNoise` and
+:class:`SidewaysPush` perturb what is *executed* (not what is recorded), so demos also show the
+expert recovering from deviations (DART-style).
 """
 
 from __future__ import annotations
@@ -17,12 +20,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
-from lerobot_flowcontrol.embodiment import EE_DELTA
-from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z, rotation_error
+from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z
 
-from .env import CONTROL_HZ as HZ, N_ARM, FlowControlPandaEnv
-from .panda import EMBODIMENT
 from .scene import BLOCK_HALF, CUP_HEIGHT
+from .tabletop import TabletopEnv
 from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
 
 #: ``careful_grasp``: the slow last leg of the descent (m above the grasp, m/s) and the steps
@@ -133,6 +134,34 @@ class Waypoint:
     max_speed: float | None = None
 
 
+@dataclass(frozen=True)
+class PickPlace:
+    """An arm's numbers for the shared pick and place of a block: gripper commands, heights (m),
+    waypoint tolerances (m) and holds (control steps). Markers and cups use the Panda's own."""
+
+    gripper_open: float
+    gripper_closed: float
+    open_below: float  # a descent ends once the measured gripper reads below this (open enough)
+    grasp_above: float  # the grasp point over the block's centre
+    place_above: tuple[float, float]  # the release point over the hole's rim + half a block: careful, plain
+    over_target_rise: float  # the point over the target at least this far above the place point
+    lift_z: float  # lift and retreat at least this high
+    retreat_z: float
+    tol_approach: float
+    tol_descend: float
+    tol_lift: float
+    tol_transit: float
+    tol_over: float
+    tol_lower: float
+    careful_tols: tuple[float, float]  # over the target and lowering, with careful_place
+    careful_lower_speed: float  # m/s, with careful_place
+    grasp_hold: int
+    release_hold: int
+    tol_retreat: float
+    keep_block_yaw: bool  # place the block at its grasp yaw (else square to the arm's frame)
+    dropped_z: float  # after the lift an object below this is still on the table: grasp again
+
+
 def _yaw_of(quat: np.ndarray) -> float:
     w, x, y, z = quat
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
@@ -144,17 +173,18 @@ def _grasp_yaw(object_yaw: float, period: float) -> float:
 
 
 class ScriptedExpert:
-    def __init__(
-        self, env: FlowControlPandaEnv, config: ExpertConfig | None = None, seed: int | None = None
-    ) -> None:
+    """Plans an episode's pick(s) and place(s) from the env's state and acts on the env's arm."""
+
+    def __init__(self, env: TabletopEnv, config: ExpertConfig | None = None, seed: int | None = None) -> None:
         self.env = env
-        self.cfg = config or ExpertConfig()
+        arm = env.arm
+        self.cfg = config or arm.expert_config_class()
         self.rng = np.random.default_rng(seed)
-        self.kin = EMBODIMENT.kinematics()
-        _, R_home = self.kin.fk(env.q_cmd if env.q_cmd is not None else env.q)
-        # At DROID's home the fingers close along the world's (1, -1) diagonal; yaw 0 here means
-        # "fingers close along world y", so a grasp yaw is the object's own yaw.
-        self.R_ref = rot_z(-np.pi / 4) @ R_home
+        self.kin = arm.expert_kinematics()
+        self.geometry: PickPlace = arm.pick_place
+        # The grasp orientation at yaw 0: "fingers close along world y", so a grasp yaw is the
+        # object's own yaw.
+        self.R_ref = arm.grasp_frame(self.kin, env)
         self.retarget_phases = self.cfg.retarget_phases_for(env.task_name)
         self.plan: list[Waypoint] = []
         self.choice: dict = {}
@@ -274,7 +304,7 @@ class ScriptedExpert:
 
     def _pick_place(self, obj_name: str, target_xy, kind: str, level: int = 1) -> list[Waypoint]:
         """Waypoints that move ``obj_name`` (from where it is now) to ``target_xy``."""
-        rng, cfg = self.rng, self.cfg
+        rng, cfg, g = self.rng, self.cfg, self.geometry
         pos, quat = self.env.object_pose(obj_name)
         jit = rng.uniform(-cfg.grasp_jitter, cfg.grasp_jitter, 2)
         if kind == "block":
@@ -282,8 +312,8 @@ class ScriptedExpert:
             if self.env.task_name == "five_block":
                 # Blocks touch along y: the fingers must close along x, between the rows.
                 yaw = yaw + np.pi / 2 if yaw < 0 else yaw - np.pi / 2
-            grasp_z = BLOCK_HALF + 0.004
-            place_z = HOLE_HEIGHT + BLOCK_HALF + (0.006 if cfg.careful_place else 0.012)
+            grasp_z = BLOCK_HALF + g.grasp_above
+            place_z = HOLE_HEIGHT + BLOCK_HALF + (g.place_above[0] if cfg.careful_place else g.place_above[1])
         elif kind == "marker":
             # Fingers close across the marker's narrow side: hand y along the marker's y.
             yaw = _grasp_yaw(_yaw_of(quat), np.pi)
@@ -302,11 +332,11 @@ class ScriptedExpert:
         if cfg.approach_jitter:
             above_obj[:2] += rng.uniform(-cfg.approach_jitter, cfg.approach_jitter, 2)
         t = np.array([target_xy[0], target_xy[1], place_z])
-        above_t = np.array([t[0], t[1], max(top, place_z + 0.05)])
-        lift = np.array([g_pos[0], g_pos[1], max(0.15, top)])
-        place_yaw = 0.0 if kind != "block" else yaw
+        above_t = np.array([t[0], t[1], max(top, place_z + g.over_target_rise)])
+        lift = np.array([g_pos[0], g_pos[1], max(g.lift_z, top)])
+        place_yaw = yaw if kind == "block" and g.keep_block_yaw else 0.0
         track = slow = None
-        over_tol, lower_tol = 0.01, 0.006
+        over_tol, lower_tol = g.tol_over, g.tol_lower
         if kind == "cup":
             held, base = obj_name, self._cup_base
             track = lambda: self._aim_held_at(held, self.env.object_pose(base)[0][:2])  # noqa: E731
@@ -314,15 +344,17 @@ class ScriptedExpert:
         elif kind == "block" and cfg.careful_place:
             held, goal = obj_name, np.asarray(target_xy, dtype=float)
             track = lambda: self._aim_held_at(held, goal)  # noqa: E731
-            slow, over_tol, lower_tol = 0.10, 0.006, 0.004
+            slow = g.careful_lower_speed
+            over_tol, lower_tol = g.careful_tols
+        opened, closed = g.gripper_open, g.gripper_closed
         if cfg.careful_grasp:
             # Both legs are "descend", so a push while going down still retargets.
             descend = [
-                Waypoint(g_pos + [0.0, 0.0, CAREFUL_GRASP_HEIGHT], yaw, 0.0, tol=0.008, label="descend"),
+                Waypoint(g_pos + [0.0, 0.0, CAREFUL_GRASP_HEIGHT], yaw, opened, tol=0.008, label="descend"),
                 Waypoint(
                     g_pos,
                     yaw,
-                    0.0,
+                    opened,
                     tol=0.003,
                     hold=CAREFUL_GRASP_SETTLE,
                     label="descend",
@@ -330,20 +362,28 @@ class ScriptedExpert:
                 ),
             ]
         else:
-            descend = [Waypoint(g_pos, yaw, 0.0, tol=0.004, label="descend")]
+            descend = [Waypoint(g_pos, yaw, opened, tol=g.tol_descend, label="descend")]
         wps = [
-            Waypoint(above_obj, yaw, 0.0, tol=0.012, label="approach"),
+            Waypoint(above_obj, yaw, opened, tol=g.tol_approach, label="approach"),
             *descend,
-            Waypoint(g_pos, yaw, 1.0, hold=8, label="grasp"),
-            Waypoint(lift, yaw, 1.0, tol=0.015, label="lift"),
+            Waypoint(g_pos, yaw, closed, hold=g.grasp_hold, label="grasp"),
+            Waypoint(lift, yaw, closed, tol=g.tol_lift, label="lift"),
             Waypoint(
-                self._via(lift, above_t, lift[2]), (yaw + place_yaw) / 2, 1.0, tol=0.03, label="transit"
+                self._via(lift, above_t, lift[2]),
+                (yaw + place_yaw) / 2,
+                closed,
+                tol=g.tol_transit,
+                label="transit",
             ),
-            Waypoint(above_t, place_yaw, 1.0, tol=over_tol, label="over_target", track=track),
-            Waypoint(t, place_yaw, 1.0, tol=lower_tol, label="lower", track=track, max_speed=slow),
-            Waypoint(t, place_yaw, 0.0, hold=6, label="release"),
+            Waypoint(above_t, place_yaw, closed, tol=over_tol, label="over_target", track=track),
+            Waypoint(t, place_yaw, closed, tol=lower_tol, label="lower", track=track, max_speed=slow),
+            Waypoint(t, place_yaw, opened, hold=g.release_hold, label="release"),
             Waypoint(
-                np.array([t[0], t[1], max(0.15, above_t[2])]), place_yaw, 0.0, tol=0.02, label="retreat"
+                np.array([t[0], t[1], max(g.retreat_z, above_t[2])]),
+                place_yaw,
+                opened,
+                tol=g.tol_retreat,
+                label="retreat",
             ),
         ]
         for w in wps:
@@ -356,7 +396,9 @@ class ScriptedExpert:
         wp = self.plan[self.k]
         if wp.label != "transit" or self.retries >= 2:
             return
-        if self.env.object_pose(wp.obj)[0][2] > 0.03 + (0.0 if "cup" not in wp.obj else 0.03):
+        if self.env.object_pose(wp.obj)[0][2] > self.geometry.dropped_z + (
+            0.0 if "cup" not in wp.obj else 0.03
+        ):
             return
         self._replan(wp.obj)
         self.retries += 1
@@ -376,14 +418,14 @@ class ScriptedExpert:
         env = self.env
         if self.k >= len(self.plan):
             self.done = True
-            return np.r_[
-                np.zeros(len(env.action_layout.arm_dims)), self.plan[-1].gripper if self.plan else 0.0
-            ]
+            return env.arm.expert_hold(
+                env, self.plan[-1].gripper if self.plan else self.geometry.gripper_open
+            )
         self._retry_if_dropped()
         wp = self.plan[self.k]
         if wp.track is not None:
             wp.pos = np.r_[wp.track(), wp.pos[2]]
-        q = env.q_cmd
+        q = env.embodiment.joints_to_rad(env.q_cmd)
         p, R = self.kin.fk(q)
         err = wp.pos - p
         dist = float(np.linalg.norm(err))
@@ -393,40 +435,28 @@ class ScriptedExpert:
         cap = min(self.speed, wp.max_speed or self.speed)
         if n > cap:
             v *= cap / n
-        R_des = rot_z(wp.yaw) @ self.R_ref
-        w = 3.0 * rotation_error(R, R_des)
-        wn = np.linalg.norm(w)
-        if wn > 1.2:
-            w *= 1.2 / wn
-        twist = np.r_[v, w]
-        reached = dist < wp.tol and (wp.label != "descend" or abs(env.gripper - 0.0) < 0.3)
+        rot_des = rot_z(wp.yaw) @ self.R_ref
+        reached = dist < wp.tol and (wp.label != "descend" or env.gripper < self.geometry.open_below)
         if wp.hold and reached:
             self.hold += 1
             if self.hold >= wp.hold:
                 self.k, self.hold = self.k + 1, 0
         elif reached:
             self.k += 1
-        if env.action_mode == EE_DELTA:
-            return np.r_[twist / HZ, wp.gripper].astype(np.float32)
-        return np.r_[self.kin.joint_velocities(q, twist), wp.gripper].astype(np.float32)
-
-
-#: ``ee_delta`` demos: TCP-velocity noise (m/s) per rad/s of joint noise, about the Panda's reach.
-EE_NOISE_PER_JOINT_NOISE = 0.5
+        return env.arm.expert_command(env, self.kin, q, (p, R), v, rot_des, wp.gripper)
 
 
 @dataclass
 class ExecutionNoise:
-    """Smooth (Ornstein-Uhlenbeck) noise added to the executed action in transit: joint velocities
-    (rad/s), or with ``ee_delta=True`` the TCP's translation (``n_joints`` 3, in m/s, added as its
-    change over one control period)."""
+    """Smooth (Ornstein-Uhlenbeck) noise for the executed action in transit: a velocity offset per
+    control period (joint velocities in rad/s, or a TCP velocity in m/s), which the arm adds to what
+    it executes (``SimRobot.perturbed``)."""
 
+    n_joints: int  # entries of the offset
+    hz: float  # the arm's control rate
     scale: float = 0.08  # rad/s
     theta: float = 1.5  # 1/s mean reversion
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
-    n_joints: int = N_ARM
-    hz: float = HZ
-    ee_delta: bool = False
     _x: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -436,20 +466,12 @@ class ExecutionNoise:
         self._x = np.zeros(self.n_joints)
 
     def advance(self) -> np.ndarray:
-        """One control period of the noise process: the joint-velocity offset (rad/s) now."""
+        """One control period of the noise process: the offset now."""
         dt = 1.0 / self.hz
         self._x += -self.theta * self._x * dt + self.scale * np.sqrt(2 * self.theta * dt) * self.rng.normal(
             size=self.n_joints
         )
         return self._x
-
-    def __call__(self, action: np.ndarray, active: bool) -> np.ndarray:
-        self.advance()
-        if not active:
-            return action
-        out = np.array(action, dtype=np.float32, copy=True)
-        out[: self.n_joints] += self._x / self.hz if self.ee_delta else self._x
-        return out
 
 
 NOISY_PHASES = ("approach", "transit", "retreat")
@@ -457,8 +479,9 @@ NOISY_PHASES = ("approach", "transit", "retreat")
 
 @dataclass
 class SidewaysPush:
-    """A keyboard-like push: a Cartesian velocity along +-y (through IK) added to the *executed*
-    action for a short window early in the episode; the recorded action stays the expert's.
+    """A keyboard-like push: a Cartesian velocity along +-y added to the *executed* action for a
+    short window early in the episode; the recorded action stays the expert's. Its speeds and
+    window are the arm's (``SimRobot.sideways_push``).
 
     Steering moves the arm sideways in just this way, so demos that recover from such pushes keep
     steered states in the data's distribution (the prototype's steered episodes that never picked
@@ -467,16 +490,14 @@ class SidewaysPush:
     other block means that block, so the data never teaches the policy to undo a steer.
     """
 
+    kin: Kinematics  # the expert's: the push moves the frame the expert moves
     prob: float = 0.0  # share of episodes with one push
     speed: tuple[float, float] = (0.05, 0.12)  # m/s, like a held arrow key (0.1 m/s)
     duration: tuple[int, int] = (4, 15)  # control steps
     start: tuple[int, int] = (0, 25)  # steps after reset: while the block choice is made
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
-    kin: Kinematics | None = None  # pass the expert's: building the Panda model costs per episode
 
     def __post_init__(self) -> None:
-        if self.kin is None:
-            self.kin = EMBODIMENT.kinematics()
         self.reset()
 
     def reset(self) -> None:
@@ -487,61 +508,42 @@ class SidewaysPush:
             v = float(self.rng.uniform(*self.speed)) * (1.0 if self.rng.random() < 0.5 else -1.0)
             self.window = (t0, t0 + n, v)
 
+    def active(self, step: int) -> bool:
+        return self.window is not None and self.window[0] <= step < self.window[1]
+
     def joint_velocity(self, q: np.ndarray, step: int) -> np.ndarray | None:
         """The push's joint velocities (rad/s) at ``q`` (rad), or None outside its window."""
-        if self.window is None or not (self.window[0] <= step < self.window[1]):
+        if not self.active(step):
             return None
         return self.kin.joint_velocities(
             q, np.array([0.0, self.window[2], 0.0, 0.0, 0.0, 0.0]), position_only=True
         )
 
-    def __call__(self, action: np.ndarray, q: np.ndarray, step: int, ee_delta: bool = False) -> np.ndarray:
-        """``action`` with the push added: through the IK, or (``ee_delta``) as the TCP's sideways
-        change over one control period."""
-        if self.window is None or not (self.window[0] <= step < self.window[1]):
-            return action
-        out = np.array(action, dtype=np.float32, copy=True)
-        if ee_delta:
-            out[1] += self.window[2] / HZ
-        else:
-            out[:N_ARM] += self.joint_velocity(q, step)
-        return out
-
 
 def run_expert_episode(
-    env: FlowControlPandaEnv,
+    env: TabletopEnv,
     seed: int,
     config: ExpertConfig | None = None,
     noise: float = 0.0,
     on_step=None,
-    settle_steps: int = 15,
+    settle_steps: int | None = None,
     push_prob: float = 0.0,
 ) -> dict:
-    """Run one expert episode from ``env.reset(seed=seed)``.
+    """Run one expert episode from ``env.reset(seed=seed)``, on whichever arm ``env`` has.
 
     ``on_step(obs, action, info)`` sees each step: the observation the action was chosen from,
-    the clean expert action, and the info after executing it (with noise, if any). When the plan
-    runs out without success, the scene gets ``settle_steps`` more steps (objects still falling).
+    the clean expert action, and the info after executing it (with noise and the push, if any).
+    When the plan runs out without success, the scene gets ``settle_steps`` more steps (objects
+    still falling; default: the arm's ``expert_settle_steps``).
     """
+    arm = env.arm
+    settle_steps = arm.expert_settle_steps if settle_steps is None else settle_steps
     obs, info = env.reset(seed=seed)
     expert = ScriptedExpert(env, config, seed=seed + 7919)
     expert.reset()
-    ee = env.action_mode == EE_DELTA
-    jitter = None
-    if noise > 0:
-        rng = np.random.default_rng(seed + 104729)
-        jitter = (
-            ExecutionNoise(scale=noise * EE_NOISE_PER_JOINT_NOISE, n_joints=3, ee_delta=True, rng=rng)
-            if ee
-            else ExecutionNoise(scale=noise, rng=rng)
-        )
+    jitter = arm.execution_noise(env, noise, np.random.default_rng(seed + 104729)) if noise > 0 else None
     push = (
-        SidewaysPush(
-            prob=push_prob,
-            start=expert.cfg.push_start_steps(HZ, SidewaysPush.start),
-            rng=np.random.default_rng(seed + 15485863),
-            kin=expert.kin,
-        )
+        arm.sideways_push(push_prob, np.random.default_rng(seed + 15485863), expert.kin, expert.cfg)
         if push_prob > 0
         else None
     )
@@ -551,11 +553,11 @@ def run_expert_episode(
     while not (terminated or truncated):
         action = expert.act()
         phases.append(expert.phase)
-        executed = jitter(action, expert.phase in NOISY_PHASES) if jitter else action
-        if push is not None:
-            executed = push(executed, env.q_cmd, steps, ee_delta=ee)
-            if push.window is not None and steps == push.window[1]:
-                expert.retarget_nearest()
+        offset = jitter.advance() if jitter is not None else None
+        noisy = offset if expert.phase in NOISY_PHASES else None
+        executed = arm.perturbed(env, action, noisy, push, steps)
+        if push is not None and push.window is not None and steps == push.window[1]:
+            expert.retarget_nearest()
         prev_obs = obs
         obs, _, terminated, truncated, info = env.step(executed)
         if on_step is not None:

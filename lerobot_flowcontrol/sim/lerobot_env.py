@@ -1,22 +1,25 @@
 """``--env.type=flowcontrol_panda`` / ``flowcontrol_so101``: the simulations as LeRobot ``EnvConfig``s
-for ``lerobot-eval``."""
+for ``lerobot-eval``, each a thin configuration of the one tabletop world (its arm's name, its
+cameras and action spaces)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.embodiment import PANDA, SO101
 from lerobot_flowcontrol.teleop.control_rate import require_control_rate
 
-from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
-from .env import ACTION_MODES, CAMERAS, _image_hw
-from .panda import EMBODIMENT
-from .so101 import CAMERAS as SO101_CAMERAS, EMBODIMENT as SO101_EMBODIMENT
-from .tabletop import VIDEO_CAMERA
-from .tasks import ALLOWED_GAPS_CM, SO101_TASKS, TASKS, make_task, task_for_target
+from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, SO101_TASKS, register_gym_envs
+from .robots import make_task, task_for_target
+from .robots.panda import CAMERAS as PANDA_CAMERAS
+from .robots.so101 import CAMERAS as SO101_CAMERAS
+from .tabletop import VIDEO_CAMERA, image_hw
+from .tasks import ALLOWED_GAPS_CM, TASKS
 
 
 def env_state_dim(task: str, gap_cm: int = 4, robot: str = "panda") -> int:
@@ -84,9 +87,96 @@ def _check_video_size(video_size: int) -> None:
         )
 
 
+@dataclass
+class TabletopEnvConfig(EnvConfig):
+    """What the arms' env configs share; a subclass names its arm and its defaults."""
+
+    robot: ClassVar[str]
+    robot_label: ClassVar[str]  # for errors: "the simulated <label>"
+    embodiment: ClassVar
+    all_tasks: ClassVar[tuple[str, ...]]
+    all_cameras: ClassVar[tuple[str, ...]]
+    gym_namespace: ClassVar[str]
+
+    task: str | None = "two_block"
+    fps: int = 0  # the arm's control rate (set by the subclass)
+    image_size: int = 224
+    cameras: list[str] = field(default_factory=list)
+    obs_images: bool = True
+    video_size: int = 96
+    action_mode: str = ""
+    gap_cm: int = 4
+    target: str = "any"
+    episode_length: int | None = None
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        require_control_rate(
+            self.embodiment, self.fps, "--env.fps", "--env.fps", what=f"the simulated {self.robot_label}"
+        )
+        if self.task not in self.all_tasks:
+            raise InvalidInputError(
+                f"--env.task must be one of {', '.join(self.all_tasks)}; got {self.task!r}"
+            )
+        if self.gap_cm not in ALLOWED_GAPS_CM:
+            raise InvalidInputError(f"--env.gap_cm must be one of {ALLOWED_GAPS_CM}; got {self.gap_cm}")
+        if self.action_mode not in self.embodiment.action_spaces:
+            raise InvalidInputError(
+                f"--env.action_mode must be one of {self.embodiment.action_spaces}; got {self.action_mode!r}"
+            )
+        _check_episode_length(
+            self.episode_length, task_for_target(self.task, self.gap_cm, self.robot, self.target), self.fps
+        )
+        hw = image_hw(self.image_size)
+        bad = [c for c in self.cameras if c not in self.all_cameras]
+        if bad:
+            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(self.all_cameras)}")
+        _check_video_size(self.video_size)
+        self.features, self.features_map = _features(
+            self.embodiment,
+            self.task,
+            self.gap_cm,
+            self.robot,
+            self.cameras,
+            self.obs_images,
+            hw,
+            self.action_mode,
+            self.video_size,
+        )
+
+    @property
+    def gym_id(self) -> str:
+        """The id LeRobot passes to ``gym.make``, registered on first use in whichever process asks.
+
+        ``lerobot-eval`` builds batched envs in forkserver workers, which unpickle this config and
+        ask for the id there; nothing else registers the plugin in those processes.
+        """
+        register_gym_envs()
+        return f"{self.gym_namespace}/{self.task}"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "image_size": self.image_size,
+            "cameras": tuple(self.cameras),
+            "obs_images": self.obs_images,
+            "video_size": self.video_size,
+            "action_mode": self.action_mode,
+            "gap_cm": self.gap_cm,
+            "target": self.target,
+            "max_episode_steps": self.episode_length,
+            "publish_to_bus": True,
+        }
+
+    def sim_settings(self) -> dict:
+        instruction = task_for_target(self.task, self.gap_cm, self.robot, self.target).instruction
+        return _sim_settings(self, super().sim_settings(), self.embodiment, self.action_mode, instruction)
+
+
 @EnvConfig.register_subclass("flowcontrol_panda")
 @dataclass
-class FlowControlPandaEnvConfig(EnvConfig):
+class FlowControlPandaEnvConfig(TabletopEnvConfig):
     """The simulated DROID-like Panda. ``task``: two_block | five_block | marker_bowl | cup_stack.
 
     ``image_size`` is the camera height = width (0 is rejected). ``obs_images=false`` gives a
@@ -105,138 +195,39 @@ class FlowControlPandaEnvConfig(EnvConfig):
     steers one robot).
     """
 
-    task: str | None = "two_block"
-    fps: int = EMBODIMENT.control_hz
-    image_size: int = 224
-    cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
-    obs_images: bool = True
-    video_size: int = 96
+    robot: ClassVar[str] = "panda"
+    robot_label: ClassVar[str] = "robot"
+    embodiment: ClassVar = PANDA
+    all_tasks: ClassVar[tuple[str, ...]] = TASKS
+    all_cameras: ClassVar[tuple[str, ...]] = PANDA_CAMERAS
+    gym_namespace: ClassVar[str] = GYM_NAMESPACE
+
+    fps: int = PANDA.control_hz
+    cameras: list[str] = field(default_factory=lambda: list(PANDA_CAMERAS))
     action_mode: str = "joint_velocity"
-    gap_cm: int = 4
-    target: str = "any"
-    episode_length: int | None = None
-    features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=dict)
-
-    def __post_init__(self):
-        require_control_rate(EMBODIMENT, self.fps, "--env.fps", "--env.fps", what="the simulated robot")
-        if self.task not in TASKS:
-            raise InvalidInputError(f"--env.task must be one of {', '.join(TASKS)}; got {self.task!r}")
-        if self.gap_cm not in ALLOWED_GAPS_CM:
-            raise InvalidInputError(f"--env.gap_cm must be one of {ALLOWED_GAPS_CM}; got {self.gap_cm}")
-        if self.action_mode not in ACTION_MODES:
-            raise InvalidInputError(
-                f"--env.action_mode must be one of {ACTION_MODES}; got {self.action_mode!r}"
-            )
-        _check_episode_length(
-            self.episode_length, task_for_target(self.task, self.gap_cm, "panda", self.target), self.fps
-        )
-        hw = _image_hw(self.image_size)
-        bad = [c for c in self.cameras if c not in CAMERAS]
-        if bad:
-            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(CAMERAS)}")
-        _check_video_size(self.video_size)
-        self.features, self.features_map = _features(
-            EMBODIMENT,
-            self.task,
-            self.gap_cm,
-            "panda",
-            self.cameras,
-            self.obs_images,
-            hw,
-            self.action_mode,
-            self.video_size,
-        )
-
-    @property
-    def gym_id(self) -> str:
-        """The id LeRobot passes to ``gym.make``, registered on first use in whichever process asks.
-
-        ``lerobot-eval`` builds batched envs in forkserver workers, which unpickle this config and
-        ask for the id there; nothing else registers the plugin in those processes.
-        """
-        register_gym_envs()
-        return f"{GYM_NAMESPACE}/{self.task}"
-
-    @property
-    def gym_kwargs(self) -> dict:
-        return {
-            "image_size": self.image_size,
-            "cameras": tuple(self.cameras),
-            "obs_images": self.obs_images,
-            "video_size": self.video_size,
-            "action_mode": self.action_mode,
-            "gap_cm": self.gap_cm,
-            "target": self.target,
-            "max_episode_steps": self.episode_length,
-            "publish_to_bus": True,
-        }
-
-    def sim_settings(self) -> dict:
-        instruction = task_for_target(self.task, self.gap_cm, "panda", self.target).instruction
-        return _sim_settings(self, super().sim_settings(), EMBODIMENT, self.action_mode, instruction)
 
 
 @EnvConfig.register_subclass("flowcontrol_so101")
 @dataclass
-class FlowControlSO101EnvConfig(EnvConfig):
+class FlowControlSO101EnvConfig(TabletopEnvConfig):
     """The simulated SO-101 arm, in ``so101_follower``'s units (degrees, gripper 0-100).
 
     ``task``: two_block. ``cameras``: front, wrist; ``image_size`` their height = width
     (``obs_images=false``: state only, plus the front camera at ``video_size`` as
     ``observation.images.video`` for ``lerobot-eval``'s videos, as for the Panda). ``target``: ``any``, ``left`` or
     ``right`` (as for the Panda). ``episode_length``: control steps, default the task's time limit.
-    ``fps`` is the SO-101 embodiment's control rate (another value is refused). Observations are
-    published for simulated operators as for the Panda.
+    ``fps`` is the SO-101 embodiment's control rate (another value is refused). ``action_mode``:
+    ``joint_position`` (``so101_follower``'s). Observations are published for simulated operators
+    as for the Panda.
     """
 
-    task: str | None = "two_block"
-    fps: int = SO101_EMBODIMENT.control_hz
-    image_size: int = 224
+    robot: ClassVar[str] = "so101"
+    robot_label: ClassVar[str] = "SO-101"
+    embodiment: ClassVar = SO101
+    all_tasks: ClassVar[tuple[str, ...]] = SO101_TASKS
+    all_cameras: ClassVar[tuple[str, ...]] = SO101_CAMERAS
+    gym_namespace: ClassVar[str] = SO101_GYM_NAMESPACE
+
+    fps: int = SO101.control_hz
     cameras: list[str] = field(default_factory=lambda: list(SO101_CAMERAS))
-    obs_images: bool = True
-    video_size: int = 96
-    target: str = "any"
-    episode_length: int | None = None
-    features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=dict)
-
-    def __post_init__(self):
-        require_control_rate(
-            SO101_EMBODIMENT, self.fps, "--env.fps", "--env.fps", what="the simulated SO-101"
-        )
-        if self.task not in SO101_TASKS:
-            raise InvalidInputError(f"--env.task must be one of {', '.join(SO101_TASKS)}; got {self.task!r}")
-        _check_episode_length(
-            self.episode_length, task_for_target(self.task, 4, "so101", self.target), self.fps
-        )
-        hw = _image_hw(self.image_size)
-        bad = [c for c in self.cameras if c not in SO101_CAMERAS]
-        if bad:
-            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(SO101_CAMERAS)}")
-        _check_video_size(self.video_size)
-        self.features, self.features_map = _features(
-            SO101_EMBODIMENT, self.task, 4, "so101", self.cameras, self.obs_images, hw, None, self.video_size
-        )
-
-    @property
-    def gym_id(self) -> str:
-        """Registered on first use in whichever process asks (see FlowControlPandaEnvConfig.gym_id)."""
-        register_gym_envs()
-        return f"{SO101_GYM_NAMESPACE}/{self.task}"
-
-    @property
-    def gym_kwargs(self) -> dict:
-        return {
-            "image_size": self.image_size,
-            "cameras": tuple(self.cameras),
-            "obs_images": self.obs_images,
-            "video_size": self.video_size,
-            "target": self.target,
-            "max_episode_steps": self.episode_length,
-            "publish_to_bus": True,
-        }
-
-    def sim_settings(self) -> dict:
-        instruction = task_for_target(self.task, 4, "so101", self.target).instruction
-        return _sim_settings(self, super().sim_settings(), SO101_EMBODIMENT, "joint_position", instruction)
+    action_mode: str = "joint_position"

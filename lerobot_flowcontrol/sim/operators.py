@@ -28,12 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import FlowControlError, InvalidInputError
-from lerobot_flowcontrol.embodiment import Embodiment
+from lerobot_flowcontrol.embodiment import PANDA, Embodiment
 from lerobot_flowcontrol.teleop.bus import BUS
 from lerobot_flowcontrol.teleop.keymaps import DEFAULT_KEYMAP, KeyState
 from lerobot_flowcontrol.teleop.keys import ScriptedKeySource, register_key_source
 
-from .panda import EMBODIMENT
 from .robots import sim_robot_of
 
 # On the Panda; scaled by the simulated robot's operator_scale.
@@ -80,7 +79,7 @@ class SimulatedOperator:
         skill: OperatorSkill | str = "average",
         target: str | None = None,
         seed: int = 0,
-        embodiment: Embodiment = EMBODIMENT,
+        embodiment: Embodiment = PANDA,
     ) -> None:
         self.skill = SKILLS[skill] if isinstance(skill, str) else skill
         self.hz = embodiment.control_hz

@@ -1,4 +1,5 @@
-"""MuJoCo scene: the Panda on a table, DROID-like cameras, and each task's objects.
+"""The tabletop world in MuJoCo: the room, the table and its scene camera, each task's objects and
+fixtures, built around one arm (:mod:`lerobot_flowcontrol.sim.robots` gives its spec and its table).
 
 Frame: the robot base is the world origin, the table top is z = 0, +x points away from the robot,
 +y to its left (the keyboard's "left"), +z up.
@@ -11,10 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .mujoco_gl import mujoco
-from .panda import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN, KP, urdf_text
 
-TABLE_SIZE = (0.45, 0.6, 0.02)  # half sizes
-TABLE_CENTER_X = 0.4
 BLOCK_HALF = 0.01  # 2 cm blocks
 
 COLORS = {
@@ -76,59 +74,23 @@ class SceneLayout:
         return objects + [[n + FIXTURE_XY_DIM * j, FIXTURE_XY_DIM] for j in range(len(self.fixtures))]
 
 
-def _robot_spec() -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_string(urdf_text())
-    spec.compiler.fusestatic = False  # keep panda_hand_tcp, the frame Pinocchio uses
-    spec.option.timestep = 0.002
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.noslip_iterations = 2
-    for body in spec.bodies:
-        if body.name.startswith("panda_"):
-            body.gravcomp = 1.0
-    for geom in spec.geoms:
-        geom.rgba = COLORS["white"]
-        geom.condim = 4
-        geom.friction = (1.0, 0.01, 0.001)
-    for name in ("panda_leftfinger", "panda_rightfinger", "panda_hand"):
-        for geom in spec.body(name).geoms:
-            geom.rgba = COLORS["dark"]
-            geom.friction = (1.5, 0.02, 0.002)
-            geom.condim = 6
-            geom.solref = (0.01, 1)
-    for i, jname in enumerate(ARM_JOINTS):
-        j = spec.joint(jname)
-        j.armature = 0.1
-        j.damping = (1.0, 0.0, 0.0)
-        act = spec.add_actuator(name=f"act_{jname}", target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.set_to_position(kp=float(KP[i]), kv=float(KP[i]) / 10)
-        act.ctrlrange = j.range
-        act.ctrllimited = True
-    for jname in FINGER_JOINTS:
-        j = spec.joint(jname)
-        j.armature = 0.01
-        j.damping = (2.0, 0.0, 0.0)
-    act = spec.add_actuator(name="act_gripper", target=FINGER_JOINTS[0], trntype=mujoco.mjtTrn.mjTRN_JOINT)
-    act.set_to_position(kp=300.0, kv=20.0)
-    act.ctrlrange = (0.0, FINGER_OPEN)
-    act.ctrllimited = True
-    act.forcerange = (-40.0, 40.0)
-    act.forcelimited = True
-    # Pinch-grasp contact point and a frame for the wrist camera.
-    tcp = spec.body("panda_hand_tcp")
-    tcp.add_site(name="tcp", pos=(0, 0, 0), size=(0.004, 0, 0), rgba=(0, 0, 0, 0))
-    hand = spec.body("panda_hand")
-    # Looks along the hand's +z (toward the fingertips), mounted behind and above the fingers.
-    hand.add_camera(name="wrist", pos=(0.06, 0.0, 0.03), quat=_quat_look_along_z(), fovy=80)
-    return spec
+@dataclass(frozen=True)
+class Table:
+    """Where an arm's tabletop stands: the table (its half sizes and centre, in the arm's base frame),
+    the light over it, the scene camera, and where the objects wait before a reset places them."""
+
+    half_size: tuple[float, float, float]
+    center_x: float
+    light_pos: tuple[float, float, float]
+    camera: str  # the scene camera's name (``render()`` shows it)
+    camera_pos: tuple[float, float, float]
+    camera_target: tuple[float, float, float]
+    camera_fovy: float
+    spawn_y: tuple[float, float]  # object k waits at (center_x, y0 + dy * k, 0.05)
 
 
-def _quat_look_along_z() -> tuple[float, float, float, float]:
-    # MuJoCo cameras look along their -z; a half turn about x makes them look along the body's +z.
-    return (0.0, 1.0, 0.0, 0.0)
-
-
-def _add_world(spec: mujoco.MjSpec, image_size: tuple[int, int]) -> None:
+def add_world(spec: mujoco.MjSpec, table: Table, image_size: tuple[int, int]) -> None:
+    """The room around an arm: render settings, the light, the floor, the table and the scene camera."""
     spec.visual.quality.offsamples = 0
     spec.visual.global_.offwidth = max(image_size[1], 64)
     spec.visual.global_.offheight = max(image_size[0], 64)
@@ -137,7 +99,7 @@ def _add_world(spec: mujoco.MjSpec, image_size: tuple[int, int]) -> None:
     world = spec.worldbody
     world.add_light(
         name="sun",
-        pos=(0.6, 0.0, 1.6),
+        pos=table.light_pos,
         dir=(0.1, 0.2, -1),
         castshadow=False,
         diffuse=(0.5, 0.5, 0.5),
@@ -153,19 +115,17 @@ def _add_world(spec: mujoco.MjSpec, image_size: tuple[int, int]) -> None:
     world.add_geom(
         name="table",
         type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=TABLE_SIZE,
-        pos=(TABLE_CENTER_X, 0, -TABLE_SIZE[2]),
+        size=table.half_size,
+        pos=(table.center_x, 0, -table.half_size[2]),
         rgba=COLORS["wood"],
         friction=(1.0, 0.01, 0.001),
     )
-    # DROID's external camera sits to the side of the robot, looking at the workspace.
     world.add_camera(
-        name="scene", pos=SCENE_CAMERA_POS, xyaxes=look_at(SCENE_CAMERA_POS, SCENE_CAMERA_TARGET), fovy=45
+        name=table.camera,
+        pos=table.camera_pos,
+        xyaxes=look_at(table.camera_pos, table.camera_target),
+        fovy=table.camera_fovy,
     )
-
-
-SCENE_CAMERA_POS = (0.95, -0.42, 0.42)
-SCENE_CAMERA_TARGET = (0.48, 0.0, 0.02)
 
 
 def look_at(pos, target) -> tuple[float, ...]:
@@ -299,14 +259,17 @@ def _quat_zy(yaw: float, tilt: float) -> tuple[float, float, float, float]:
     )
 
 
-def build_model(layout: SceneLayout, image_size: tuple[int, int] = (224, 224)) -> mujoco.MjModel:
-    """Compile the robot, the world and the layout's objects (initial poses are set at reset)."""
-    spec = _robot_spec()
-    _add_world(spec, image_size)
+def build_model(arm, layout: SceneLayout, image_size: tuple[int, int] = (224, 224)) -> mujoco.MjModel:
+    """Compile ``arm`` (a :class:`~lerobot_flowcontrol.sim.robots.SimRobot`: its MuJoCo spec and its
+    table), the room and the layout's objects (initial poses are set at reset)."""
+    spec = arm.robot_spec()
+    table = arm.table
+    add_world(spec, table, image_size)
     for fix in layout.fixtures:
         (add_hole if fix.kind == "hole" else add_bowl)(spec, fix)
+    y0, dy = table.spawn_y
     for k, obj in enumerate(layout.objects):
-        far = (TABLE_CENTER_X, -0.5 + 0.1 * k, 0.05)
+        far = (table.center_x, y0 + dy * k, 0.05)
         rgba = COLORS[obj.color]
         if obj.kind == "cup":
             add_cup(spec, obj, far, rgba)

@@ -1,7 +1,8 @@
-"""What the simulated envs share: free objects and fixtures read back, the "reached" test, the
-observation dict, the success verdict and the cameras. A subclass builds ``model`` / ``data`` and
-the address tables (``_obj_names``, ``_obj_qadr``, ``_fixture_names``), and gives ``q``,
-``gripper`` and ``tcp_pos`` in its robot's units.
+"""The one tabletop env: an arm (:class:`~lerobot_flowcontrol.sim.robots.SimRobot`) on its table
+with a task's objects. It runs the episode (reset, step, verdicts, observations, cameras); the arm
+says what differs from one robot to the next (its model, action units and control, the start
+posture, the reach thresholds). A robot's env is a subclass that names its arm and documents its
+spec (``FlowControlPandaEnv``, ``FlowControlSO101Env``).
 
 With ``publish_to_bus`` (``lerobot-eval`` sets it through the ``EnvConfig``) every observation is
 also published on the observation bus, with the env itself, so a simulated operator in the same
@@ -11,24 +12,41 @@ process can watch the scene the policy acts in. The joint state is not published
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.teleop.bus import BUS
 
 from .mujoco_gl import mujoco
+from .scene import build_model
+from .tasks import Task
 
 #: The camera name of the video frame a camera-less observation carries (``video_size``).
 VIDEO_CAMERA = "video"
 
 
+def image_hw(image_size) -> tuple[int, int]:
+    hw = (image_size, image_size) if isinstance(image_size, int) else tuple(int(v) for v in image_size)
+    if len(hw) != 2 or min(hw) <= 0:
+        raise InvalidInputError(f"image_size must be a positive int or (height, width), got {image_size!r}")
+    return hw
+
+
 class TabletopEnv(gym.Env):
-    reach_height: float = 0.06  # TCP below this (m) over an object counts as "reached" it
-    reach_radius: float = 0.035  # ... within this distance (xy) of the object's centre
-    scene_camera: str = "scene"  # what ``render()`` shows
+    """The tabletop world around ``arm``; a subclass names its arm (``arm = PANDA``) and inherits
+    the rest. The arm's facts are class attributes too, so code can ask the class."""
+
+    arm: ClassVar  # the SimRobot a subclass names
+    embodiment: ClassVar
+    control_hz: ClassVar[int]
+    robot: ClassVar[str]  # the arm's name (``panda``, ``so101``): ``--robot``'s value
+    reach_height: ClassVar[float]  # the TCP below this (m) over an object counts as "reached" it
+    reach_radius: ClassVar[float]  # ... within this distance (xy) of the object's centre
+    scene_camera: ClassVar[str]  # what ``render()`` shows
     publish_to_bus: bool = False
     _published: int = 0  # observations published: the key sources' tick (see teleop.bus)
     view_size: tuple[int, int] | None = None  # (h, w) of ``render()``'s picture; None: the cameras' size
@@ -38,7 +56,141 @@ class TabletopEnv(gym.Env):
     # videos from the observation's first image, and stops on an env that has none.
     video_size: int = 0
 
-    # -- state access ------------------------------------------------------------------------
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        arm = cls.__dict__.get("arm")
+        if arm is not None:
+            cls.embodiment = arm.embodiment
+            cls.control_hz = arm.embodiment.control_hz
+            cls.robot = arm.name
+            cls.reach_height, cls.reach_radius = arm.reach_height, arm.reach_radius
+            cls.scene_camera = arm.table.camera
+            cls.metadata = {"render_modes": ["rgb_array"], "render_fps": cls.control_hz}
+
+    def __init__(
+        self,
+        task: str = "two_block",
+        image_size: int | tuple[int, int] = 224,
+        cameras: tuple[str, ...] | None = None,
+        action_mode: str | None = None,
+        gap_cm: int = 4,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = "rgb_array",
+        obs_images: bool = True,
+        target: str = "any",
+        publish_to_bus: bool = False,
+        video_size: int = 0,
+    ) -> None:
+        super().__init__()
+        arm = self.arm
+        self.publish_to_bus = publish_to_bus
+        action_mode = action_mode or arm.embodiment.action_spaces[0]
+        if action_mode not in arm.embodiment.action_spaces:
+            raise InvalidInputError(
+                f"action_mode must be one of {arm.embodiment.action_spaces} (the simulated {arm.name}'s), "
+                f"got {action_mode!r}"
+            )
+        cameras = arm.cameras if cameras is None else cameras
+        unknown = [c for c in cameras if c not in arm.cameras]
+        if unknown:
+            raise InvalidInputError(f"unknown cameras {unknown}; available: {arm.cameras}")
+        self.task: Task = arm.make_task(task, gap_cm=gap_cm, target=target)
+        self.task_name = task
+        self.task_description = self.task.instruction
+        self.image_hw = image_hw(image_size)
+        self.cameras = tuple(cameras) if obs_images else ()
+        self.video_size = 0 if obs_images else int(video_size)
+        self.action_mode = action_mode
+        self.action_layout = self.embodiment.action_layout(action_mode)
+        self.render_mode = render_mode
+        self._max_episode_steps = max_episode_steps or int(self.task.max_seconds * self.control_hz)
+        self.layout = self.task.layout()
+        self.model = build_model(arm, self.layout, self.image_hw)
+        self.model.opt.timestep = 1.0 / (self.control_hz * arm.substeps)
+        self.data = mujoco.MjData(self.model)
+        arm.bind(self)
+        self._tcp_site = self.model.site(arm.tcp_site).id
+        self._obj_names = [o.name for o in self.layout.objects]
+        self._obj_qadr = {n: self.model.joint(f"{n}_free").qposadr[0] for n in self._obj_names}
+        self._obj_dadr = {n: self.model.joint(f"{n}_free").dofadr[0] for n in self._obj_names}
+        self._fixture_names = [f.name for f in self.layout.fixtures]
+        self._renderer: mujoco.Renderer | None = None
+        self.q_cmd = np.asarray(arm.start_q, dtype=float).copy()
+        self.facts: dict = {}
+        self._fixture_xy: dict[str, np.ndarray] = {}
+        self._steps = 0
+        self._reached: str = ""
+
+        obs = {}
+        if (pixels := self._pixels_space()) is not None:
+            obs["pixels"] = pixels
+        obs["agent_pos"] = spaces.Box(-np.inf, np.inf, (self.embodiment.state_dim,), np.float32)
+        n_env = self.layout.environment_state_dim
+        obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n_env,), np.float32)
+        self.observation_space = spaces.Dict(obs)
+        low, high = arm.action_bounds(self)
+        self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+    # -- state access, in the robot's units ----------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        """Measured arm joints."""
+        return self.embodiment.joints_from_rad(self.data.qpos[self._arm_qadr])
+
+    @property
+    def gripper(self) -> float:
+        """Measured gripper, in the embodiment's range (0 = open)."""
+        return self.arm.gripper_reading(self)
+
+    @property
+    def tcp_pos(self) -> np.ndarray:
+        """The arm's TCP (its ``tcp_site``: the point an expert puts on an object), m, base frame."""
+        return self.data.site_xpos[self._tcp_site].copy()
+
+    @property
+    def tcp_rot(self) -> np.ndarray:
+        return self.data.site_xmat[self._tcp_site].reshape(3, 3).copy()
+
+    # -- gym API ---------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.model, self.data)
+        poses, fixtures, self.facts = self.task.sample(self.np_random)
+        for name, xy in fixtures.items():
+            self.model.body_pos[self.model.body(name).id, :2] = xy
+            self._fixture_xy[name] = np.asarray(xy, dtype=float)
+        for name, pose in poses.items():
+            a = self._obj_qadr[name]
+            self.data.qpos[a : a + 3] = pose.pos
+            self.data.qpos[a + 3 : a + 7] = [np.cos(pose.yaw / 2), 0, 0, np.sin(pose.yaw / 2)]
+        self.arm.hold_posture(self, self.arm.start_posture(self, options))
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(self.arm.reset_settle_steps):  # objects settle on the table, the arm held
+            mujoco.mj_step(self.model, self.data)
+        self._steps = 0
+        self._reached = ""
+        return self._observe(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        layout = self.action_layout
+        if action.shape != (layout.dim,):
+            raise InvalidInputError(
+                f"a {self.action_mode} action has {layout.dim} entries ({list(layout.names)}), got shape "
+                f"{action.shape}"
+            )
+        if not np.isfinite(action).all():
+            raise InvalidInputError(f"action has NaN/inf entries: {action}")
+        self.arm.command(self, action)
+        for _ in range(self.arm.substeps):
+            mujoco.mj_step(self.model, self.data)
+        self._steps += 1
+        self._update_reached()
+        info = self._info()
+        terminated = bool(info["is_success"] or info["failed"])
+        truncated = self._steps >= self._max_episode_steps
+        return self._observe(), float(info["is_success"]), terminated, truncated, info
+
     def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         a = self._obj_qadr[name]
         return self.data.qpos[a : a + 3].copy(), self.data.qpos[a + 3 : a + 7].copy()

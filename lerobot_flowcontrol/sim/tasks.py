@@ -1,7 +1,9 @@
-"""The paper's four tasks: layout, seeded initial state and success test.
+"""The paper's four tasks: layout, seeded initial state and success test, for any arm.
 
-All distances in metres, in the robot base frame (+x forward, +y left, table top z = 0).
-Randomisation ranges (uniform, from the episode seed):
+All distances in metres, in the robot base frame (+x forward, +y left, table top z = 0). A task
+is made for an arm (``lerobot_flowcontrol.sim.robots.make_task``): on the arm's table, and laid
+out within its reach where the arm says so (the SO-101's ``two_block``). Randomisation ranges
+(uniform, from the episode seed), as laid out for the Panda:
 
 - ``two_block``: hole at (0.55, 0) +- 1 cm; red blocks 10 cm left/right of it, +- 1 cm each, yaw +- 10 deg.
 - ``five_block``: blocks red, black, yellow, blue, green in a line along y at x = 0.56 with a gap of
@@ -17,9 +19,6 @@ Randomisation ranges (uniform, from the episode seed):
 ``right`` (only that block counts), so a success rate measures whether a person's intent was
 followed. The simulated operator's goal is the same word.
 
-The SO-101 has its own ``two_block`` (:class:`SO101TwoBlock`), scaled to a 30 cm arm:
-hole at (0.20, 0) +- 1 cm, blocks 8 cm left/right of it, +- 1 cm each, yaw +- 10 deg, on a
-50 x 60 cm table.
 """
 
 from __future__ import annotations
@@ -30,8 +29,7 @@ import numpy as np
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
 
-from .scene import BLOCK_HALF, CUP_HEIGHT, TABLE_CENTER_X, TABLE_SIZE, Fixture, FreeObject, SceneLayout
-from .so101 import TABLE_CENTER_X as SO101_TABLE_CENTER_X, TABLE_HALF as SO101_TABLE_HALF
+from .scene import BLOCK_HALF, CUP_HEIGHT, Fixture, FreeObject, SceneLayout, Table
 
 TASKS = ("two_block", "five_block", "marker_bowl", "cup_stack")
 FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
@@ -63,18 +61,17 @@ class Task:
     name: str = ""
     instruction: str = ""
     max_seconds: float = 30.0
-    table_center_x: float = TABLE_CENTER_X
-    table_half: tuple[float, float] = (TABLE_SIZE[0], TABLE_SIZE[1])
-
     targets: tuple[str, ...] = ("any",)  # what ``target`` may be for this task
 
-    def __init__(self, gap_cm: int = 4, target: str = "any") -> None:
+    def __init__(self, gap_cm: int = 4, target: str = "any", *, table: Table) -> None:
+        """``table``: the arm's (its ``SimRobot.table``); off it, an object counts as dropped."""
         if target not in self.targets:
             raise InvalidInputError(
                 f"the {self.name} task's target must be one of {', '.join(self.targets)}; got {target!r}"
             )
         self.gap_cm = gap_cm
         self.target = target
+        self.table = table
 
     def layout(self) -> SceneLayout:
         raise NotImplementedError
@@ -95,8 +92,8 @@ class Task:
     def off_table(self, pos: np.ndarray) -> bool:
         return bool(
             pos[2] < -0.05
-            or abs(pos[0] - self.table_center_x) > self.table_half[0] + 0.02
-            or abs(pos[1]) > self.table_half[1] + 0.02
+            or abs(pos[0] - self.table.center_x) > self.table.half_size[0] + 0.02
+            or abs(pos[1]) > self.table.half_size[1] + 0.02
         )
 
     @staticmethod
@@ -261,45 +258,4 @@ class CupStack(Task):
         return False
 
 
-class SO101TwoBlock(TwoBlock):
-    """two_block for the SO-101: the same blocks and hole, within a 30 cm arm's top-down reach."""
-
-    hole_x = 0.20
-    block_dy = 0.08
-    table_center_x = SO101_TABLE_CENTER_X
-    table_half = SO101_TABLE_HALF[:2]
-
-
-_REGISTRY = {cls.name: cls for cls in (TwoBlock, FiveBlock, MarkerBowl, CupStack)}
-SO101_TASKS = ("two_block",)
-_SO101_REGISTRY = {"two_block": SO101TwoBlock}
-
-
-def make_task(name: str, gap_cm: int = 4, robot: str = "panda", target: str = "any") -> Task:
-    """The task ``name`` as laid out for ``robot`` (``panda`` or ``so101``), succeeding on ``target``."""
-    if robot not in ("panda", "so101"):
-        raise InvalidInputError(f"unknown simulated robot {robot!r}; choose panda or so101")
-    if robot == "so101":
-        if name not in _SO101_REGISTRY:
-            raise InvalidInputError(
-                f"the simulated SO-101 has the tasks {', '.join(SO101_TASKS)}; got {name!r}"
-            )
-        return _SO101_REGISTRY[name](gap_cm=gap_cm, target=target)
-    if name not in _REGISTRY:
-        raise InvalidInputError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
-    if gap_cm not in ALLOWED_GAPS_CM:
-        raise InvalidInputError(f"five_block gap must be one of {ALLOWED_GAPS_CM} (cm), got {gap_cm}")
-    return _REGISTRY[name](gap_cm=gap_cm, target=target)
-
-
-def task_for_target(
-    name: str, gap_cm: int = 4, robot: str = "panda", target: str = "any", flag: str = "--env.target"
-) -> Task:
-    """:func:`make_task`, with ``target`` checked first; errors name ``flag``, the option the user set
-    (``--env.target`` for ``lerobot-eval``, ``--robot.target`` for a simulated robot)."""
-    if target not in TARGETS:
-        raise InvalidInputError(f"{flag} must be one of {', '.join(TARGETS)}; got {target!r}")
-    try:
-        return make_task(name, gap_cm, robot=robot, target=target)
-    except InvalidInputError as e:
-        raise InvalidInputError(f"{flag}={target}: {e}") from None
+TASK_CLASSES: dict[str, type[Task]] = {cls.name: cls for cls in (TwoBlock, FiveBlock, MarkerBowl, CupStack)}

@@ -44,7 +44,8 @@ def test_only_the_plugin_entry_module_registers():
     )
     out = _run(probe, FLOWCONTROL_TINY_PI="1")
     assert out["before"] == {"gym": [], "tiny": False, "keys": []}
-    from lerobot_flowcontrol.sim.tasks import SO101_TASKS, TASKS
+    from lerobot_flowcontrol.sim import SO101_TASKS
+    from lerobot_flowcontrol.sim.tasks import TASKS
 
     # One gym id per task of each simulated robot (the Panda's four, the SO-101's two_block).
     assert out["after"] == {"gym": len(TASKS) + len(SO101_TASKS), "tiny": True, "keys": ["keys"]}

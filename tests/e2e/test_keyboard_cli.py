@@ -15,7 +15,7 @@ from lerobot_stats_check import assert_stats_as_lerobot_computes
 from torchcodec_check import SETUP_HINT, torchcodec_failures
 
 from lerobot_flowcontrol.data.steer_log import ADDED_FEATURES, ENV_STATE
-from lerobot_flowcontrol.sim.panda import HOME_Q
+from lerobot_flowcontrol.sim.robots.panda import HOME_Q
 
 BIN = Path(sys.executable).parent
 

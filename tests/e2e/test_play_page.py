@@ -96,7 +96,7 @@ def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     alone = run_episode(
         *load_policy(str(checkpoint_path("two_block"))),

@@ -47,8 +47,8 @@ def test_relabel_writes_the_policys_states_with_the_experts_actions(cli_env, tmp
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_flowcontrol.data.demos import demo_features
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     out = tmp_path / "relabelled"
     r = _relabel(cli_env, tmp_path, out, "--episodes=2")
@@ -92,8 +92,8 @@ def test_relabel_labels_through_a_missed_grasp(cli_env, tmp_path):
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.relabel import RelabelConfig, miss_window_steps
     from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import LIFTED_Z, SimulatedOperator
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     def relabelled(out, *extra):
         r = _relabel(cli_env, tmp_path, out, "--episodes=1", "--seed=900000", *extra)

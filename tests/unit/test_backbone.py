@@ -122,7 +122,7 @@ def test_state_prompt_holds_the_object_poses(saved):
 
 def test_state_prompt_with_the_tcp():
     """tcp_features: three more prompt tokens, the TCP by forward kinematics of the raw joints."""
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     cfg = _config(prompt_state_features=["observation.environment_state"], tcp_features=True)
     pre, _ = make_pre_post_processors(cfg, dataset_stats=_stats())
@@ -151,7 +151,7 @@ def test_state_prompt_with_relative_positions():
     """relative_positions: after the TCP, each listed position of the env state minus the TCP, at
     the TCP's scale (its own tokens: the raw env state, not its normalised value); refused without
     the TCP or beyond the env state."""
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     cfg = _config(
         prompt_state_features=["observation.environment_state"],

@@ -14,7 +14,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot_flowcontrol.core import SteeringConfig
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
 from lerobot_flowcontrol.embodiment import EE_DELTA, PANDA, SO101
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.teleop import KeyboardPolicySource, KeyboardSteering, KeyboardSteeringConfig
 from lerobot_flowcontrol.teleop.keymaps import KeyState
 from lerobot_flowcontrol.teleop.keys import ScriptedKeySource

@@ -79,7 +79,7 @@ def test_the_level_sets_k_and_the_key_speed():
 
 def test_keyboard_steering_speeds_up_and_re_plans_with_the_level():
     from lerobot_flowcontrol.embodiment import get_embodiment
-    from lerobot_flowcontrol.sim.panda import HOME_Q
+    from lerobot_flowcontrol.sim.robots.panda import HOME_Q
     from lerobot_flowcontrol.teleop.user_action import KeyboardSteering, KeyboardSteeringConfig
 
     emb = get_embodiment("panda")
@@ -114,7 +114,7 @@ def shipped():
 
 def _batch(policy, pre):
     from lerobot_flowcontrol.experiments.rollouts import observation_batch, policy_env_kwargs
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     env = FlowControlPandaEnv(task="two_block", **policy_env_kwargs(policy))
     obs, _ = env.reset(seed=3)
@@ -167,7 +167,7 @@ def test_a_joint_position_policy_escalates_by_the_key_speed_not_k():
     """The push adds the user action per pushed step; an absolute position would be overshot."""
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch, policy_env_kwargs
-    from lerobot_flowcontrol.sim.so101_env import FlowControlSO101Env
+    from lerobot_flowcontrol.sim.robots.so101 import FlowControlSO101Env
 
     policy, pre, _ = load_policy(str(checkpoint_path("so101_two_block")))
     assert policy.action_layout.space == "joint_position"

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from lerobot_flowcontrol.embodiment import PANDA
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert
 from lerobot_flowcontrol.sim.operators import SimulatedOperator, parse_operator_spec
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.teleop.keys import make_key_source
 
 BIN = Path(sys.executable).parent

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from lerobot_flowcontrol.embodiment import PANDA, IKConfig
-from lerobot_flowcontrol.sim.panda import HOME_Q
+from lerobot_flowcontrol.sim.robots.panda import HOME_Q
 from lerobot_flowcontrol.teleop import (
     DesktopKeySource,
     KeyboardSteering,

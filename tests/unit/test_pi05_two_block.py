@@ -56,7 +56,7 @@ def test_shipped_config_describes_the_model():
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_shipped_pi05_seeded_success_count(one_thread):
     from lerobot_flowcontrol.experiments.rollouts import policy_env_kwargs, run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = _shipped()
     env = FlowControlPandaEnv("two_block", **policy_env_kwargs(policy))
@@ -73,7 +73,7 @@ def test_shipped_pi05_follows_a_left_press(one_thread):
         press_left_until_near_left_block,
         run_episode,
     )
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = _shipped()
     policy.config.steering.tau = 8

@@ -133,7 +133,7 @@ def test_smallflow_fc_has_rtc_as_pi05_has_it_and_the_harness_schedules_it():
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch
     from lerobot_flowcontrol.experiments.rtc import run_rtc_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = load_policy(str(checkpoint_path("two_block")))
     assert policy.supports_rtc() and policy.rtc_processor is None

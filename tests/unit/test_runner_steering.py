@@ -14,9 +14,9 @@ from lerobot_flowcontrol.checkpoints import checkpoint_path
 from lerobot_flowcontrol.core.errors import InvalidInputError, SteeringUnavailableError
 from lerobot_flowcontrol.embodiment import PANDA
 from lerobot_flowcontrol.experiments.rollouts import load_policy, observation_batch
-from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.operators import OperatorKeySource, SimulatedOperator, parse_operator_spec
-from lerobot_flowcontrol.sim.tasks import make_task
+from lerobot_flowcontrol.sim.robots import make_task
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.teleop import (
     KeyboardPolicySource,
     KeyboardSteering,

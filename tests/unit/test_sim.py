@@ -13,10 +13,12 @@ import pytest
 import torch
 
 from lerobot_flowcontrol.embodiment import PANDA
-from lerobot_flowcontrol.sim.env import CONTROL_HZ, FlowControlPandaEnv
 from lerobot_flowcontrol.sim.experts import ExpertConfig, ScriptedExpert, run_expert_episode
 from lerobot_flowcontrol.sim.lerobot_env import FlowControlPandaEnvConfig
+from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.sim.tasks import BOWL_HEIGHT, HOLE_HEIGHT, TASKS
+
+CONTROL_HZ = FlowControlPandaEnv.control_hz
 
 BIN = Path(sys.executable).parent
 
@@ -371,7 +373,7 @@ def test_approach_jitter_starts_the_descent_off_the_block_and_still_grasps_it_ce
 
 def test_careful_grasp_and_approach_jitter_are_refused_for_the_so101_expert():
     from lerobot_flowcontrol.core.errors import InvalidInputError
-    from lerobot_flowcontrol.sim.so101_expert import SO101ExpertConfig
+    from lerobot_flowcontrol.sim.robots.so101 import SO101ExpertConfig
 
     with pytest.raises(InvalidInputError, match="--careful-grasp"):
         SO101ExpertConfig(careful_grasp=True)

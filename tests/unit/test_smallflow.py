@@ -174,7 +174,7 @@ def test_tcp_features_are_the_sims_tcp_and_reach_the_model(tmp_path):
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_TCP
     from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_SCALE
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     fc = _policy(tcp_features=True)
     pre = _identity_preprocessor(fc)
@@ -345,7 +345,7 @@ def test_in_memory_frames_with_images_give_lerobots_items(tmp_path):
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_shipped_checkpoint_seeded_success_count():
     from lerobot_flowcontrol.experiments.rollouts import run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = _shipped()
     env = FlowControlPandaEnv("two_block", obs_images=False)
@@ -358,7 +358,7 @@ def test_shipped_checkpoint_seeded_success_count():
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_shipped_marker_bowl_seeded_success_count():
     from lerobot_flowcontrol.experiments.rollouts import run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = _shipped("marker_bowl")
     env = FlowControlPandaEnv("marker_bowl", obs_images=False)
@@ -380,7 +380,7 @@ def test_shipped_five_block_seeded_placed_count():
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_a_short_left_press_reaches_left_more_often_than_no_press():
     from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = _shipped()
     policy.config.steering.tau = 16
@@ -424,7 +424,7 @@ def test_sample_distance_probe_leaves_the_episode_unchanged():
     """The conformity probe draws extra samples; with the RNG and steering state restored the
     episode is the same one, action for action."""
     from lerobot_flowcontrol.experiments.rollouts import press_left_until_near_left_block, run_episode
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     policy, pre, post = _shipped()
     policy.config.steering.tau = 16
@@ -537,7 +537,7 @@ def test_relative_positions_are_object_minus_sim_tcp(tmp_path):
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_RELATIVE
     from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import TCP_SCALE
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     env = FlowControlPandaEnv("two_block", obs_images=False)
     slices = env.layout.position_slices()
@@ -592,7 +592,7 @@ def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
     from lerobot.processor import PolicyProcessorPipeline
 
     from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     env = FlowControlPandaEnv("two_block", obs_images=False)
     slices = env.layout.position_slices()  # two blocks' xyz, then the hole's xy

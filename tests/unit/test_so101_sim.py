@@ -8,11 +8,11 @@ import pytest
 
 from lerobot_flowcontrol.core.errors import EmbodimentMismatchError, InvalidInputError
 from lerobot_flowcontrol.embodiment import SO101, embodiment_for_robot
-from lerobot_flowcontrol.sim import so101
+from lerobot_flowcontrol.sim.experts import run_expert_episode
 from lerobot_flowcontrol.sim.lerobot_env import FlowControlSO101EnvConfig
 from lerobot_flowcontrol.sim.mujoco_gl import mujoco
-from lerobot_flowcontrol.sim.so101_env import START_Q_DEG, FlowControlSO101Env
-from lerobot_flowcontrol.sim.so101_expert import SO101ExpertConfig, run_so101_expert_episode
+from lerobot_flowcontrol.sim.robots import so101
+from lerobot_flowcontrol.sim.robots.so101 import START_Q_DEG, FlowControlSO101Env, SO101ExpertConfig
 from lerobot_flowcontrol.sim.tasks import HOLE_HEIGHT
 
 
@@ -93,7 +93,7 @@ def test_the_expert_picks_and_places_the_chosen_block(env, left_prob):
     cfg = SO101ExpertConfig(left_prob=left_prob, careful_place=True)
     side = "left" if left_prob else "right"
     for seed in (11, 12):
-        r = run_so101_expert_episode(env, seed, cfg, noise=0.08)
+        r = run_expert_episode(env, seed, cfg, noise=0.08)
         assert r["success"], r["info"]
         assert r["choice"]["block"] == side
         assert r["info"]["reached"] == f"block_{side}" and r["info"]["placed"] == side
