@@ -43,7 +43,7 @@ def main() -> None:
     from lerobot_flowcontrol.experiments.rollouts import load_policy
     from lerobot_flowcontrol.experiments.rtc import chunk_time_ratio, run_rtc_episode
     from lerobot_flowcontrol.plugin import register
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     register()
     policy, pre, post = load_policy(str(checkpoint_path(a.policy)))

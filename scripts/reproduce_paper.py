@@ -194,8 +194,8 @@ def table1(a, *_):
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy, run_episode, summarize
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
     from lerobot_flowcontrol.sim.operators import SimulatedOperator
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     task, marker = a.task, a.task == "marker_bowl"
     rows = []
@@ -315,7 +315,7 @@ def main() -> None:
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments import two_block as tb
     from lerobot_flowcontrol.experiments.rollouts import load_policy
-    from lerobot_flowcontrol.sim.env import FlowControlPandaEnv
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 
     todo = ["fig3", "fig5", "fig6", "baselines", "table1"] if a.experiment == "all" else [a.experiment]
     policy = pre = post = env = None
