@@ -125,7 +125,9 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         raise InvalidInputError(f"--robot must be one of {SIM_ROBOTS}, got {cfg.robot!r}")
     robot = sim_robot(cfg.robot)
     if cfg.task not in robot.task_names:
-        raise InvalidInputError(f"the simulated {cfg.robot} has the tasks {robot.task_names}; got {cfg.task!r}")
+        raise InvalidInputError(
+            f"the simulated {cfg.robot} has the tasks {robot.task_names}; got {cfg.task!r}"
+        )
     if cfg.robot != "panda" and cfg.gap_cm != DemoConfig.gap_cm:
         raise InvalidInputError("--gap-cm is five_block's, a Panda task: leave it out with --robot so101")
     out = Path(cfg.out)

@@ -137,29 +137,31 @@ class Waypoint:
 @dataclass(frozen=True)
 class PickPlace:
     """An arm's numbers for the shared pick and place of a block: gripper commands, heights (m),
-    waypoint tolerances (m) and holds (control steps). Markers and cups use the Panda's own."""
+    waypoint tolerances (m) and holds (control steps). The defaults are the Panda's (the paper's
+    arm); markers and cups, the Panda's alone, use its own."""
 
-    gripper_open: float
-    gripper_closed: float
-    open_below: float  # a descent ends once the measured gripper reads below this (open enough)
-    grasp_above: float  # the grasp point over the block's centre
-    place_above: tuple[float, float]  # the release point over the hole's rim + half a block: careful, plain
-    over_target_rise: float  # the point over the target at least this far above the place point
-    lift_z: float  # lift and retreat at least this high
-    retreat_z: float
-    tol_approach: float
-    tol_descend: float
-    tol_lift: float
-    tol_transit: float
-    tol_over: float
-    tol_lower: float
-    careful_tols: tuple[float, float]  # over the target and lowering, with careful_place
-    careful_lower_speed: float  # m/s, with careful_place
-    grasp_hold: int
-    release_hold: int
-    tol_retreat: float
-    keep_block_yaw: bool  # place the block at its grasp yaw (else square to the arm's frame)
-    dropped_z: float  # after the lift an object below this is still on the table: grasp again
+    gripper_open: float = 0.0
+    gripper_closed: float = 1.0
+    open_below: float = 0.3  # a descent ends once the measured gripper reads below this (open enough)
+    grasp_above: float = 0.004  # the grasp point over the block's centre
+    # The release point over the hole's rim + half a block: with careful_place, without.
+    place_above: tuple[float, float] = (0.006, 0.012)
+    over_target_rise: float = 0.05  # the point over the target at least this far above the place point
+    lift_z: float = 0.15  # lift at least this high
+    retreat_z: float = 0.15  # and retreat
+    tol_approach: float = 0.012
+    tol_descend: float = 0.004
+    tol_lift: float = 0.015
+    tol_transit: float = 0.03
+    tol_over: float = 0.01
+    tol_lower: float = 0.006
+    careful_tols: tuple[float, float] = (0.006, 0.004)  # over the target and lowering, with careful_place
+    careful_lower_speed: float = 0.10  # m/s, with careful_place
+    grasp_hold: int = 8
+    release_hold: int = 6
+    tol_retreat: float = 0.02
+    keep_block_yaw: bool = True  # place the block at its grasp yaw (else square to the arm's frame)
+    dropped_z: float = 0.03  # after the lift an object below this is still on the table: grasp again
 
 
 def _yaw_of(quat: np.ndarray) -> float:

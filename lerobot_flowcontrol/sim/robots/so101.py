@@ -245,13 +245,13 @@ class SO101Arm(SimRobot):
     dataset_robot_type = "so101_sim"
     # The usual SO-101 set-up: a camera in front of the arm, facing it, above the workspace.
     table = Table(
-        half_size=(0.25, 0.30, 0.02),
-        center_x=0.20,
-        light_pos=(0.3, 0.0, 1.2),
         camera="front",
+        camera_fovy=55,
         camera_pos=(0.46, 0.0, 0.30),
         camera_target=(0.17, 0.0, 0.0),
-        camera_fovy=55,
+        light_pos=(0.3, 0.0, 1.2),
+        center_x=0.20,
+        half_size=(0.25, 0.30, 0.02),
         spawn_y=(-0.25, 0.05),
     )
     cameras = CAMERAS
