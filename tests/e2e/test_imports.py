@@ -49,3 +49,24 @@ def test_only_the_plugin_entry_module_registers():
 
     # One gym id per task of each simulated robot (the Panda's four, the SO-101's two_block).
     assert out["after"] == {"gym": len(TASKS) + len(SO101_TASKS), "tiny": True, "keys": ["keys"]}
+
+
+def test_the_command_line_lists_its_subcommands_without_loading_torch_or_lerobot():
+    """``lerobot-flowcontrol --help`` builds the subcommand list from each subcommand module's
+    names and helps; those modules import their libraries only when they run."""
+    out = _run(
+        "import contextlib, io, json, sys\n"
+        "from lerobot_flowcontrol import cli\n"
+        "buf = io.StringIO()\n"
+        "with contextlib.redirect_stdout(buf):\n"
+        "    try:\n"
+        "        cli.main(['--help'])\n"
+        "    except SystemExit as e:\n"
+        "        code = e.code\n"
+        "listed = [c for c in (*cli.COMMANDS, *cli.PASSTHROUGH) if c in buf.getvalue()]\n"
+        f"print(json.dumps({{'heavy': [m for m in ('torch', *{HEAVY!r}) if m in sys.modules],"
+        " 'code': code, 'listed': listed}))"
+    )
+    from lerobot_flowcontrol import cli
+
+    assert out == {"heavy": [], "code": 0, "listed": [*cli.COMMANDS, *cli.PASSTHROUGH]}
