@@ -196,7 +196,9 @@ def main() -> None:
     p.add_argument("--smoke", action="store_true", help="tiny counts: checks the chain works (CI)")
     a = p.parse_args()
     if a.smoke:
-        a.eval_episodes, a.record_episodes, a.finetune_steps = 2, 3, a.finetune_steps or 4
+        a.eval_episodes, a.record_episodes, a.finetune_steps = 1, 3, a.finetune_steps or 4
+        if a.recorder == "record-sim" and a.end_after_success_s is None:
+            a.end_after_success_s = 0.5  # a successful recording need not run out its time
     out = Path(a.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     from lerobot_flowcontrol.checkpoints import checkpoint_path, policy_path

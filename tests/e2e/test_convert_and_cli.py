@@ -124,6 +124,8 @@ def test_bench_prints_every_figure():
             "1",
             "--escalation-episodes",
             "1",
+            "--browser-presses",
+            "3",
         ],
         capture_output=True,
         text=True,
@@ -141,5 +143,6 @@ def test_bench_prints_every_figure():
         "episodes/min",
         "Escalation (shipped two_block",
         "level 1.00 (K=",
+        "Browser key-down -> first steered action sent",  # CI installs Chromium: it must not be skipped
     ):
         assert label in r.stdout, (label, r.stdout[-2000:])
