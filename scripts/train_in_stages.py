@@ -5,6 +5,7 @@ last one stopped, on this machine or a fresh one.
 A run is a folder under ``training/`` holding ``run.json``, written once by hand:
 
     {"data": [["lerobot-flowcontrol", "make-demos", ...], ...],   # seeded commands, run in order
+     "data_outputs": ["data/base", ...],                           # what they write (cleared first)
      "dataset": "data/two_block_cams",                             # what the trainer reads
      "train": ["--config_path=configs/...", "--steps=...", ...],   # lerobot-flowcontrol train's args
      "output_dir": "outputs/train/<run>"}
@@ -19,7 +20,8 @@ is what makes the next stage continue the curve of an unbroken run (LeRobot's ``
 
 A stage regenerates the data when it is missing, checks its hashes against the manifest and stops
 before training if anything differs (another MuJoCo or Mesa can render other pixels). It stops the
-trainer right after the last checkpoint that fits in the budget, so nothing runs on after it.
+trainer right after the last checkpoint that fits in the budget (data preparation included), so
+nothing runs on after it; a trainer that fails on its own fails the stage, and nothing is recorded.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 LOG_LINE = re.compile(r"step:(\S+) .*?loss:(\S+) .*?lr:(\S+)")
+GRACE_S = 600.0  # past the deadline, how long a checkpoint may still take
 
 
 def _exe(argv: list[str]) -> list[str]:
@@ -52,10 +55,11 @@ def _exe(argv: list[str]) -> list[str]:
 
 
 def dataset_hashes(root: Path) -> dict[str, str]:
-    """sha256 of a LeRobotDataset's numbers and, apart, of its decoded images.
+    """sha256 of a LeRobotDataset's numbers and, apart, of its images.
 
-    Parquet bytes depend on the writer's version; the values do not. Images are hashed as decoded
-    pixels, so a re-encode with the same pixels matches and a re-render that moved a pixel does not.
+    Parquet bytes depend on the writer's version; the values do not. Images stored in the parquet
+    files are hashed as decoded pixels, so a re-encode with the same pixels matches and a re-render
+    that moved a pixel does not; video files are hashed as their bytes (the encoder's version counts).
     """
     import numpy as np
     import pyarrow.parquet as pq
@@ -89,6 +93,8 @@ def versions() -> dict[str, str]:
 def prepare_data(run: dict, manifest: dict) -> dict[str, str]:
     dataset = REPO / run["dataset"]
     if not (dataset / "meta" / "info.json").exists():
+        for path in run.get("data_outputs", []):  # a build that stopped half-way is made again
+            shutil.rmtree(REPO / path, ignore_errors=True)
         for argv in run["data"]:
             print("data:", " ".join(argv), flush=True)
             subprocess.run(_exe(argv), cwd=REPO, check=True)
@@ -127,10 +133,10 @@ def latest_checkpoint(out: Path) -> Path | None:
 
 
 def train_stage(
-    run: dict, run_dir: Path, budget_s: float, log_path: Path, until_step: int | None = None
-) -> tuple[int, float]:
-    """Run the trainer until the last checkpoint that fits in ``budget_s`` (or the first at
-    ``until_step`` or later); return (rc, CPU seconds)."""
+    run: dict, run_dir: Path, deadline: float, log_path: Path, until_step: int | None = None
+) -> tuple[int, float, bool]:
+    """Run the trainer until the last checkpoint that lands before ``deadline`` (monotonic time),
+    or the first at ``until_step`` or later; return (rc, CPU seconds, whether this stopped it)."""
     out = REPO / run["output_dir"]
     resume_config = restore_checkpoint(run_dir, out)
     if resume_config is not None:
@@ -144,36 +150,50 @@ def train_stage(
     cmd = _exe(["lerobot-flowcontrol", "train", *args])
     print("train:", " ".join(cmd), flush=True)
     start = time.monotonic()
-    deadline = start + budget_s
     seen = latest_checkpoint(out)
-    seen_at, interval = start, None
+    seen_at = start
+    stopped = False
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    with open(log_path, "a") as log:
+    with open(log_path, "w") as log:
         proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        while proc.poll() is None:
-            time.sleep(1)
-            now_ckpt = latest_checkpoint(out)
-            if now_ckpt is not None and now_ckpt != seen:
+        try:
+            while proc.poll() is None:
+                time.sleep(1)
                 now = time.monotonic()
-                interval = now - seen_at
-                seen, seen_at = now_ckpt, now
-                print(f"checkpoint {now_ckpt.name} after {(now - start) / 60:.1f} min", flush=True)
-                step = int(now_ckpt.name)
-                if now + interval > deadline or (until_step is not None and step >= until_step):
-                    # The next checkpoint would land after the budget: stop here, on a saved state.
-                    os.killpg(proc.pid, signal.SIGINT)
-                    try:
-                        proc.wait(timeout=120)
-                    except subprocess.TimeoutExpired:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                        proc.wait()
+                now_ckpt = latest_checkpoint(out)
+                if now_ckpt is not None and now_ckpt != seen:
+                    interval, seen, seen_at = now - seen_at, now_ckpt, now
+                    print(f"checkpoint {now_ckpt.name} after {(now - start) / 60:.1f} min", flush=True)
+                    # The next checkpoint would land after the deadline: stop here, on a saved state.
+                    if now + interval > deadline or (
+                        until_step is not None and int(now_ckpt.name) >= until_step
+                    ):
+                        stopped = True
+                        break
+                elif now > deadline + GRACE_S:
+                    # No checkpoint came in time: stop anyway; LeRobot moves `last` only once a
+                    # checkpoint is whole, so the stage ends on the one before.
+                    print("deadline passed without a new checkpoint: stopping at the last one", flush=True)
+                    stopped = True
                     break
+        finally:
+            if proc.poll() is None:
+                _stop(proc)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return proc.returncode, cpu
+    return proc.returncode, cpu, stopped
 
 
-def save_stage(run: dict, run_dir: Path, log_path: Path) -> int:
+def _stop(proc: subprocess.Popen) -> None:
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def save_stage(run: dict, run_dir: Path, log_path: Path, first_step: int) -> int:
     out = REPO / run["output_dir"]
     ckpt = latest_checkpoint(out)
     if ckpt is None:
@@ -190,12 +210,14 @@ def save_stage(run: dict, run_dir: Path, log_path: Path) -> int:
     if loss_csv.exists():
         with open(loss_csv) as f:
             rows = {int(r["step"]): r for r in csv.DictReader(f)}
-    for line in log_path.read_text(errors="replace").splitlines():
-        m = LOG_LINE.search(line)
-        if m:
-            s = _number(m.group(1))
-            if s <= step:
-                rows[s] = {"step": s, "loss": float(m.group(2)), "lr": float(m.group(3))}
+    # LeRobot logs the step rounded ("1K" for 1000-1499); the i-th log line of a stage that began
+    # at step s0 is at s0 + (i + 1) * log_freq.
+    log_freq = json.loads((saved / "pretrained_model" / "train_config.json").read_text())["log_freq"]
+    logged = [m for m in map(LOG_LINE.search, log_path.read_text(errors="replace").splitlines()) if m]
+    for i, m in enumerate(logged):
+        s = first_step + (i + 1) * log_freq
+        if s <= step:
+            rows[s] = {"step": s, "loss": float(m.group(2)), "lr": float(m.group(3))}
     with open(loss_csv, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["step", "loss", "lr"])
         writer.writeheader()
@@ -203,10 +225,11 @@ def save_stage(run: dict, run_dir: Path, log_path: Path) -> int:
     return step
 
 
-def _number(text: str) -> int:
-    """LeRobot logs big steps as '1K' / '1.2M'."""
-    scale = {"K": 1e3, "M": 1e6, "B": 1e9}.get(text[-1], 1)
-    return int(round(float(text.rstrip("KMB")) * scale))
+def _total_steps(run: dict) -> int | None:
+    for arg in run["train"]:
+        if arg.startswith("--steps="):
+            return int(arg.split("=", 1)[1])
+    return None
 
 
 def main() -> None:
@@ -221,6 +244,7 @@ def main() -> None:
     parser.add_argument("--data-only", action="store_true", help="regenerate and hash the data, do not train")
     args = parser.parse_args()
     run_dir = args.run_dir.resolve()
+    deadline = time.monotonic() + args.budget_min * 60  # data preparation counts
     run = json.loads((run_dir / "run.json").read_text())
     manifest_path = run_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"stages": []}
@@ -235,11 +259,16 @@ def main() -> None:
         return
     started = datetime.now(UTC)
     first_step = manifest.get("step", 0)
+    total = _total_steps(run)
+    if total is not None and first_step >= total:
+        raise SystemExit(f"the run is complete: step {first_step} of {total}; ship its checkpoint")
     out = REPO / run["output_dir"]
     log_path = out.parent / f"{out.name}-stage{len(manifest['stages']) + 1}.log"
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    rc, cpu = train_stage(run, run_dir, args.budget_min * 60, log_path, args.until_step)
-    step = save_stage(run, run_dir, log_path)
+    rc, cpu, stopped = train_stage(run, run_dir, deadline, log_path, args.until_step)
+    if rc != 0 and not stopped:
+        raise SystemExit(f"error: the trainer failed (exit {rc}); nothing was recorded. See {log_path}")
+    step = save_stage(run, run_dir, log_path, first_step)
     manifest["step"] = step
     manifest["stages"].append(
         {

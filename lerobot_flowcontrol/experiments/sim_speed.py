@@ -92,7 +92,7 @@ def main(episodes: int = 40, image_size: int = 224, robots=("panda", "so101")) -
             f"{robot}: scripted experts ({episodes} episodes each, seeds 1000+; marker_bowl with "
             "wrong_marker_prob=0 and two_block with its default 15% left):"
         )
-        for task in sim.tasks:
+        for task in sim.task_names:
             kw = {"wrong_marker_prob": 0.0} if task == "marker_bowl" else {}
             r = expert_success(task, episodes, robot=robot, **kw)
             print(

@@ -97,6 +97,7 @@ class TabletopEnvConfig(EnvConfig):
     all_tasks: ClassVar[tuple[str, ...]]
     all_cameras: ClassVar[tuple[str, ...]]
     gym_namespace: ClassVar[str]
+    gap_cm: ClassVar[int] = 4  # five_block's gap; an env config with five_block declares it a field
 
     task: str | None = "two_block"
     fps: int = 0  # the arm's control rate (set by the subclass)
@@ -105,7 +106,6 @@ class TabletopEnvConfig(EnvConfig):
     obs_images: bool = True
     video_size: int = 96
     action_mode: str = ""
-    gap_cm: int = 4
     target: str = "any"
     episode_length: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
@@ -205,6 +205,7 @@ class FlowControlPandaEnvConfig(TabletopEnvConfig):
     fps: int = PANDA.control_hz
     cameras: list[str] = field(default_factory=lambda: list(PANDA_CAMERAS))
     action_mode: str = "joint_velocity"
+    gap_cm: int = 4
 
 
 @EnvConfig.register_subclass("flowcontrol_so101")

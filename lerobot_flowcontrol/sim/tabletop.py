@@ -70,6 +70,7 @@ class TabletopEnv(gym.Env):
     def __init__(
         self,
         task: str = "two_block",
+        *,
         image_size: int | tuple[int, int] = 224,
         cameras: tuple[str, ...] | None = None,
         action_mode: str | None = None,

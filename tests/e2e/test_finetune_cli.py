@@ -244,7 +244,7 @@ def test_finetune_chain_smoke(tmp_path):
     s = json.loads((tmp_path / "chain" / "summary.json").read_text())
     assert s["recorded"]["episodes"] == 3 and s["selected"]["successful"] >= 1
     assert s["recorded"]["label_sources"]  # labels came from the operator's keys or the sim
-    assert s["finetuned"]["episodes"] == 2
+    assert s["finetuned"]["episodes"] == 1  # the smoke run evaluates one episode per stage
     assert "base_steered" not in s and "finetuned_steered" not in s
     assert Path(s["finetuned_policy"], "model.safetensors").is_file()
 
