@@ -14,12 +14,12 @@ from lerobot_flowcontrol.core.errors import InvalidInputError
 from lerobot_flowcontrol.embodiment import PANDA, SO101
 from lerobot_flowcontrol.teleop.control_rate import require_control_rate
 
-from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, SO101_TASKS, register_gym_envs
-from .robots import make_task, task_for_target
+from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
+from .robots import make_task, sim_robot, task_for_target
 from .robots.panda import CAMERAS as PANDA_CAMERAS
 from .robots.so101 import CAMERAS as SO101_CAMERAS
 from .tabletop import VIDEO_CAMERA, image_hw
-from .tasks import ALLOWED_GAPS_CM, TASKS
+from .tasks import ALLOWED_GAPS_CM
 
 
 def env_state_dim(task: str, gap_cm: int = 4, robot: str = "panda") -> int:
@@ -89,13 +89,10 @@ def _check_video_size(video_size: int) -> None:
 
 @dataclass
 class TabletopEnvConfig(EnvConfig):
-    """What the arms' env configs share; a subclass names its arm and its defaults."""
+    """What the arms' env configs share; a subclass names its arm (``sim.robots``), its gym
+    namespace and its defaults, and asks the arm for the rest."""
 
     robot: ClassVar[str]
-    robot_label: ClassVar[str]  # for errors: "the simulated <label>"
-    embodiment: ClassVar
-    all_tasks: ClassVar[tuple[str, ...]]
-    all_cameras: ClassVar[tuple[str, ...]]
     gym_namespace: ClassVar[str]
     gap_cm: ClassVar[int] = 4  # five_block's gap; an env config with five_block declares it a field
 
@@ -111,13 +108,22 @@ class TabletopEnvConfig(EnvConfig):
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
+    @property
+    def arm(self):
+        return sim_robot(self.robot)
+
+    @property
+    def embodiment(self):
+        return self.arm.embodiment
+
     def __post_init__(self):
+        arm = self.arm
         require_control_rate(
-            self.embodiment, self.fps, "--env.fps", "--env.fps", what=f"the simulated {self.robot_label}"
+            arm.embodiment, self.fps, "--env.fps", "--env.fps", what=f"the simulated {arm.label}"
         )
-        if self.task not in self.all_tasks:
+        if self.task not in arm.task_names:
             raise InvalidInputError(
-                f"--env.task must be one of {', '.join(self.all_tasks)}; got {self.task!r}"
+                f"--env.task must be one of {', '.join(arm.task_names)}; got {self.task!r}"
             )
         if self.gap_cm not in ALLOWED_GAPS_CM:
             raise InvalidInputError(f"--env.gap_cm must be one of {ALLOWED_GAPS_CM}; got {self.gap_cm}")
@@ -129,9 +135,9 @@ class TabletopEnvConfig(EnvConfig):
             self.episode_length, task_for_target(self.task, self.gap_cm, self.robot, self.target), self.fps
         )
         hw = image_hw(self.image_size)
-        bad = [c for c in self.cameras if c not in self.all_cameras]
+        bad = [c for c in self.cameras if c not in arm.cameras]
         if bad:
-            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(self.all_cameras)}")
+            raise InvalidInputError(f"--env.cameras: unknown {bad}; available {list(arm.cameras)}")
         _check_video_size(self.video_size)
         self.features, self.features_map = _features(
             self.embodiment,
@@ -196,10 +202,6 @@ class FlowControlPandaEnvConfig(TabletopEnvConfig):
     """
 
     robot: ClassVar[str] = "panda"
-    robot_label: ClassVar[str] = "robot"
-    embodiment: ClassVar = PANDA
-    all_tasks: ClassVar[tuple[str, ...]] = TASKS
-    all_cameras: ClassVar[tuple[str, ...]] = PANDA_CAMERAS
     gym_namespace: ClassVar[str] = GYM_NAMESPACE
 
     fps: int = PANDA.control_hz
@@ -223,10 +225,6 @@ class FlowControlSO101EnvConfig(TabletopEnvConfig):
     """
 
     robot: ClassVar[str] = "so101"
-    robot_label: ClassVar[str] = "SO-101"
-    embodiment: ClassVar = SO101
-    all_tasks: ClassVar[tuple[str, ...]] = SO101_TASKS
-    all_cameras: ClassVar[tuple[str, ...]] = SO101_CAMERAS
     gym_namespace: ClassVar[str] = SO101_GYM_NAMESPACE
 
     fps: int = SO101.control_hz

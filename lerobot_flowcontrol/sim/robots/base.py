@@ -32,6 +32,7 @@ class SimRobot:
     """One simulated arm. Subclasses set the class attributes and implement the methods below."""
 
     name: ClassVar[str]  # ``--robot``'s value
+    label: ClassVar[str]  # for people: "the simulated <label>"
     embodiment: ClassVar  # the Embodiment: joints, units, control rate, kinematics, action spaces
     dataset_robot_type: ClassVar[str]  # the ``robot_type`` written into datasets made from its demos
     env_class: ClassVar[type]  # its env (a TabletopEnv naming this arm)

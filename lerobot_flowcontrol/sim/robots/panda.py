@@ -85,6 +85,7 @@ def _robot_spec() -> mujoco.MjSpec:
 class PandaArm(SimRobot):
     name = "panda"
     embodiment = EMBODIMENT
+    label = "Panda"
     dataset_robot_type = "franka_panda_sim"
     # DROID's external camera sits to the side of the robot, looking at the workspace.
     table = Table(

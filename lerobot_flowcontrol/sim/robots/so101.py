@@ -242,6 +242,7 @@ class SO101TwoBlock(TwoBlock):
 class SO101Arm(SimRobot):
     name = "so101"
     embodiment = EMBODIMENT
+    label = "SO-101"
     dataset_robot_type = "so101_sim"
     # The usual SO-101 set-up: a camera in front of the arm, facing it, above the workspace.
     table = Table(
