@@ -7,6 +7,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 
@@ -56,8 +57,17 @@ def _run_until(
     For LeRobot's wall-clock loops (``lerobot-rollout --duration``): what the test waits for is
     counted in the loop's own steps, so a loaded machine makes it wait longer, not fail. Stopped
     after ``timeout_s`` however far it got."""
+    # A shell that starts `make test &` in the background ignores SIGINT in it, and every child
+    # inherits that: Python then installs no KeyboardInterrupt, and the Ctrl-C below would do
+    # nothing. The CLI is exec'd with SIGINT's default restored (thread-safe, unlike preexec_fn).
+    restore = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execvp(sys.argv[1], sys.argv[1:])"
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=cwd
+        [sys.executable, "-c", restore, *cmd],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+        cwd=cwd,
     )
     marks = (until,) if isinstance(until, str) else until
     lines = []
