@@ -185,7 +185,9 @@ def train_stage(
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    os.killpg(proc.pid, signal.SIGINT)
+    # SIGTERM, not SIGINT: a stage started in the background by a shell (`... &`) has SIGINT
+    # ignored, and the trainer inherits that. Nothing is lost: `last` names a whole checkpoint.
+    os.killpg(proc.pid, signal.SIGTERM)
     try:
         proc.wait(timeout=120)
     except subprocess.TimeoutExpired:
