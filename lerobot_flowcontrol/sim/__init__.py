@@ -10,7 +10,8 @@ from .tasks import TASKS
 
 GYM_NAMESPACE = "gym_flowcontrol_panda"
 SO101_GYM_NAMESPACE = "gym_flowcontrol_so101"
-SO101_TASKS = ("two_block",)  # the SO-101 arm's (``SO101Arm.task_names``; no MuJoCo on import)
+# The SO-101 arm's task_names, here so that registering its gym ids loads no arm module.
+SO101_TASKS = ("two_block",)
 
 
 def register_gym_envs() -> None:
