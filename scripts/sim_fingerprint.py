@@ -18,6 +18,7 @@ import json
 
 import numpy as np
 
+from lerobot_flowcontrol.sim.experts import run_expert_episode
 from lerobot_flowcontrol.sim.robots import sim_robot
 
 # (robot, task, env kwargs, expert config kwargs, episode kwargs, seeds)
@@ -58,7 +59,7 @@ def episode_hash(robot: str, task: str, env_kw: dict, cfg_kw: dict, ep_kw: dict,
         h.update(np.asarray(obs["environment_state"], dtype=np.float64).tobytes())
         h.update(repr(sorted((k, v) for k, v in info.items() if isinstance(v, (bool, str, int)))).encode())
 
-    result = sim.run_expert_episode(env, seed, sim.expert_config_class(**cfg_kw), on_step=on_step, **ep_kw)
+    result = run_expert_episode(env, seed, sim.expert_config_class(**cfg_kw), on_step=on_step, **ep_kw)
     h.update(
         repr((result["success"], result["steps"], sorted(result["choice"].items()), result["push"])).encode()
     )

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError, OutputExistsError
+from lerobot_flowcontrol.sim.experts import run_expert_episode
 from lerobot_flowcontrol.sim.robots import SIM_ROBOTS, sim_robot
 
 from .steer_log import EPISODES_FILE
@@ -268,9 +269,7 @@ def _record_episode(
                 frame[f"observation.images.{cam}"] = img
         frames.append(frame)
 
-    result = robot.run_expert_episode(
-        env, seed, expert_cfg, noise=noise, on_step=on_step, push_prob=push_prob
-    )
+    result = run_expert_episode(env, seed, expert_cfg, noise=noise, on_step=on_step, push_prob=push_prob)
     choice = np.array([_choice_index(env, result["choice"])])  # known once the expert has planned
     for f in frames:
         f["expert.choice"] = choice

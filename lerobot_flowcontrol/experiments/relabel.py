@@ -41,6 +41,7 @@ import numpy as np
 from lerobot_flowcontrol.core.errors import FlowControlRuntimeError, InvalidInputError, OutputExistsError
 from lerobot_flowcontrol.data.demos import demo_features
 from lerobot_flowcontrol.data.steer_log import EPISODES_FILE
+from lerobot_flowcontrol.sim.experts import ScriptedExpert
 from lerobot_flowcontrol.sim.operators import LIFTED_Z, SKILLS, SimulatedOperator
 from lerobot_flowcontrol.sim.robots import sim_robot_of
 from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
@@ -116,7 +117,7 @@ def relabel_episode(
     def on_step(obs, action):
         nonlocal target, closed_at, missed, finder
         if finder is None:
-            finder = _planned_expert(robot, env, expert_config, seed)
+            finder = _planned_expert(env, expert_config, seed)
         # Recorded: up to the first close, and after it while a miss is possible (label_misses).
         if target is not None and (not label_misses or missed is False):
             return
@@ -142,7 +143,7 @@ def relabel_episode(
     # The same states again, from the same seed and the same actions, each labelled by the expert
     # planned for that object.
     obs, _ = env.reset(seed=seed)
-    expert = _planned_expert(robot, env, expert_config, seed)
+    expert = _planned_expert(env, expert_config, seed)
     expert.retarget(target)
     grasp: list[dict] = []  # up to the first close
     miss: list[dict] = []  # from the window's end, once the close has missed
@@ -192,9 +193,9 @@ def relabel_episode(
     }
 
 
-def _planned_expert(robot, env, expert_config, seed: int):
-    """The robot's expert with its plan for the env's episode, from the env's state now."""
-    expert = robot.expert_class(env, expert_config, seed=seed + 7919)
+def _planned_expert(env, expert_config, seed: int):
+    """The expert with its plan for the env's episode, from the env's state now."""
+    expert = ScriptedExpert(env, expert_config, seed=seed + 7919)
     expert.reset()
     return expert
 

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
+from lerobot_flowcontrol.sim.experts import ScriptedExpert
 from lerobot_flowcontrol.sim.robots import sim_robot_of
 from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
 from lerobot_flowcontrol.teleop.keymaps import KeyState
@@ -233,7 +234,7 @@ def run_episode(
     terminated = truncated = False
     if expert_side is not None and handover_steps > 0:
         robot = sim_robot_of(env)
-        expert = robot.expert_class(
+        expert = ScriptedExpert(
             env, robot.expert_config_class(left_prob=1.0 if expert_side == "left" else 0.0), seed=seed + 7919
         )
         expert.reset()

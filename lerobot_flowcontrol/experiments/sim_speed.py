@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from lerobot_flowcontrol.sim.experts import run_expert_episode
 from lerobot_flowcontrol.sim.mujoco_gl import mujoco
 from lerobot_flowcontrol.sim.robots import sim_robot
 
@@ -62,11 +63,11 @@ def expert_success(
     task: str, episodes: int, seed: int = 1000, gap_cm: int = 4, robot: str = "panda", **expert_kwargs
 ) -> dict:
     sim = sim_robot(robot)
-    env = sim.make_env(task, obs_images=False, **({"gap_cm": gap_cm} if robot == "panda" else {}))
+    env = sim.make_env(task, obs_images=False, gap_cm=gap_cm)
     cfg = sim.expert_config_class(**expert_kwargs)
     ok, steps, t = 0, [], time.perf_counter()
     for i in range(episodes):
-        r = sim.run_expert_episode(env, seed=seed + i, config=cfg)
+        r = run_expert_episode(env, seed=seed + i, config=cfg)
         ok += r["success"]
         steps.append(r["steps"])
     return {

@@ -20,9 +20,7 @@ from ..experts import (
     ExecutionNoise,
     ExpertConfig,
     PickPlace,
-    ScriptedExpert,
     SidewaysPush,
-    run_expert_episode,
 )
 from ..scene import Table
 from ..tasks import ALLOWED_GAPS_CM, TASK_CLASSES, Task
@@ -45,7 +43,6 @@ class SimRobot:
     reach_height: ClassVar[float]  # the TCP below this (m) over an object counts as "reached" it
     reach_radius: ClassVar[float]  # ... within this distance (xy) of the object's centre
     expert_config_class: ClassVar[type[ExpertConfig]]
-    expert_class: ClassVar[type] = ScriptedExpert
     pick_place: ClassVar[PickPlace]
     expert_settle_steps: ClassVar[int]  # steps after the expert's plan runs out
     # The task classes the arm lays out itself (within its reach); the others are the shared ones.
@@ -139,6 +136,3 @@ class SimRobot:
         """What is executed at ``step``: the expert's ``action`` with the noise offset (None: not
         now) and the push (None: none) added in the arm's action units."""
         raise NotImplementedError
-
-    def run_expert_episode(self, env, seed: int, config: ExpertConfig | None = None, **kwargs) -> dict:
-        return run_expert_episode(env, seed, config, **kwargs)
