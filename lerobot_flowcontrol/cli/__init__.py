@@ -47,6 +47,20 @@ PASSTHROUGH = {
 _USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, RuntimeError)
 
 
+def config_from_args(cls, args: argparse.Namespace, **overrides):
+    """The subcommand's dataclass config from its parsed options, which are named as its fields
+    (``overrides`` for the few that need a conversion). An option that names no field is a bug
+    here, not a setting to drop silently."""
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(cls)}
+    values = {k: v for k, v in vars(args).items() if k != "command"}
+    stray = sorted(set(values) - fields)
+    if stray:
+        raise TypeError(f"options {stray} are not fields of {cls.__name__}")
+    return cls(**{**values, **overrides})
+
+
 def _command_module(name: str):
     return importlib.import_module(f"{__name__}.{COMMANDS[name]}")
 

@@ -141,31 +141,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.data.demos import DemoConfig, make_demos
 
-    cfg = DemoConfig(
-        task=args.task,
-        robot=args.robot,
-        episodes=args.episodes,
-        out=args.out,
-        repo_id=args.repo_id,
-        images=args.images,
-        image_size=args.image_size,
-        seed=args.seed,
-        noise=args.noise,
-        push_prob=args.push_prob,
+    from . import config_from_args
+
+    cfg = config_from_args(
+        DemoConfig,
+        args,
         push_start_s=None if args.push_start_s is None else tuple(args.push_start_s),
         retarget_phases=None if args.retarget_phases is None else tuple(args.retarget_phases),
-        gap_cm=args.gap_cm,
-        left_prob=args.left_prob,
-        wrong_marker_prob=args.wrong_marker_prob,
-        cup_order=args.cup_order,
-        keep_failed=args.keep_failed,
-        careful_place=args.careful_place,
-        careful_grasp=args.careful_grasp,
-        approach_jitter=args.approach_jitter,
-        action_mode=args.action_mode,
-        start_phase=args.start_phase,
-        max_frames=args.max_frames,
-        resume=args.resume,
     )
     stats = make_demos(cfg)
     print(

@@ -53,22 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.experiments.play import PlayConfig, play
 
-    stats = play(
-        PlayConfig(
-            robot=args.robot,
-            task=args.task,
-            policy=args.policy,
-            host=args.host,
-            port=args.port,
-            seed=args.seed,
-            step_locked=args.step_locked,
-            start_paused=args.start_paused,
-            image_size=args.image_size,
-            next_episode_s=args.next_episode_s,
-            keymap=args.keymap,
-            device=args.device,
-            threads=args.threads or None,
-        )
-    )
+    from . import config_from_args
+
+    stats = play(config_from_args(PlayConfig, args, threads=args.threads or None))
     print(f"chosen with steering: {stats.counts_steered}; without: {stats.counts_unsteered}")
     return 0

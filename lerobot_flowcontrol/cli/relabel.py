@@ -52,21 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from lerobot_flowcontrol.experiments.relabel import RelabelConfig, relabel
 
-    cfg = RelabelConfig(
-        policy=args.policy,
-        out=args.out,
-        task=args.task,
-        episodes=args.episodes,
-        seed=args.seed,
-        gap_cm=args.gap_cm,
-        operator=args.operator,
-        repo_id=args.repo_id,
-        careful_place=args.careful_place,
-        careful_grasp=args.careful_grasp,
-        n_action_steps=args.n_action_steps,
-        label_misses=args.label_misses,
-        device=args.device,
-    )
+    from . import config_from_args
+
+    cfg = config_from_args(RelabelConfig, args)
     stats = relabel(cfg)
     misses = (
         f"; {stats['misses_labelled']} missed the first grasp and were labelled through it"
