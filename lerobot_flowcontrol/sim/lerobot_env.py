@@ -11,13 +11,10 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
 from lerobot_flowcontrol.core.errors import InvalidInputError
-from lerobot_flowcontrol.embodiment import PANDA, SO101
 from lerobot_flowcontrol.teleop.control_rate import require_control_rate
 
 from . import GYM_NAMESPACE, SO101_GYM_NAMESPACE, register_gym_envs
 from .robots import make_task, sim_robot, task_for_target
-from .robots.panda import CAMERAS as PANDA_CAMERAS
-from .robots.so101 import CAMERAS as SO101_CAMERAS
 from .tabletop import VIDEO_CAMERA, image_hw
 from .tasks import ALLOWED_GAPS_CM
 
@@ -204,8 +201,8 @@ class FlowControlPandaEnvConfig(TabletopEnvConfig):
     robot: ClassVar[str] = "panda"
     gym_namespace: ClassVar[str] = GYM_NAMESPACE
 
-    fps: int = PANDA.control_hz
-    cameras: list[str] = field(default_factory=lambda: list(PANDA_CAMERAS))
+    fps: int = sim_robot("panda").embodiment.control_hz
+    cameras: list[str] = field(default_factory=lambda: list(sim_robot("panda").cameras))
     action_mode: str = "joint_velocity"
     gap_cm: int = 4
 
@@ -227,6 +224,6 @@ class FlowControlSO101EnvConfig(TabletopEnvConfig):
     robot: ClassVar[str] = "so101"
     gym_namespace: ClassVar[str] = SO101_GYM_NAMESPACE
 
-    fps: int = SO101.control_hz
-    cameras: list[str] = field(default_factory=lambda: list(SO101_CAMERAS))
+    fps: int = sim_robot("so101").embodiment.control_hz
+    cameras: list[str] = field(default_factory=lambda: list(sim_robot("so101").cameras))
     action_mode: str = "joint_position"
