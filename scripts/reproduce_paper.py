@@ -263,8 +263,8 @@ def main() -> None:
     p.add_argument(
         "--policy",
         default=None,
-        help="table1 and fig5: the policy, a shipped checkpoint's name or a directory (default: the task's "
-        "shipped one)",
+        help="the policy, a shipped checkpoint's name or a directory (default: the experiment's shipped one: "
+        "two_block for fig3, fig6 and baselines, the task's for table1 and fig5)",
     )
     p.add_argument(
         "--task",
@@ -309,6 +309,8 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     a.seeds = range(a.seed, a.seed + a.episodes)
     if a.policy:
+        if a.experiment == "all":
+            p.error("--policy names one experiment's policy: run the experiments one by one with it")
         from lerobot_flowcontrol.checkpoints import policy_path
 
         a.policy = policy_path(a.policy)
@@ -322,7 +324,7 @@ def main() -> None:
     for name in todo:
         t0 = time.time()
         if name not in ("table1", "fig5") and policy is None:
-            policy, pre, post = load_policy(str(checkpoint_path("two_block")), device=a.device)
+            policy, pre, post = load_policy(a.policy or str(checkpoint_path("two_block")), device=a.device)
             env = FlowControlPandaEnv("two_block", obs_images=False)
         rows, md = {"fig3": fig3, "fig5": fig5, "fig6": fig6, "baselines": baselines, "table1": table1}[name](
             a, policy, pre, post, env, tb

@@ -12,7 +12,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from lerobot_flowcontrol.data.demos import IMAGE_MODES, PHASES
     from lerobot_flowcontrol.embodiment import ACTION_SPACES
     from lerobot_flowcontrol.sim.robots import SIM_ROBOTS
-    from lerobot_flowcontrol.sim.tasks import ALLOWED_GAPS_CM, CUP_ORDERS, RETARGET_PHASES, TASKS
+    from lerobot_flowcontrol.sim.tasks import (
+        ALLOWED_GAPS_CM,
+        CUP_ORDERS,
+        PUSH_RETARGETS,
+        RETARGET_PHASES,
+        TASKS,
+    )
 
     p.add_argument("--task", required=True, choices=TASKS)
     p.add_argument(
@@ -60,9 +66,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         nargs="+",
         choices=RETARGET_PHASES,
         default=None,
-        help="a push that ends in one of these expert phases makes the expert go for the object nearest "
-        "the gripper; after it the expert returns to its own (default: approach; five_block: none, "
-        "its pushes return to the expert's block unless phases are given; cup_stack: none allowed)",
+        help="a push in one of these expert phases can change the expert's object (--push-retarget); "
+        "after them the expert returns to its own (default: approach; five_block: none, its pushes "
+        "return to the expert's block unless phases are given; cup_stack: none allowed)",
+    )
+    p.add_argument(
+        "--push-retarget",
+        choices=PUSH_RETARGETS,
+        default="nearest",
+        help="nearest: a push that ends nearer another object means that one; toward: 0.3 s into a push, "
+        "the next object in its direction is the target, and the rest of the push agrees with the labels "
+        "(for demos with late pushes: the arm is then over its object and rarely pushed past the "
+        "midpoint) (default: nearest)",
     )
     p.add_argument(
         "--gap-cm", type=int, choices=ALLOWED_GAPS_CM, default=4, help="five_block gap (default: 4)"

@@ -51,6 +51,7 @@ class DemoConfig:
     push_prob: float = 0.0  # share of episodes with a sideways push (see experts.SidewaysPush)
     push_start_s: tuple[float, float] | None = None  # see experts.ExpertConfig.push_start_s
     retarget_phases: tuple[str, ...] | None = None  # see experts.ExpertConfig.retarget_phases
+    push_retarget: str = "nearest"  # see experts.ExpertConfig.push_retarget
     gap_cm: int = 4
     left_prob: float = 0.15
     wrong_marker_prob: float = 0.47
@@ -153,6 +154,7 @@ def make_demos(cfg: DemoConfig, progress: bool = True) -> dict:
         cup_order=cfg.cup_order,
         push_start_s=cfg.push_start_s,
         retarget_phases=cfg.retarget_phases,
+        push_retarget=cfg.push_retarget,
     )
     fps = env.embodiment.control_hz
 

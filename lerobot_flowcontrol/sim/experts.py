@@ -24,7 +24,13 @@ from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z
 
 from .scene import BLOCK_HALF, CUP_HEIGHT
 from .tabletop import TabletopEnv
-from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, RETARGET_PHASES
+from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, PUSH_RETARGETS, RETARGET_PHASES
+
+#: ``push_retarget="toward"``: a push is read as a person's intent once it has moved the arm this
+#: long (s): about what the policy's observation history (0.4 s) needs to see it.
+PUSH_VISIBLE_S = 0.3
+#: ... toward an object at least this far (m, along the push) from the TCP.
+PUSH_TOWARD_MIN_M = 0.02
 
 #: ``careful_grasp``: the slow last leg of the descent (m above the grasp, m/s) and the steps
 #: held at the bottom with the gripper open before it closes.
@@ -76,6 +82,12 @@ class ExpertConfig:
     # default (retarget_phases_for).
     push_start_s: tuple[float, float] | None = None
     retarget_phases: tuple[str, ...] | None = None
+    # "nearest": a push that ends nearer another object means that one. Late in an approach the
+    # arm is over its object and a push rarely crosses the midpoint, so the demos then recover:
+    # they teach a policy to undo a late steer. "toward": PUSH_VISIBLE_S into a push, the next
+    # object in its direction is the target, and the rest of the push agrees with the labels: a
+    # sideways motion the policy sees means the object it moves toward, whenever it comes.
+    push_retarget: str = "nearest"
 
     def __post_init__(self) -> None:
         if self.cup_order not in CUP_ORDERS:
@@ -84,6 +96,10 @@ class ExpertConfig:
             raise InvalidInputError(
                 f"approach_jitter is in metres, from 0 to 0.05, and under half the objects' spacing "
                 f"(five_block: 0.008 / 0.016 / 0.024 at gaps 0 / 2 / 4 cm); got {self.approach_jitter}"
+            )
+        if self.push_retarget not in PUSH_RETARGETS:
+            raise InvalidInputError(
+                f"push_retarget must be one of {PUSH_RETARGETS}, got {self.push_retarget!r}"
             )
         if self.retarget_phases is not None:
             self.retarget_phases = tuple(self.retarget_phases)
@@ -243,6 +259,28 @@ class ScriptedExpert:
         if nearest == self.plan[0].obj:
             return False
         self.retarget(nearest)
+        return True
+
+    def retarget_toward(self, direction_y: float) -> bool:
+        """In one of the config's ``retarget_phases``? Then go for the nearest candidate object at
+        least ``PUSH_TOWARD_MIN_M`` from the TCP along the push's direction (the sign of
+        ``direction_y``); none there (pushed outward): keep the target. Returns whether it changed.
+        """
+        if self.phase not in self.retarget_phases or direction_y == 0:
+            return False
+        _, kind, _ = self._pick_args[self.plan[0].obj]
+        tcp = self.env.tcp_pos[:2]
+        ahead = {
+            n: float(np.linalg.norm(pose[0][:2] - tcp))
+            for n, pose in self.env.objects().items()
+            if n.startswith(f"{kind}_") and (pose[0][1] - tcp[1]) * np.sign(direction_y) >= PUSH_TOWARD_MIN_M
+        }
+        if not ahead:
+            return False
+        toward = min(ahead, key=ahead.get)
+        if toward == self.plan[0].obj:
+            return False
+        self.retarget(toward)
         return True
 
     def nearest_candidate(self) -> str:
@@ -558,8 +596,13 @@ def run_expert_episode(
         offset = jitter.advance() if jitter is not None else None
         noisy = offset if expert.phase in NOISY_PHASES else None
         executed = arm.perturbed(env, action, noisy, push, steps)
-        if push is not None and push.window is not None and steps == push.window[1]:
-            expert.retarget_nearest()
+        if push is not None and push.window is not None:
+            if expert.cfg.push_retarget == "toward":
+                shown = min(push.window[0] + round(PUSH_VISIBLE_S * env.control_hz), push.window[1])
+                if steps == shown:
+                    expert.retarget_toward(push.window[2])
+            elif steps == push.window[1]:
+                expert.retarget_nearest()
         prev_obs = obs
         obs, _, terminated, truncated, info = env.step(executed)
         if on_step is not None:

@@ -10,7 +10,9 @@ go. Once it sees the task done it presses ``y`` (mark success). Its goal per tas
   says otherwise; the same word as ``--env.target``), then the hole;
 - ``five_block``: the drawn colour, then the hole;
 - ``marker_bowl``: the red marker, then the bowl (a wrong marker in hand: it opens the gripper);
-- ``cup_stack``: while a cup is held, the stack; otherwise any cup is fine.
+- ``cup_stack``: while a cup is held, the stack, lined up with the held cup to the task's
+  ``place_aim_m`` (nesting needs 1.5 cm; the other tasks keep the operator's release radius at the
+  TCP); otherwise any cup is fine.
 
 The same object drives both paths: :func:`lerobot_flowcontrol.experiments.rollouts.run_episode`
 calls it with the env, and inside ``lerobot-record`` it presses keys of a
@@ -120,8 +122,9 @@ class SimulatedOperator:
             "success": bool(env.evaluate()["is_success"]),
         }
 
-    def _goal_xy(self, env, snap: dict) -> tuple[np.ndarray | None, bool]:
-        """The goal's xy as the operator sees it, and whether a wrong object is in hand."""
+    def _goal_xy(self, env, snap: dict) -> tuple[np.ndarray | None, bool, np.ndarray | None]:
+        """The goal's xy as the operator sees it, whether a wrong object is in hand, and the xy of
+        the object in hand (None: nothing held)."""
         objs, tcp = snap["objects"], snap["tcp"]
         s = self.scale
         held = [
@@ -129,22 +132,23 @@ class SimulatedOperator:
             for n, p in objs.items()
             if p[2] > LIFTED_Z * s and np.linalg.norm(p[:2] - tcp[:2]) < HELD_RADIUS * s
         ]
+        in_hand = objs[held[0]][:2] if held else None
         target = self._target_object(env)
         if env.task_name == "cup_stack":
             if not held:
-                return None, False
+                return None, False, None
             base = min((n for n in objs if n not in held), key=lambda n: objs[n][2], default=None)
             if base is None:  # every cup is up by the hand (a lifted stack): nowhere to aim
-                return None, False
+                return None, False, None
             stacked = [
                 n for n in objs if n not in held and np.linalg.norm(objs[n][:2] - objs[base][:2]) < 0.03
             ]
             base = max(stacked, key=lambda n: objs[n][2]) if stacked else base
-            return objs[base][:2] + self.aim, False
+            return objs[base][:2] + self.aim, False, in_hand
         fixture = "bowl" if env.task_name == "marker_bowl" else "hole"
         if target in held:
-            return np.asarray(env.fixtures[fixture][:2], dtype=float) + self.aim, False
-        return objs[target][:2] + self.aim, bool(held)
+            return np.asarray(env.fixtures[fixture][:2], dtype=float) + self.aim, False, objs[target][:2]
+        return objs[target][:2] + self.aim, bool(held), None
 
     # -- one step -------------------------------------------------------------------------------
     def __call__(self, env, step: int) -> KeyState:
@@ -177,7 +181,7 @@ class SimulatedOperator:
 
     def _decide(self, env, i: int) -> frozenset:
         snap = self.seen[i]
-        goal, wrong_in_hand = self._goal_xy(env, snap)
+        goal, wrong_in_hand, in_hand = self._goal_xy(env, snap)
         if goal is None:
             return frozenset()
         if wrong_in_hand:
@@ -187,10 +191,14 @@ class SimulatedOperator:
         past = self.seen[max(0, i - 5)]
         dt = max(1, i - max(0, i - 5)) / self.hz
         v = (snap["tcp"] - past["tcp"]) / dt
-        d = goal - snap["tcp"][:2]
-        dist = float(np.linalg.norm(d))
         s = self.scale
         release, min_speed = self.skill.release_radius_m * s, self.skill.min_speed * s
+        # A task that needs a precise place (a cup into a cup) is aimed with what is in hand.
+        precise = getattr(env.task, "place_aim_m", None) if in_hand is not None else None
+        if precise is not None:
+            release = precise
+        d = goal - (in_hand if precise is not None else snap["tcp"][:2])
+        dist = float(np.linalg.norm(d))
         if dist < release:
             return frozenset()
         speed = float(np.linalg.norm(v[:2]))

@@ -39,9 +39,13 @@ CUP_ORDERS = ("random", "index")  # cup_stack demos: the scripted expert's stack
 # The scripted experts' phases before the grasp, in which a push may change their target
 # (make-demos --retarget-phases).
 RETARGET_PHASES = ("approach", "descend")
+# How a push changes the target (ExpertConfig.push_retarget): "nearest", once it ends, the object
+# the arm is then nearest; "toward", as soon as it shows, the next object in its direction.
+PUSH_RETARGETS = ("nearest", "toward")
 TARGETS = ("any", "left", "right")  # two_block's: which placed block counts as success
 HOLE_INNER = 0.02  # inner half-width: 4 cm opening, 6 cm outside
 HOLE_HEIGHT = 0.02
+NEST_XY = 0.015  # cup_stack: a cup nests in the one below within this (m, xy between centres)
 BOWL_INNER = 0.065
 BOWL_HEIGHT = 0.035
 MARKER_HALF = (0.05, 0.008, 0.008)
@@ -62,6 +66,9 @@ class Task:
     instruction: str = ""
     max_seconds: float = 30.0
     targets: tuple[str, ...] = ("any",)  # what ``target`` may be for this task
+    # How close (m, xy) a person steers the *held* object over its goal before letting go; None:
+    # the operator's own release radius, at the TCP (a hole or a bowl forgives a few centimetres).
+    place_aim_m: float | None = None
 
     def __init__(self, gap_cm: int = 4, target: str = "any", *, table: Table) -> None:
         """``table``: the arm's (its ``SimRobot.table``); off it, an object counts as dropped."""
@@ -216,6 +223,9 @@ class CupStack(Task):
     name = "cup_stack"
     instruction = "stack the cups"
     max_seconds = 120.0
+    # A cup nests only within NEST_XY of the one below; a person lines it up inside that, with
+    # room for the set-down to drift.
+    place_aim_m = 0.01
 
     def layout(self) -> SceneLayout:
         return SceneLayout(objects=[FreeObject(f"cup_{i}", "cup", "cup") for i in range(3)])
@@ -238,7 +248,7 @@ class CupStack(Task):
         cups = sorted(objects.values(), key=lambda pq: pq[0][2])
         failed = any(self.off_table(p) for p, _ in cups)
         pos = np.stack([p for p, _ in cups])
-        xy_ok = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1).max() < 0.015
+        xy_ok = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1).max() < NEST_XY
         dz = np.diff(pos[:, 2])
         nested = bool((dz > 0.003).all() and (dz < CUP_HEIGHT * 0.8).all())
         ok = bool(xy_ok and nested and all(self.upright(q) for _, q in cups)) and not failed
@@ -251,7 +261,7 @@ class CupStack(Task):
             for j in range(3):
                 if (
                     i != j
-                    and np.linalg.norm(pos[i, :2] - pos[j, :2]) < 0.015
+                    and np.linalg.norm(pos[i, :2] - pos[j, :2]) < NEST_XY
                     and 0.003 < pos[j, 2] - pos[i, 2] < CUP_HEIGHT * 0.8
                 ):
                     return True

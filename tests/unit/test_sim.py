@@ -440,6 +440,85 @@ def test_a_push_retargets_only_in_the_configured_phases():
         ExpertConfig(push_start_s=(2.0, 1.0))
 
 
+def test_the_operator_lines_a_held_cup_up_to_what_nesting_needs():
+    """cup_stack's place_aim_m: with a cup in hand 2 cm off the stack (nesting needs 1.5 cm), the
+    operator still steers, aiming with the held cup; within 1 cm it lets go. A block held 2 cm off
+    the hole is left alone: the other tasks keep the operator's 3 cm release radius at the TCP."""
+    from lerobot_flowcontrol.sim.operators import SimulatedOperator
+    from lerobot_flowcontrol.sim.tasks import NEST_XY
+
+    def keys(task, held, goal_off_m, in_hand_off_m=0.0):
+        env = FlowControlPandaEnv(task, obs_images=False)
+        env.reset(seed=0)
+        op = SimulatedOperator("average", target="left")
+        op.hz, op.scale = env.control_hz, 1.0
+        op.reset()
+        tcp0 = np.array([0.5, 0.0, 0.12])
+        goal = np.array([0.5 + 0.03, goal_off_m])  # ahead of the motion, off to one side
+        for k in range(8):  # the TCP moving along +x at 4.5 cm/s, the held object under it
+            tcp = tcp0 + [0.003 * k, 0.0, 0.0]
+            objs = {n: np.array([0.3, -0.3, 0.0]) for n in env.objects()}
+            objs[held] = tcp + [0.0, in_hand_off_m, -0.03]
+            if task == "cup_stack":
+                objs["cup_0"] = np.array([*goal, 0.0])
+            else:
+                env.fixtures["hole"] = np.array([*goal, 0.0])
+            op.seen.append({"tcp": tcp, "objects": objs, "success": False})
+        return op._decide(env, len(op.seen) - 1)
+
+    assert NEST_XY == 0.015 and keys("cup_stack", "cup_1", 0.02)  # 2 cm off the stack: steer
+    assert not keys("cup_stack", "cup_1", 0.005)  # lined up: let go
+    assert keys("cup_stack", "cup_1", 0.005, in_hand_off_m=-0.015)  # the cup, not the TCP, is aimed
+    assert not keys("two_block", "block_left", 0.02)  # a hole forgives: the 3 cm radius at the TCP
+
+
+def test_a_push_toward_another_block_means_it_as_soon_as_it_shows():
+    """push_retarget="toward": a push toward the other block retargets (in the configured phases)
+    PUSH_VISIBLE_S into it, even when it would not end nearer that block; a push outward keeps the
+    target. The default ("nearest") is unchanged; a bad value is refused with the allowed ones."""
+    from lerobot_flowcontrol.sim.experts import PUSH_VISIBLE_S
+
+    env = FlowControlPandaEnv("two_block", obs_images=False)
+
+    def expert_in(phase, phases=("approach", "descend")):
+        env.reset(seed=5)
+        cfg = ExpertConfig(left_prob=0.0, retarget_phases=phases, push_retarget="toward")
+        ex = ScriptedExpert(env, cfg, seed=5)
+        ex.reset()
+        while ex.phase != phase:
+            env.step(ex.act())
+        return ex
+
+    ex = expert_in("descend")  # over the right block, going down
+    to_left = float(np.sign(env.object_pose("block_left")[0][1] - env.tcp_pos[1]))
+    assert ex.nearest_candidate() == "block_right" and not ex.retarget_nearest()
+    assert not ex.retarget_toward(-to_left) and ex.plan[0].obj == "block_right"
+    assert ex.retarget_toward(to_left)
+    assert ex.choice == {"block": "left", "retargeted_from": "right"} and ex.phase == "approach"
+    assert not expert_in("descend", phases=("approach",)).retarget_toward(to_left)
+
+    # Through the episode runner: every switch goes the push's way, at the step the push shows.
+    late = ExpertConfig(
+        left_prob=0.0,
+        push_start_s=(1.0, 3.0),
+        retarget_phases=("approach", "descend"),
+        push_retarget="toward",
+    )
+    switched_from = []
+    for seed in range(12):
+        r = run_expert_episode(env, seed=seed, config=late, push_prob=1.0)
+        if r["choice"].get("retargeted_from"):
+            t0, t1, v = r["push"]
+            assert np.sign(v) == to_left and r["choice"]["block"] == "left"
+            shown = min(t0 + round(PUSH_VISIBLE_S * CONTROL_HZ), t1)
+            assert r["phases"][shown + 1] == "approach"  # re-planned from the approach at that step
+            switched_from.append(r["phases"][shown])
+    assert "descend" in switched_from  # a late push, already going down, still changes the block
+    assert ExpertConfig().push_retarget == "nearest"
+    with pytest.raises(ValueError, match="toward"):
+        ExpertConfig(push_retarget="always")
+
+
 @pytest.mark.slow  # 16 closed-loop expert episodes: in `make test`, not the unit loop
 def test_five_block_pushes_retarget_only_when_phases_are_given():
     """five_block's pushes returned to the expert's own block whatever --retarget-phases said (the
