@@ -12,12 +12,6 @@ import pytest
 
 BIN = Path(sys.executable).parent
 
-SHIPPED_SEEDS = range(500000, 500008)
-
-SHIPPED_AUTONOMOUS_SUCCESS = (
-    8  # measured on the shipped weights (seeds 500000-500007); re-measure when retrained
-)
-
 
 def _lerobot_eval_two_block(policy: Path | str, out: Path, env: dict, *flags: str) -> dict:
     """``lerobot-eval`` of a state-only policy on two_block, 2 episodes in 2 envs; its eval_info.json."""

@@ -139,12 +139,18 @@ def test_a_control_rate_other_than_the_embodiments_is_an_error_naming_both(tmp_p
         FlowControlPandaEnvConfig(fps=30)
 
 
-def test_checkpoints_saved_before_embodiments_act_for_the_panda():
+def test_checkpoints_saved_before_embodiments_act_for_the_panda(tmp_path):
+    import shutil
+
     from lerobot_flowcontrol.checkpoints import checkpoint_path
     from lerobot_flowcontrol.experiments.rollouts import load_policy
 
-    path = checkpoint_path("two_block")
-    assert "embodiment" not in json.loads((path / "config.json").read_text())
+    # The shipped two_block as it was saved before policies named their embodiment.
+    path = tmp_path / "two_block"
+    shutil.copytree(checkpoint_path("two_block"), path)
+    cfg = json.loads((path / "config.json").read_text())
+    del cfg["embodiment"]
+    (path / "config.json").write_text(json.dumps(cfg))
     policy, pre, _ = load_policy(str(path))
     assert policy.embodiment is PANDA
     # Default steered dims are the embodiment's arm dims: the gripper is not steered.
