@@ -251,7 +251,8 @@ def test_the_shipped_so101_policy_steers_left_through_the_teleop(keys):
 @pytest.mark.slow  # closed-loop episodes: in `make test`, not the unit loop
 def test_the_shipped_so101_checkpoint_succeeds_and_a_left_press_takes_it_left():
     """Seeded closed loop on the env: the autonomous policy places a block; "left" held (the
-    checkpoint's tau 16) until the gripper is 2 cm from the left block sideways takes it left."""
+    checkpoint's tau 16, partial noising) until the gripper is 2 cm from the left block sideways
+    takes it left."""
     import torch
 
     from lerobot_flowcontrol.checkpoints import checkpoint_path
@@ -264,6 +265,7 @@ def test_the_shipped_so101_checkpoint_succeeds_and_a_left_press_takes_it_left():
     torch.set_num_threads(1)
     policy, pre, post = load_policy(str(checkpoint_path("so101_two_block")))
     assert policy.config.embodiment == "so101" and policy.config.steering.tau == 16
+    assert policy.config.steering.mode == "partial" and policy.config.steering.gamma == 0.3
     env = FlowControlSO101Env("two_block", obs_images=False)
     seeds = range(500100, 500106)
     auto = [run_episode(policy, pre, post, env, s) for s in seeds]
@@ -272,7 +274,10 @@ def test_the_shipped_so101_checkpoint_succeeds_and_a_left_press_takes_it_left():
     ]
     assert sum(r.success for r in auto) >= 5, [(r.seed, r.reached) for r in auto]
     n_auto = sum(r.reached == "block_left" for r in auto)
-    assert sum(r.placed == "left" for r in left) == 6 > n_auto, [(r.seed, r.reached, r.placed) for r in left]
+    # 55 of 60 place left on results.md's seeds (the checkpoint's partial noising); all reach it.
+    assert all(r.reached == "block_left" for r in left), [(r.seed, r.reached) for r in left]
+    n_left = sum(r.placed == "left" for r in left)
+    assert n_left >= 5 and n_left > n_auto, [(r.seed, r.reached, r.placed) for r in left]
 
 
 def test_the_taps_inner_config_reads_json_and_what_draccus_makes_of_it():
