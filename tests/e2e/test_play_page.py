@@ -5,6 +5,7 @@ and keys released when the tab closes."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -296,8 +297,14 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
 
     ds = LeRobotDataset("local/rollout_browser", root=root, video_backend="pyav")
     active = [bool(ds[i]["steer.active"]) for i in range(ds.num_frames)]
-    cart = [ds[i]["steer.cartesian"].numpy() for i in range(ds.num_frames) if active[i]]
-    assert 5 <= sum(active) < ds.num_frames and all(abs(c[1] - 0.1) < 1e-6 for c in cart)
+    steered = [i for i in range(ds.num_frames) if active[i]]
+    assert 5 <= len(steered) < ds.num_frames
+    # The key's +y at 0.1 m/s, times the escalation's speed scale at the level recorded with it.
+    esc = json.loads((checkpoint_path("two_block") / "config.json").read_text())["steering"]["escalation"]
+    for i in steered:
+        c, level = ds[i]["steer.cartesian"].numpy(), float(ds[i]["steer.level"])
+        scale = 1.0 + level * (esc["max_speed_scale"] - 1.0)
+        assert abs(c[1] - 0.1 * scale) < 1e-5 and c[0] == 0 and c[2] == 0, (i, c, level)
 
 
 def test_the_steering_settings_change_on_the_page(browser):
