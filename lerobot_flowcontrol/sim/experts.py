@@ -253,13 +253,7 @@ class ScriptedExpert:
         block, so the demo continues to the object the arm now heads for (re-planned from here).
         Returns whether the target changed.
         """
-        if self.phase not in self.retarget_phases:
-            return False
-        nearest = self.nearest_candidate()
-        if nearest == self.plan[0].obj:
-            return False
-        self.retarget(nearest)
-        return True
+        return self.phase in self.retarget_phases and self._switch_to(self.nearest_candidate())
 
     def retarget_toward(self, direction_y: float) -> bool:
         """In one of the config's ``retarget_phases``? Then go for the nearest candidate object at
@@ -268,27 +262,31 @@ class ScriptedExpert:
         """
         if self.phase not in self.retarget_phases or direction_y == 0:
             return False
-        _, kind, _ = self._pick_args[self.plan[0].obj]
         tcp = self.env.tcp_pos[:2]
         ahead = {
-            n: float(np.linalg.norm(pose[0][:2] - tcp))
-            for n, pose in self.env.objects().items()
-            if n.startswith(f"{kind}_") and (pose[0][1] - tcp[1]) * np.sign(direction_y) >= PUSH_TOWARD_MIN_M
+            n: xy
+            for n, xy in self._candidates().items()
+            if (xy[1] - tcp[1]) * np.sign(direction_y) >= PUSH_TOWARD_MIN_M
         }
-        if not ahead:
-            return False
-        toward = min(ahead, key=ahead.get)
-        if toward == self.plan[0].obj:
-            return False
-        self.retarget(toward)
-        return True
+        return bool(ahead) and self._switch_to(
+            min(ahead, key=lambda n: float(np.linalg.norm(ahead[n] - tcp)))
+        )
 
     def nearest_candidate(self) -> str:
         """The object of the plan's kind (block, marker) nearest the TCP in xy."""
+        xy, tcp = self._candidates(), self.env.tcp_pos[:2]
+        return min(xy, key=lambda n: float(np.linalg.norm(xy[n] - tcp)))
+
+    def _candidates(self) -> dict[str, np.ndarray]:
+        """The xy of each object of the plan's kind (block, marker): what a push may switch to."""
         _, kind, _ = self._pick_args[self.plan[0].obj]
-        poses = {n: pose for n, pose in self.env.objects().items() if n.startswith(f"{kind}_")}
-        tcp = self.env.tcp_pos[:2]
-        return min(poses, key=lambda n: float(np.linalg.norm(poses[n][0][:2] - tcp)))
+        return {n: pose[0][:2] for n, pose in self.env.objects().items() if n.startswith(f"{kind}_")}
+
+    def _switch_to(self, obj_name: str) -> bool:
+        if obj_name == self.plan[0].obj:
+            return False
+        self.retarget(obj_name)
+        return True
 
     def retarget(self, obj_name: str) -> None:
         """Move ``obj_name`` instead of the plan's object, to the same place, re-planned from its

@@ -194,7 +194,7 @@ class SimulatedOperator:
         s = self.scale
         release, min_speed = self.skill.release_radius_m * s, self.skill.min_speed * s
         # A task that needs a precise place (a cup into a cup) is aimed with what is in hand.
-        precise = getattr(env.task, "place_aim_m", None) if in_hand is not None else None
+        precise = env.task.place_aim_m if in_hand is not None else None
         if precise is not None:
             release = precise
         d = goal - (in_hand if precise is not None else snap["tcp"][:2])

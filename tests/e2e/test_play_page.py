@@ -300,11 +300,13 @@ def test_lerobot_rollout_steered_from_the_page_records_the_keys(browser, cli_env
     steered = [i for i in range(ds.num_frames) if active[i]]
     assert 5 <= len(steered) < ds.num_frames
     # The key's +y at 0.1 m/s, times the escalation's speed scale at the level recorded with it.
+    from lerobot_flowcontrol.core.config import EscalationConfig
+
     esc = json.loads((checkpoint_path("two_block") / "config.json").read_text())["steering"]["escalation"]
+    esc = EscalationConfig(**esc)
     for i in steered:
         c, level = ds[i]["steer.cartesian"].numpy(), float(ds[i]["steer.level"])
-        scale = 1.0 + level * (esc["max_speed_scale"] - 1.0)
-        assert abs(c[1] - 0.1 * scale) < 1e-5 and c[0] == 0 and c[2] == 0, (i, c, level)
+        assert abs(c[1] - 0.1 * esc.speed_scale_at(level)) < 1e-5 and c[0] == 0 and c[2] == 0, (i, c, level)
 
 
 def test_the_steering_settings_change_on_the_page(browser):
