@@ -57,7 +57,9 @@ def _record_cmd(root: Path, episodes: int, cameras: bool, resume: bool = False) 
 
 def _env() -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    env.update(HF_HUB_OFFLINE="1", MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
+    # One thread each: two recordings run side by side, and torch's spinning threads on a loaded
+    # machine stretched a 15 ms tick to 400 ms, too few frames to hold the scripted keys.
+    env.update(HF_HUB_OFFLINE="1", MUJOCO_GL="egl", PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
     return env
 
 

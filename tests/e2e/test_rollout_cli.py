@@ -1,8 +1,9 @@
 """lerobot-rollout on the simulated robots: the shipped state-only policies run, with and without keys.
 
 lerobot-rollout seeds nothing, so the policies' noise differs per run: the key presses start with
-the episode, where the harness measured them to take the arm left on every seed (60/60 on the
-SO-101 at tau 16, 30/30 on the Panda at tau 8)."""
+the episode and last long enough that the harness measured them to take the arm to the left block
+first on every seed (60/60 for each arm on the shipped checkpoints). The SO-101's press is 2.5 s:
+held 1.5 s, its re-shipped checkpoint (partial noising) reached the right block first on 3 of 20."""
 
 from __future__ import annotations
 
@@ -80,7 +81,7 @@ def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli
         "so101_two_block",
         robot,
         30,
-        "scripted:left_arrow@0-1.5",
+        "scripted:left_arrow@0-2.5",
         until=("flowcontrol_so101_sim: trial 0 reached", "flowcontrol_so101_sim: trial 0 (seed 0)"),
         run_until=run_until,
     )
