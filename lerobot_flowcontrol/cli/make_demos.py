@@ -67,8 +67,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=RETARGET_PHASES,
         default=None,
         help="a push in one of these expert phases can change the expert's object (--push-retarget); "
-        "after them the expert returns to its own (default: approach; five_block: none, its pushes "
-        "return to the expert's block unless phases are given; cup_stack: none allowed)",
+        "in grasp and lift it first sets the object in its gripper down; after them the expert returns "
+        "to its own (default: approach; five_block: none, its pushes return to the expert's block "
+        "unless phases are given; cup_stack: none allowed)",
     )
     p.add_argument(
         "--push-retarget",

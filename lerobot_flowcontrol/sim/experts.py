@@ -24,7 +24,7 @@ from lerobot_flowcontrol.embodiment.kinematics import Kinematics, rot_z
 
 from .scene import BLOCK_HALF, CUP_HEIGHT
 from .tabletop import TabletopEnv
-from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, PUSH_RETARGETS, RETARGET_PHASES
+from .tasks import CUP_ORDERS, HOLE_HEIGHT, MARKER_COLORS, PUSH_RETARGETS, PUT_BACK_PHASES, RETARGET_PHASES
 
 #: ``push_retarget="toward"``: a push is read as a person's intent once it has moved the arm this
 #: long (s): about what the policy's observation history (0.4 s) needs to see it.
@@ -106,7 +106,7 @@ class ExpertConfig:
         bad = [p for p in self.retarget_phases or () if p not in RETARGET_PHASES]
         if bad:
             raise InvalidInputError(
-                f"retarget_phases {bad}: a push can change the target only before the grasp, in {RETARGET_PHASES}"
+                f"retarget_phases {bad}: a push can change the target only before the transit, in {RETARGET_PHASES}"
             )
         if self.push_start_s is not None:
             a, b = (float(x) for x in self.push_start_s)
@@ -290,7 +290,8 @@ class ScriptedExpert:
 
     def retarget(self, obj_name: str) -> None:
         """Move ``obj_name`` instead of the plan's object, to the same place, re-planned from its
-        first waypoint (the approach)."""
+        first waypoint (the approach). In a phase of ``PUT_BACK_PHASES`` the object in the gripper
+        is first set down where the arm is (:meth:`_put_back`)."""
         current = self.plan[0].obj
         target_xy, kind, level = self._pick_args[current]
         if not obj_name.startswith(f"{kind}_") or obj_name not in self.env.objects():
@@ -303,8 +304,25 @@ class ScriptedExpert:
             kind: obj_name.removeprefix(f"{kind}_"),
             "retargeted_from": current.removeprefix(f"{kind}_"),
         }
-        self.plan = self._pick_place(obj_name, target_xy, kind, level)
+        put_back = self._put_back() if self.phase in PUT_BACK_PHASES else []
+        self.plan = put_back + self._pick_place(obj_name, target_xy, kind, level)
+        for w in put_back:
+            w.obj = obj_name  # part of the new object's plan: plan[0].obj is what the arm goes for
         self.k = self.hold = 0
+
+    def _put_back(self) -> list[Waypoint]:
+        """Set the object in the gripper down below where the arm is, open, and rise: a change of
+        mind after the grasp. Without it a later push toward the other object could only be undone,
+        and a policy trained on such demos takes a late press after its grasp for noise."""
+        g = self.geometry
+        grasp = next(w for w in self.plan if w.label == "grasp")
+        down = np.r_[self.env.tcp_pos[:2], grasp.pos[2]]
+        up = np.r_[down[:2], self.h_app]
+        return [
+            Waypoint(down, grasp.yaw, g.gripper_closed, tol=g.tol_descend, label="put_back"),
+            Waypoint(down, grasp.yaw, g.gripper_open, hold=g.release_hold, label="put_back"),
+            Waypoint(up, grasp.yaw, g.gripper_open, tol=g.tol_retreat, label="put_back"),
+        ]
 
     def replan(self) -> None:
         """Plan the pick and place of the object in hand now again, from the arm's state now: the

@@ -36,9 +36,11 @@ FIVE_COLORS = ("red", "black", "yellow", "blue", "green")
 MARKER_COLORS = ("red", "black", "blue")
 ALLOWED_GAPS_CM = (0, 2, 4)
 CUP_ORDERS = ("random", "index")  # cup_stack demos: the scripted expert's stacking order
-# The scripted experts' phases before the grasp, in which a push may change their target
-# (make-demos --retarget-phases).
-RETARGET_PHASES = ("approach", "descend")
+# The scripted experts' phases before the transit, in which a push may change their target
+# (make-demos --retarget-phases); in the last two the expert first puts the object in its gripper
+# back down.
+RETARGET_PHASES = ("approach", "descend", "grasp", "lift")
+PUT_BACK_PHASES = ("grasp", "lift")
 # How a push changes the target (ExpertConfig.push_retarget): "nearest", once it ends, the object
 # the arm is then nearest; "toward", as soon as it shows, the next object in its direction.
 PUSH_RETARGETS = ("nearest", "toward")

@@ -434,8 +434,8 @@ def test_a_push_retargets_only_in_the_configured_phases():
         r = run_expert_episode(env, seed=seed, config=cfg, push_prob=1.0)
         starts.add(r["push"][0])
     assert min(starts) >= CONTROL_HZ and max(starts) <= 2 * CONTROL_HZ and len(starts) > 1
-    with pytest.raises(ValueError, match="before the grasp"):
-        ExpertConfig(retarget_phases=("lift",))
+    with pytest.raises(ValueError, match="before the transit"):
+        ExpertConfig(retarget_phases=("transit",))
     with pytest.raises(ValueError, match="push_start_s"):
         ExpertConfig(push_start_s=(2.0, 1.0))
 
@@ -517,6 +517,46 @@ def test_a_push_toward_another_block_means_it_as_soon_as_it_shows():
     assert ExpertConfig().push_retarget == "nearest"
     with pytest.raises(ValueError, match="toward"):
         ExpertConfig(push_retarget="always")
+
+
+@pytest.mark.parametrize("robot", ["panda", "so101"])
+def test_a_push_after_the_grasp_puts_the_block_back_and_goes_for_the_other(robot):
+    """retarget_phases with grasp / lift: a push toward the other block with one in the gripper
+    sets it down where the arm is, opens, rises and places the other; the one put back stays on the
+    table near where it was picked. Without those phases the same push is undone."""
+    from lerobot_flowcontrol.sim.robots import sim_robot
+    from lerobot_flowcontrol.sim.scene import BLOCK_HALF
+    from lerobot_flowcontrol.sim.tasks import TwoBlock
+
+    env = sim_robot(robot).make_env("two_block", obs_images=False)
+
+    def lifted(phases):
+        env.reset(seed=2)
+        cfg = ExpertConfig(left_prob=0.0, retarget_phases=phases, push_retarget="toward")
+        ex = ScriptedExpert(env, cfg, seed=2)
+        ex.reset()
+        while ex.phase != "lift" or env.object_pose("block_right")[0][2] < BLOCK_HALF + 0.01:
+            env.step(ex.act())
+        return ex
+
+    ex = lifted(("approach", "descend"))
+    to_left = float(np.sign(env.object_pose("block_left")[0][1] - env.tcp_pos[1]))
+    assert not ex.retarget_toward(to_left) and ex.plan[0].obj == "block_right"
+
+    ex = lifted(("approach", "descend", "grasp", "lift"))
+    picked_at = env.object_pose("block_right")[0][:2].copy()
+    assert ex.retarget_toward(to_left)
+    assert ex.choice == {"block": "left", "retargeted_from": "right"} and ex.phase == "put_back"
+    seen, info = [], {}
+    for _ in range(40 * env.control_hz):
+        seen.append(ex.phase)
+        _, _, terminated, _, info = env.step(ex.act())
+        if terminated or ex.done:
+            break
+    assert seen.index("approach") > seen.index("put_back") and "put_back" not in seen[seen.index("approach") :]
+    assert info["is_success"] and TwoBlock.in_hole(env.object_pose("block_left")[0], env.fixtures["hole"])
+    right = env.object_pose("block_right")[0]
+    assert abs(right[2] - BLOCK_HALF) < 0.005 and np.linalg.norm(right[:2] - picked_at) < 0.03
 
 
 @pytest.mark.slow  # 16 closed-loop expert episodes: in `make test`, not the unit loop
