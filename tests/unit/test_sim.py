@@ -553,7 +553,9 @@ def test_a_push_after_the_grasp_puts_the_block_back_and_goes_for_the_other(robot
         _, _, terminated, _, info = env.step(ex.act())
         if terminated or ex.done:
             break
-    assert seen.index("approach") > seen.index("put_back") and "put_back" not in seen[seen.index("approach") :]
+    assert (
+        seen.index("approach") > seen.index("put_back") and "put_back" not in seen[seen.index("approach") :]
+    )
     assert info["is_success"] and TwoBlock.in_hole(env.object_pose("block_left")[0], env.fixtures["hole"])
     right = env.object_pose("block_right")[0]
     assert abs(right[2] - BLOCK_HALF) < 0.005 and np.linalg.norm(right[:2] - picked_at) < 0.03
