@@ -31,7 +31,7 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     with open(args.run / "loss.csv") as f:
-        rows = [r for r in csv.DictReader(f)]
+        rows = list(csv.DictReader(f))
     steps = [int(r["step"]) for r in rows]
     manifest = json.loads((args.run / "manifest.json").read_text())
     total = json.loads((args.run / "run.json").read_text()) if (args.run / "run.json").is_file() else {}
