@@ -13,15 +13,17 @@ import csv
 import json
 from pathlib import Path
 
+from train_in_stages import total_steps  # this folder's: the run's schedule, as the stages read it
+
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("run", type=Path, help="the run's folder: loss.csv and manifest.json")
+    p.add_argument("run", type=Path, help="the run's folder: run.json, loss.csv and manifest.json")
     p.add_argument("--out", type=Path, required=True, help="the PNG to write")
     p.add_argument("--reference-loss", type=float, default=None, help="a loss to draw as a dashed line")
     p.add_argument("--reference-label", default="reference loss")
     args = p.parse_args()
-    for name in ("loss.csv", "manifest.json"):
+    for name in ("run.json", "loss.csv", "manifest.json"):
         if not (args.run / name).is_file():
             raise SystemExit(f"error: {args.run / name} not found: give the run folder a stage has written")
 
@@ -34,16 +36,14 @@ def main() -> None:
         rows = list(csv.DictReader(f))
     steps = [int(r["step"]) for r in rows]
     manifest = json.loads((args.run / "manifest.json").read_text())
-    total = json.loads((args.run / "run.json").read_text()) if (args.run / "run.json").is_file() else {}
-    last = max(steps)
-    for a in total.get("train", []):
-        if a.startswith("--steps="):
-            last = max(last, int(a.split("=", 1)[1]))
+    stages = manifest.get("stages", [])
+    run = json.loads((args.run / "run.json").read_text())
+    last = max(steps[-1], total_steps(run) or 0)
     fig, ax = plt.subplots(figsize=(8.2, 3.8))
     ax.semilogy(steps, [float(r["loss"]) for r in rows], color="C0", label="loss (as logged)")
     if args.reference_loss is not None:
         ax.axhline(args.reference_loss, color="gray", ls="--", lw=0.8, label=args.reference_label)
-    for stage in manifest.get("stages", []):
+    for stage in stages:
         ax.axvline(stage["steps"][1], color="k", ls=":", lw=0.8)
     ax.set_xlim(0, last)
     ax.set_xlabel("step")
@@ -54,7 +54,7 @@ def main() -> None:
     lines = ax.get_legend_handles_labels()
     more = lr.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=8, loc="upper right")
-    ax.set_title(f"{args.run.name}: {len(manifest.get('stages', []))} stages, each ends at a dotted line")
+    ax.set_title(f"{args.run.name}: {len(stages)} stages, each ends at a dotted line")
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=100)

@@ -227,7 +227,8 @@ def save_stage(run: dict, run_dir: Path, log_path: Path, first_step: int) -> int
     return step
 
 
-def _total_steps(run: dict) -> int | None:
+def total_steps(run: dict) -> int | None:
+    """The run's ``--steps`` (its whole schedule), or None when run.json leaves it to the config."""
     for arg in run["train"]:
         if arg.startswith("--steps="):
             return int(arg.split("=", 1)[1])
@@ -261,7 +262,7 @@ def main() -> None:
         return
     started = datetime.now(UTC)
     first_step = manifest.get("step", 0)
-    total = _total_steps(run)
+    total = total_steps(run)
     if total is not None and first_step >= total:
         raise SystemExit(f"the run is complete: step {first_step} of {total}; ship its checkpoint")
     out = REPO / run["output_dir"]

@@ -304,24 +304,23 @@ class ScriptedExpert:
             kind: obj_name.removeprefix(f"{kind}_"),
             "retargeted_from": current.removeprefix(f"{kind}_"),
         }
-        put_back = self._put_back() if self.phase in PUT_BACK_PHASES else []
+        put_back = self._put_back(current, then=obj_name) if self.phase in PUT_BACK_PHASES else []
         self.plan = put_back + self._pick_place(obj_name, target_xy, kind, level)
-        for w in put_back:
-            w.obj = obj_name  # part of the new object's plan: plan[0].obj is what the arm goes for
         self.k = self.hold = 0
 
-    def _put_back(self) -> list[Waypoint]:
-        """Set the object in the gripper down below where the arm is, open, and rise: a change of
-        mind after the grasp. Without it a later push toward the other object could only be undone,
-        and a policy trained on such demos takes a late press after its grasp for noise."""
+    def _put_back(self, held: str, then: str) -> list[Waypoint]:
+        """Set ``held`` down below where the arm is, open, and rise: a change of mind after the
+        grasp, the first waypoints of ``then``'s plan (``plan[0].obj`` is what the arm goes for).
+        Without it a later push toward the other object could only be undone, and a policy trained
+        on such demos takes a late press after its grasp for noise."""
         g = self.geometry
-        grasp = next(w for w in self.plan if w.label == "grasp")
+        grasp = next(w for w in self.plan if w.label == "grasp" and w.obj == held)
         down = np.r_[self.env.tcp_pos[:2], grasp.pos[2]]
         up = np.r_[down[:2], self.h_app]
         return [
-            Waypoint(down, grasp.yaw, g.gripper_closed, tol=g.tol_descend, label="put_back"),
-            Waypoint(down, grasp.yaw, g.gripper_open, hold=g.release_hold, label="put_back"),
-            Waypoint(up, grasp.yaw, g.gripper_open, tol=g.tol_retreat, label="put_back"),
+            Waypoint(down, grasp.yaw, g.gripper_closed, tol=g.tol_descend, label="put_back", obj=then),
+            Waypoint(down, grasp.yaw, g.gripper_open, hold=g.release_hold, label="put_back", obj=then),
+            Waypoint(up, grasp.yaw, g.gripper_open, tol=g.tol_retreat, label="put_back", obj=then),
         ]
 
     def replan(self) -> None:

@@ -481,13 +481,7 @@ def test_a_push_toward_another_block_means_it_as_soon_as_it_shows():
     env = FlowControlPandaEnv("two_block", obs_images=False)
 
     def expert_in(phase, phases=("approach", "descend")):
-        env.reset(seed=5)
-        cfg = ExpertConfig(left_prob=0.0, retarget_phases=phases, push_retarget="toward")
-        ex = ScriptedExpert(env, cfg, seed=5)
-        ex.reset()
-        while ex.phase != phase:
-            env.step(ex.act())
-        return ex
+        return _right_block_expert_at(env, 5, phases, lambda ex: ex.phase == phase)
 
     ex = expert_in("descend")  # over the right block, going down
     to_left = float(np.sign(env.object_pose("block_left")[0][1] - env.tcp_pos[1]))
@@ -519,6 +513,17 @@ def test_a_push_toward_another_block_means_it_as_soon_as_it_shows():
         ExpertConfig(push_retarget="always")
 
 
+def _right_block_expert_at(env, seed: int, phases, ready) -> ScriptedExpert:
+    """A "toward" expert going for the right block, stepped from reset until ``ready(expert)``."""
+    env.reset(seed=seed)
+    cfg = ExpertConfig(left_prob=0.0, retarget_phases=phases, push_retarget="toward")
+    ex = ScriptedExpert(env, cfg, seed=seed)
+    ex.reset()
+    while not ready(ex):
+        env.step(ex.act())
+    return ex
+
+
 @pytest.mark.parametrize("robot", ["panda", "so101"])
 def test_a_push_after_the_grasp_puts_the_block_back_and_goes_for_the_other(robot):
     """retarget_phases with grasp / lift: a push toward the other block with one in the gripper
@@ -531,13 +536,12 @@ def test_a_push_after_the_grasp_puts_the_block_back_and_goes_for_the_other(robot
     env = sim_robot(robot).make_env("two_block", obs_images=False)
 
     def lifted(phases):
-        env.reset(seed=2)
-        cfg = ExpertConfig(left_prob=0.0, retarget_phases=phases, push_retarget="toward")
-        ex = ScriptedExpert(env, cfg, seed=2)
-        ex.reset()
-        while ex.phase != "lift" or env.object_pose("block_right")[0][2] < BLOCK_HALF + 0.01:
-            env.step(ex.act())
-        return ex
+        return _right_block_expert_at(
+            env,
+            2,
+            phases,
+            lambda ex: ex.phase == "lift" and env.object_pose("block_right")[0][2] >= BLOCK_HALF + 0.01,
+        )
 
     ex = lifted(("approach", "descend"))
     to_left = float(np.sign(env.object_pose("block_left")[0][1] - env.tcp_pos[1]))
