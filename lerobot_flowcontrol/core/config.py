@@ -45,7 +45,7 @@ class EscalationConfig:
     enabled: bool = True
     max_perturb_steps: int = 10
     max_speed_scale: float = 3.0
-    rise_s: float = 0.3
+    rise_s: float = 1.0
     fall_s: float = 0.6
     memory_s: float = 1.0
     window_s: float = 0.2

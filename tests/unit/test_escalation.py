@@ -14,6 +14,10 @@ from lerobot_flowcontrol.teleop.keymaps import KeyState
 
 HZ = 15
 LEFT = np.array([0.0, 0.1, 0.0])  # what "left" asks at the Panda's key speed, m/s
+_DEFAULT = EscalationConfig()
+# Ticks of a press the arm does not follow that take the default level to the top: the window
+# fills, then the pressure rises for rise_s (and a tick of slack).
+TO_TOP = round((_DEFAULT.window_s + _DEFAULT.rise_s) * HZ) + 2
 
 
 def _run(esc: Escalation, ticks: int, velocity, tcp_speed=0.0, start=None):
@@ -27,24 +31,29 @@ def _run(esc: Escalation, ticks: int, velocity, tcp_speed=0.0, start=None):
 
 def test_the_level_rises_in_steps_while_the_arm_does_not_follow():
     esc = Escalation(EscalationConfig(), HZ)
-    levels, _ = _run(esc, 15, LEFT, tcp_speed=0.0)  # 1 s held, the arm does not move
+    levels, _ = _run(esc, TO_TOP, LEFT, tcp_speed=0.0)  # held, the arm does not move
     assert levels[0] == 0.0
     assert sorted(set(levels)) == [0.0, 1 / 3, 2 / 3, 1.0]
     assert levels == sorted(levels) and levels[-1] == 1.0
-    # Full after rise_s (0.3 s) of measured disagreement, not before the window has filled.
-    assert levels.index(1.0) <= round((0.2 + 0.6) * HZ) + 1
+    # Full after rise_s of measured disagreement, not before the window has filled.
+    first_measured = round(_DEFAULT.window_s * HZ)
+    assert levels.index(1.0) >= first_measured + round(_DEFAULT.rise_s * HZ) - 1
+    # A tap (an operator's 0.3-0.7 s) held against an arm that does not move is a correction:
+    # it does not reach the top by itself.
+    assert levels[round(0.7 * HZ) - 1] < 1.0
 
 
 def test_the_level_falls_once_the_arm_follows():
     esc = Escalation(EscalationConfig(), HZ)
-    _, tcp = _run(esc, 15, LEFT, tcp_speed=0.0)
-    levels, _ = _run(esc, 15, LEFT, tcp_speed=0.1, start=tcp)  # now moving left at the key speed
+    _, tcp = _run(esc, TO_TOP, LEFT, tcp_speed=0.0)
+    to_zero = round((_DEFAULT.window_s + _DEFAULT.fall_s) * HZ) + 2
+    levels, _ = _run(esc, to_zero, LEFT, tcp_speed=0.1, start=tcp)  # now moving left at the key speed
     assert levels[-1] == 0.0 and levels[0] > 0.0
 
 
 def test_a_short_release_keeps_the_level_and_a_long_one_lets_it_fall():
     esc = Escalation(EscalationConfig(memory_s=1.0), HZ)
-    _run(esc, 15, LEFT)
+    _run(esc, TO_TOP, LEFT)
     before = esc.level
     released, _ = _run(esc, 8, np.zeros(3))  # ~0.5 s, as an operator's tap
     assert released[-1] == before == 1.0
@@ -54,7 +63,7 @@ def test_a_short_release_keeps_the_level_and_a_long_one_lets_it_fall():
 
 def test_pressing_the_opposite_way_drops_the_level():
     esc = Escalation(EscalationConfig(), HZ)
-    _run(esc, 15, LEFT)
+    _run(esc, TO_TOP, LEFT)
     assert esc.level == 1.0
     assert esc.update(np.zeros(3), -LEFT) == 0.0
 
@@ -87,7 +96,7 @@ def test_keyboard_steering_speeds_up_and_re_plans_with_the_level():
     keys = KeyState(frozenset({"left"}))
     first = steering.user_action(HOME_Q, 0.04, keys, 8)
     assert first.level == 0.0 and first.signature == keys.held
-    for _ in range(15):  # the joints never move: the arm does not follow
+    for _ in range(TO_TOP):  # the joints never move: the arm does not follow
         inp = steering.user_action(HOME_Q, 0.04, keys, 8)
     assert inp.level == 1.0 and inp.signature == (keys.held, 1.0)
     np.testing.assert_allclose(inp.cartesian, EscalationConfig().speed_scale_at(1.0) * first.cartesian)

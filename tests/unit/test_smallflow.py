@@ -30,7 +30,7 @@ MARKER_BOWL_AUTONOMOUS = (5, 5)
 # operator at one thread with the shipped steering (escalation on): the intended block placed;
 # re-measure when retrained or when the steering defaults change.
 FIVE_BLOCK_SEEDS = range(100000, 100008)
-FIVE_BLOCK_AVERAGE_PLACED = 7
+FIVE_BLOCK_AVERAGE_PLACED = 6
 
 
 def _policy(seed=0, **kw):
