@@ -118,8 +118,9 @@ def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block
         ActionChains(browser).key_down(Keys.ARROW_LEFT).perform()
         _wait(lambda: "left_arrow" in _text(browser, "held"), what="the held key on the page")
         ActionChains(browser).send_keys(Keys.SPACE).perform()  # go on (it started paused)
-        # One second of simulation time (15 control ticks) held, as a person would press.
-        _wait(lambda: int(_data(browser, "step") or 0) >= 15, what="15 control ticks")
+        # Two seconds of simulation time (30 control ticks) held, as a person who wants the other
+        # block would press (a shorter tap is a correction, which escalation does not push).
+        _wait(lambda: int(_data(browser, "step") or 0) >= 30, what="30 control ticks")
         # The escalation level is shown live (0 while the arm follows the key, up to 1 while it does not).
         assert 0.0 <= float(_data(browser, "level")) <= 1.0
         assert _text(browser, "level-text") != ""
@@ -130,7 +131,7 @@ def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block
         steered = int(_data(browser, "steered"))
         _wait(lambda: int(_data(browser, "step")) >= released_at + 15, what="15 more ticks")
         assert int(_data(browser, "steered")) <= steered + 1  # the tick in flight at the release
-        assert y_release > y0 + 0.05, (y0, y_release)  # 0.1 m/s toward +y for ~1 s
+        assert y_release > y0 + 0.05, (y0, y_release)  # 0.1 m/s toward +y for ~2 s
         _wait(lambda: _data(browser, "reached"), timeout=120, what="a block reached")
         assert _data(browser, "reached") == "left"
         _wait(lambda: _text(browser, "result") != "running", timeout=180, what="the episode's end")

@@ -81,7 +81,7 @@ def test_the_shipped_so101_policy_runs_under_lerobot_rollout_through_the_tap(cli
         "so101_two_block",
         robot,
         30,
-        "scripted:left_arrow@0-2.5",
+        "scripted:left_arrow@0-4",
         until=("flowcontrol_so101_sim: trial 0 reached", "flowcontrol_so101_sim: trial 0 (seed 0)"),
         run_until=run_until,
     )
