@@ -119,7 +119,7 @@ def test_holding_arrow_left_steers_the_autonomous_right_choice_to_the_left_block
         _wait(lambda: "left_arrow" in _text(browser, "held"), what="the held key on the page")
         ActionChains(browser).send_keys(Keys.SPACE).perform()  # go on (it started paused)
         # Two seconds of simulation time (30 control ticks) held, as a person who wants the other
-        # block would press (a shorter tap is a correction, which escalation does not push).
+        # block would press (escalation takes a shorter tap for a correction and pushes it less).
         _wait(lambda: int(_data(browser, "step") or 0) >= 30, what="30 control ticks")
         # The escalation level is shown live (0 while the arm follows the key, up to 1 while it does not).
         assert 0.0 <= float(_data(browser, "level")) <= 1.0
