@@ -22,7 +22,10 @@ class EscalationConfig:
     the held key's direction over the last ``window_s``, as a share of the key's speed. While a
     direction key is held and that share is below ``follow_ratio``, a pressure rises from 0 to 1
     in ``rise_s`` with the arm at rest, up to three times faster with the arm moving away from
-    the key; while the motion follows, it falls back in ``fall_s``. After a release it is
+    the key; while the motion follows, it falls back in ``fall_s``. A press that starts after at
+    least ``calm_s`` with no key held (the episode's first, or a person who watched the arm and
+    now disagrees with it) rises in ``calm_rise_s`` instead: a tap soon after another is a
+    correction near the goal, which the policy is right to resist. After a release it is
     kept for ``memory_s`` (a person taps a key for 0.3-0.7 s and looks), then falls; a key
     opposite to the last one (the person correcting an overshoot) drops it to 0 at once. The
     level is the pressure in ``levels`` steps, so a rise re-plans at most ``levels`` times. At
@@ -36,6 +39,8 @@ class EscalationConfig:
         max_perturb_steps: K at the top level (at most the flow's Euler steps).
         max_speed_scale: the key speed's multiplier at the top level.
         rise_s / fall_s: seconds for the pressure to go 0 -> 1 / 1 -> 0.
+        calm_rise_s: ``rise_s`` of a press that starts after a calm spell.
+        calm_s: seconds with no key held that make the next press a calm one.
         memory_s: seconds the pressure is kept after a release.
         window_s: seconds of TCP motion the disagreement is measured over.
         follow_ratio: the share of the key speed along its direction that counts as following.
@@ -47,6 +52,8 @@ class EscalationConfig:
     max_speed_scale: float = 3.0
     rise_s: float = 1.0
     fall_s: float = 0.6
+    calm_rise_s: float = 0.3
+    calm_s: float = 3.0
     memory_s: float = 1.0
     window_s: float = 0.2
     follow_ratio: float = 0.5
@@ -59,7 +66,7 @@ class EscalationConfig:
             )
         if self.max_speed_scale < 1.0:
             raise InvalidInputError(f"escalation max_speed_scale must be >= 1, got {self.max_speed_scale}")
-        for name in ("rise_s", "fall_s", "window_s"):
+        for name in ("rise_s", "fall_s", "calm_rise_s", "calm_s", "window_s"):
             if getattr(self, name) <= 0:
                 raise InvalidInputError(f"escalation {name} must be > 0 seconds, got {getattr(self, name)}")
         if self.memory_s < 0:

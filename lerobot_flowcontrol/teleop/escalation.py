@@ -37,6 +37,7 @@ class Escalation:
             self.pressure = 0.0
             self._released_for = math.inf
             self._last_direction: np.ndarray | None = None
+            self._rise_s = self.config.calm_rise_s
             self._tcp.clear()
             self._ticks = 0
             #: The TCP's speed along the held direction over the window, m/s (None: not measured).
@@ -76,6 +77,8 @@ class Escalation:
                 # A press starts: what the arm did before it says nothing of how it answers it.
                 self._tcp.clear()
                 self._ticks = 0
+                calm = self._released_for >= cfg.calm_s - 1e-6  # a sum of ticks
+                self._rise_s = cfg.calm_rise_s if calm else cfg.rise_s
             if self._last_direction is not None and float(direction @ self._last_direction) < 0:
                 self.pressure = 0.0  # the person turned back: the arm went too far
             self._last_direction = direction
@@ -89,9 +92,10 @@ class Escalation:
                 self.following_speed = float((tcp - self._tcp[0][1]) @ direction) / (span * self.dt)
                 deficit = cfg.follow_ratio * speed - self.following_speed
                 if deficit > 0:
-                    # At rest the pressure rises in rise_s; moving away from the key, up to 3x faster.
+                    # At rest the pressure rises in the press's rise time; moving away from the
+                    # key, up to 3x faster.
                     rate = min(3.0, deficit / (cfg.follow_ratio * speed))
-                    self.pressure += rate * elapsed / cfg.rise_s
+                    self.pressure += rate * elapsed / self._rise_s
                 else:
                     self.pressure -= elapsed / cfg.fall_s
         else:

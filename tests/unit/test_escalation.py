@@ -16,7 +16,7 @@ HZ = 15
 LEFT = np.array([0.0, 0.1, 0.0])  # what "left" asks at the Panda's key speed, m/s
 _DEFAULT = EscalationConfig()
 # Ticks of a press the arm does not follow that take the default level to the top: the window
-# fills, then the pressure rises for rise_s (and a tick of slack).
+# fills, then the pressure rises for rise_s (and a tick of slack). A calm press is faster.
 TO_TOP = round((_DEFAULT.window_s + _DEFAULT.rise_s) * HZ) + 2
 
 
@@ -29,8 +29,16 @@ def _run(esc: Escalation, ticks: int, velocity, tcp_speed=0.0, start=None):
     return levels, tcp
 
 
+def _a_recent_press(esc: Escalation) -> None:
+    """A press the arm followed, released 1 s ago (less than calm_s): the next press is not calm."""
+    _run(esc, 6, LEFT, tcp_speed=0.1)
+    _run(esc, HZ, np.zeros(3))
+    assert esc.level == 0.0
+
+
 def test_the_level_rises_in_steps_while_the_arm_does_not_follow():
     esc = Escalation(EscalationConfig(), HZ)
+    _a_recent_press(esc)
     levels, _ = _run(esc, TO_TOP, LEFT, tcp_speed=0.0)  # held, the arm does not move
     assert levels[0] == 0.0
     assert sorted(set(levels)) == [0.0, 1 / 3, 2 / 3, 1.0]
@@ -38,9 +46,34 @@ def test_the_level_rises_in_steps_while_the_arm_does_not_follow():
     # Full after rise_s of measured disagreement, not before the window has filled.
     first_measured = round(_DEFAULT.window_s * HZ)
     assert levels.index(1.0) >= first_measured + round(_DEFAULT.rise_s * HZ) - 1
-    # A tap (an operator's 0.3-0.7 s) held against an arm that does not move is a correction:
-    # it does not reach the top by itself.
+    # A tap (an operator's 0.3-0.7 s) soon after another, held against an arm that does not move,
+    # is a correction: it does not reach the top by itself.
     assert levels[round(0.7 * HZ) - 1] < 1.0
+
+
+def test_a_press_after_a_calm_spell_rises_fast():
+    """The episode's first press, or one after calm_s with no key: the person watched the arm go
+    the wrong way and disagrees with it."""
+    assert _DEFAULT.calm_rise_s < _DEFAULT.rise_s
+    calm_top = round((_DEFAULT.window_s + _DEFAULT.calm_rise_s) * HZ) + 2
+    assert calm_top < round((_DEFAULT.window_s + _DEFAULT.rise_s) * HZ)
+    esc = Escalation(EscalationConfig(), HZ)
+    levels, _ = _run(esc, calm_top, LEFT)  # the episode's first press
+    assert levels[-1] == 1.0
+    first_measured = round(_DEFAULT.window_s * HZ)
+    assert levels.index(1.0) >= first_measured + round(_DEFAULT.calm_rise_s * HZ) - 1
+    # After a spell of calm_s with no key, fast again; after less, at rise_s.
+    for released_s, top in ((_DEFAULT.calm_s, True), (_DEFAULT.calm_s - 0.5, False)):
+        esc = Escalation(EscalationConfig(), HZ)
+        _a_recent_press(esc)
+        _run(esc, round(released_s * HZ) - HZ, np.zeros(3))
+        levels, _ = _run(esc, calm_top, LEFT)
+        assert (levels[-1] == 1.0) is top, released_s
+    # A slow rise for every press is one setting away.
+    esc = Escalation(EscalationConfig(calm_rise_s=_DEFAULT.rise_s), HZ)
+    assert _run(esc, calm_top, LEFT)[0][-1] < 1.0
+    with pytest.raises(Exception, match="calm_s"):
+        EscalationConfig(calm_s=0.0)
 
 
 def test_the_level_falls_once_the_arm_follows():
