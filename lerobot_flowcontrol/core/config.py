@@ -52,7 +52,7 @@ class EscalationConfig:
     max_speed_scale: float = 3.0
     rise_s: float = 1.0
     fall_s: float = 0.6
-    calm_rise_s: float = 0.3
+    calm_rise_s: float = 0.2
     calm_s: float = 3.0
     memory_s: float = 1.0
     window_s: float = 0.2
