@@ -73,16 +73,13 @@ class Escalation:
             if tcp is None:
                 raise ValueError("Escalation.update needs the TCP position while a direction is held")
             direction = velocity / speed
-            reversed_ = self._last_direction is not None and float(direction @ self._last_direction) < 0
-            if self._released_for > 0 or reversed_:
-                # A press starts (or turns back): what the arm did before it says nothing of how
-                # it answers this one.
+            if self._released_for > 0:
+                # A press starts: what the arm did before it says nothing of how it answers it.
                 self._tcp.clear()
                 self._ticks = 0
-            if self._released_for > 0:
                 calm = self._released_for >= cfg.calm_s - 1e-6  # a sum of ticks
                 self._rise_s = cfg.calm_rise_s if calm else cfg.rise_s
-            if reversed_:
+            if self._last_direction is not None and float(direction @ self._last_direction) < 0:
                 self.pressure = 0.0  # the person turned back: the arm went too far
             self._last_direction = direction
             self._released_for = 0.0
