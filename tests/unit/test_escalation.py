@@ -104,7 +104,6 @@ def test_pressing_the_opposite_way_drops_the_level():
     assert esc.pressure <= 1 / (_DEFAULT.calm_rise_s * HZ) + 1e-9
 
 
-
 def test_disabled_escalation_stays_at_zero():
     esc = Escalation(EscalationConfig(enabled=False), HZ)
     levels, _ = _run(esc, 30, LEFT)
