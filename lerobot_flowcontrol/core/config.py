@@ -23,7 +23,7 @@ class EscalationConfig:
     direction key is held and that share is below ``follow_ratio``, a pressure rises from 0 to 1
     in ``rise_s`` with the arm at rest, up to three times faster with the arm moving away from
     the key; while the motion follows, it falls back in ``fall_s``. A press that starts after at
-    least ``calm_s`` with no key held (the episode's first, or a person who watched the arm and
+    least ``calm_s`` with no direction key held (the episode's first, or a person who watched the arm and
     now disagrees with it) rises in ``calm_rise_s`` instead: a tap soon after another is a
     correction near the goal, which the policy is right to resist. After a release it is
     kept for ``memory_s`` (a person taps a key for 0.3-0.7 s and looks), then falls; a key
@@ -40,7 +40,7 @@ class EscalationConfig:
         max_speed_scale: the key speed's multiplier at the top level.
         rise_s / fall_s: seconds for the pressure to go 0 -> 1 / 1 -> 0.
         calm_rise_s: ``rise_s`` of a press that starts after a calm spell.
-        calm_s: seconds with no key held that make the next press a calm one.
+        calm_s: seconds with no direction key held that make the next press a calm one.
         memory_s: seconds the pressure is kept after a release.
         window_s: seconds of TCP motion the disagreement is measured over.
         follow_ratio: the share of the key speed along its direction that counts as following.

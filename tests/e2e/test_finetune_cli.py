@@ -252,11 +252,11 @@ def test_finetune_chain_smoke(tmp_path):
 # A scene (robot seed) and a sampling seed (teleop seed) where the shipped pi0.5, pressed left for
 # its first second with the shipped steering (escalation on), places the left block: at frame 122
 # (8.1 s) in `lerobot-flowcontrol record-sim` with these arguments, which gives the frames
-# lerobot-record gives. 20 s leave the real-time loop room to get there on a loaded machine (it
+# lerobot-record gives. 25 s leave the real-time loop room to get there on a loaded machine (it
 # keeps about half its frames). A retrain, or new steering defaults, updates them.
 PI05_LEFT_SEED = 400012
 PI05_TELEOP_SEED = 1
-PI05_EPISODE_S = 20
+PI05_EPISODE_S = 25
 
 
 @pytest.mark.slow

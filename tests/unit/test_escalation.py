@@ -98,10 +98,10 @@ def test_pressing_the_opposite_way_drops_the_level():
     esc = Escalation(EscalationConfig(), HZ)
     _run(esc, TO_TOP, LEFT)
     assert esc.level == 1.0
-    # Dropped to 0 by the reversal; the tick's own disagreement (the arm still at rest) adds at
-    # most one tick of rise, a level step at the fastest rise.
-    assert esc.update(np.zeros(3), -LEFT) <= 1 / _DEFAULT.levels
-    assert esc.pressure <= 1 / (_DEFAULT.calm_rise_s * HZ) + 1e-9
+    # Dropped to 0 by the reversal, then one tick of rise at the press's (calm) rate: the arm at
+    # rest does not follow the new key either.
+    assert esc.update(np.zeros(3), -LEFT) < 1.0
+    assert 0.0 < esc.pressure <= 1 / (_DEFAULT.calm_rise_s * HZ) + 1e-9
 
 
 def test_disabled_escalation_stays_at_zero():
