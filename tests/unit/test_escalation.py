@@ -15,9 +15,17 @@ from lerobot_flowcontrol.teleop.keymaps import KeyState
 HZ = 15
 LEFT = np.array([0.0, 0.1, 0.0])  # what "left" asks at the Panda's key speed, m/s
 _DEFAULT = EscalationConfig()
-# Ticks of a press the arm does not follow that take the default level to the top: the window
-# fills, then the pressure rises for rise_s (and a tick of slack). A calm press is faster.
-TO_TOP = round((_DEFAULT.window_s + _DEFAULT.rise_s) * HZ) + 2
+# The first tick of a press that measures the arm's motion: when the window has filled.
+FIRST_MEASURED = round(_DEFAULT.window_s * HZ)
+
+
+def _ticks_to_top(rise_s: float) -> int:
+    """Ticks of a press the arm does not follow that take the default level to the top: the
+    window fills, then the pressure rises for ``rise_s`` (and a tick of slack)."""
+    return round((_DEFAULT.window_s + rise_s) * HZ) + 2
+
+
+TO_TOP = _ticks_to_top(_DEFAULT.rise_s)  # a press soon after another; a calm press is faster
 
 
 def _run(esc: Escalation, ticks: int, velocity, tcp_speed=0.0, start=None):
@@ -44,8 +52,7 @@ def test_the_level_rises_in_steps_while_the_arm_does_not_follow():
     assert sorted(set(levels)) == [0.0, 1 / 3, 2 / 3, 1.0]
     assert levels == sorted(levels) and levels[-1] == 1.0
     # Full after rise_s of measured disagreement, not before the window has filled.
-    first_measured = round(_DEFAULT.window_s * HZ)
-    assert levels.index(1.0) >= first_measured + round(_DEFAULT.rise_s * HZ) - 1
+    assert levels.index(1.0) >= FIRST_MEASURED + round(_DEFAULT.rise_s * HZ) - 1
     # A tap (an operator's 0.3-0.7 s) soon after another, held against an arm that does not move,
     # is a correction: it does not reach the top by itself.
     assert levels[round(0.7 * HZ) - 1] < 1.0
@@ -55,13 +62,12 @@ def test_a_press_after_a_calm_spell_rises_fast():
     """The episode's first press, or one after calm_s with no key: the person watched the arm go
     the wrong way and disagrees with it."""
     assert _DEFAULT.calm_rise_s < _DEFAULT.rise_s
-    calm_top = round((_DEFAULT.window_s + _DEFAULT.calm_rise_s) * HZ) + 2
-    assert calm_top < round((_DEFAULT.window_s + _DEFAULT.rise_s) * HZ)
+    calm_top = _ticks_to_top(_DEFAULT.calm_rise_s)
+    assert calm_top < TO_TOP - 2
     esc = Escalation(EscalationConfig(), HZ)
     levels, _ = _run(esc, calm_top, LEFT)  # the episode's first press
     assert levels[-1] == 1.0
-    first_measured = round(_DEFAULT.window_s * HZ)
-    assert levels.index(1.0) >= first_measured + round(_DEFAULT.calm_rise_s * HZ) - 1
+    assert levels.index(1.0) >= FIRST_MEASURED + round(_DEFAULT.calm_rise_s * HZ) - 1
     # After a spell of calm_s with no key, fast again; after less, at rise_s.
     for released_s, top in ((_DEFAULT.calm_s, True), (_DEFAULT.calm_s - 0.5, False)):
         esc = Escalation(EscalationConfig(), HZ)
