@@ -23,9 +23,9 @@ class EscalationConfig:
     direction key is held and that share is below ``follow_ratio``, a pressure rises from 0 to 1
     in ``rise_s`` with the arm at rest, up to three times faster with the arm moving away from
     the key; while the motion follows, it falls back in ``fall_s``. A press that starts after at
-    least ``calm_s`` with no direction key held (the episode's first, or a person who watched the arm and
-    now disagrees with it) rises in ``calm_rise_s`` instead: a tap soon after another is a
-    correction near the goal, which the policy is right to resist. After a release it is
+    least ``calm_s`` with no direction key held (the episode's first, or a person who watched the
+    arm and now disagrees with it) rises in ``calm_rise_s`` instead: a tap soon after another is
+    a correction near the goal, which the policy is right to resist. After a release it is
     kept for ``memory_s`` (a person taps a key for 0.3-0.7 s and looks), then falls; a key
     opposite to the last one (the person correcting an overshoot) drops it to 0 at once. The
     level is the pressure in ``levels`` steps, so a rise re-plans at most ``levels`` times. At
