@@ -107,20 +107,45 @@ def relative_dim(relative_positions) -> int:
     return sum(n for _, n in relative_positions)
 
 
+def validate_object_offsets(object_offsets) -> None:
+    """``object_offsets``: ``[start, from, length]`` triples of ``observation.environment_state``:
+    the position at ``start`` minus the one at ``from`` (length 3: xyz, 2: xy), two objects'."""
+    for t in object_offsets or ():
+        if len(t) != 3 or min(t[0], t[1]) < 0 or t[0] == t[1] or t[2] not in (2, 3):
+            raise InvalidInputError(
+                "each of object_offsets is [start, from, length]: the position at start minus the one "
+                f"at from, two different objects' (length 2: xy, 3: xyz), got {t}"
+            )
+
+
+def object_offsets_dim(object_offsets) -> int:
+    """Width of ``observation.object_offsets``."""
+    return sum(t[2] for t in object_offsets or ())
+
+
+def check_object_offsets_fit(object_offsets, input_features) -> None:
+    """The triples lie inside the policy's ``observation.environment_state`` input."""
+    if object_offsets:
+        ends = [a + n for a, b, n in object_offsets] + [b + n for a, b, n in object_offsets]
+        _check_env_state_fits("object_offsets", object_offsets, max(ends), input_features)
+
+
 def check_relative_positions_fit(relative_positions, input_features) -> None:
     """The slices lie inside the policy's ``observation.environment_state`` input."""
     if not relative_positions:
         return
+    end = max(a + n for a, n in relative_positions)
+    _check_env_state_fits("relative_positions", relative_positions, end, input_features)
+
+
+def _check_env_state_fits(option: str, value, end: int, input_features) -> None:
     env = (input_features or {}).get("observation.environment_state")
     if env is None:
-        raise InvalidInputError(
-            "relative_positions need observation.environment_state among the policy's inputs"
-        )
+        raise InvalidInputError(f"{option} need observation.environment_state among the policy's inputs")
     env_dim = env.shape[0]
-    end = max(a + n for a, n in relative_positions)
     if end > env_dim:
         raise InvalidInputError(
-            f"relative_positions {relative_positions} reach index {end - 1} of observation.environment_state, "
+            f"{option} {value} reach index {end - 1} of observation.environment_state, "
             f"which has {env_dim} dims: give the slices of this dataset's object positions"
         )
 

@@ -585,6 +585,77 @@ def test_relative_positions_are_object_minus_sim_tcp(tmp_path):
         _policy(tcp_features=True, relative_positions=[[14, 3]])
 
 
+def test_object_offsets_are_one_object_minus_another(tmp_path):
+    """object_offsets: the preprocessor adds the held cup's position minus the base's (env state
+    triples), at OFFSET_SCALE and clipped, for single frames and history stacks, with no TCP
+    features; the model widens by them and needs them, a saved processor reloads them, and a triple
+    that is malformed or outside the env state is refused with what to do."""
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from lerobot_flowcontrol.policies.smallflow_fc.configuration_smallflow_fc import OBS_OFFSETS
+    from lerobot_flowcontrol.policies.smallflow_fc.processor_smallflow_fc import OFFSET_CLIP, OFFSET_SCALE
+    from lerobot_flowcontrol.sim.robots.panda import FlowControlPandaEnv
+
+    env = FlowControlPandaEnv("cup_stack", obs_images=False)
+    assert env.layout.position_slices() == [[0, 3], [7, 3], [14, 3]]  # three cups' xyz: 21 dims
+    offsets = [[7, 0, 2], [14, 0, 2]]  # cup_1 and cup_2, each minus the base cup_0 (xy)
+
+    def policy(**kw):
+        torch.manual_seed(0)
+        cfg = SmallFlowFCConfig(
+            input_features={
+                "observation.state": PolicyFeature(FeatureType.STATE, (8,)),
+                "observation.environment_state": PolicyFeature(FeatureType.ENV, (21,)),
+            },
+            output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))},
+            device="cpu",
+            width=64,
+            depth=2,
+            **kw,
+        )
+        return SmallFlowFCPolicy(cfg)
+
+    fc, plain = policy(object_offsets=offsets), policy()
+    assert sum(p.numel() for p in fc.model.parameters()) > sum(p.numel() for p in plain.model.parameters())
+    pre = _identity_preprocessor(fc)
+    obs, _ = env.reset(seed=3)
+    es = torch.from_numpy(obs["environment_state"])[None].clone()
+    state = torch.from_numpy(obs["agent_pos"])[None]
+    cup = {i: torch.from_numpy(env.object_pose(f"cup_{i}")[0]).float() for i in range(3)}
+    # Cup 1 a centimetre off cup 0 (inside the clip); cup 2 where the scene put it (>= 13 cm away).
+    es[0, 7:9] = cup[0][:2] + torch.tensor([0.01, -0.004])
+    one = pre({"observation.state": state, "observation.environment_state": es})[OBS_OFFSETS][0]
+    assert one.shape == (4,)
+    torch.testing.assert_close(one[:2], torch.tensor([0.01, -0.004]) / OFFSET_SCALE, atol=1e-4, rtol=0)
+    far = (cup[2][:2] - cup[0][:2]) / OFFSET_SCALE
+    assert far.abs().max() > OFFSET_CLIP  # the scene's cups are far apart: the clip acts
+    torch.testing.assert_close(one[2:], far.clamp(-OFFSET_CLIP, OFFSET_CLIP))
+    hist = pre(
+        {
+            "observation.state": state[:, None].expand(2, 3, 8),
+            "observation.environment_state": es[:, None].expand(2, 3, 21),
+        }
+    )
+    assert hist[OBS_OFFSETS].shape == (2, 3, 4) and torch.equal(hist[OBS_OFFSETS][1, 2], one)
+    b = {
+        k: v
+        for k, v in pre({"observation.state": state, "observation.environment_state": es}).items()
+        if k.startswith("observation.")
+    }
+    with pytest.raises(KeyError, match="object_offsets"):
+        fc.predict_action_chunk({k: v for k, v in b.items() if k != OBS_OFFSETS})
+    assert fc.predict_action_chunk(b).shape == (1, 16, 8)
+    pre.save_pretrained(tmp_path)
+    again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
+    out = again({"observation.state": state, "observation.environment_state": es})[OBS_OFFSETS][0]
+    assert torch.equal(out, one)
+    for bad in ([[7, 0]], [[7, 7, 2]], [[7, 0, 4]], [[-1, 0, 2]]):
+        with pytest.raises(ValueError, match="start, from, length"):
+            policy(object_offsets=bad)
+    with pytest.raises(ValueError, match="21 dims"):
+        policy(object_offsets=[[19, 0, 3]])
+
+
 def test_nearest_first_sorts_the_objects_by_their_distance_to_the_tcp(tmp_path):
     """nearest_first: the preprocessor adds the first N relative positions again, nearest the TCP
     (xy) first, frame by frame; moving the arm over the other block swaps them; the model widens by

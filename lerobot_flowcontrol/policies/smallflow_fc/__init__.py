@@ -1,4 +1,7 @@
 from .configuration_smallflow_fc import SmallFlowFCConfig
-from .processor_smallflow_fc import TCPPositionProcessorStep  # registers the step for from_pretrained
+from .processor_smallflow_fc import (  # registers the steps for from_pretrained
+    ObjectOffsetsProcessorStep,
+    TCPPositionProcessorStep,
+)
 
-__all__ = ["SmallFlowFCConfig", "TCPPositionProcessorStep"]
+__all__ = ["ObjectOffsetsProcessorStep", "SmallFlowFCConfig", "TCPPositionProcessorStep"]

@@ -22,8 +22,10 @@ from lerobot_flowcontrol.core.errors import InvalidInputError
 
 from ..common import (
     FlowControlFields,
+    check_object_offsets_fit,
     check_relative_positions_fit,
     validate_nearest_first,
+    validate_object_offsets,
     validate_relative_positions,
 )
 
@@ -32,6 +34,8 @@ OBS_TCP = "observation.tcp_pos"  # the preprocessor adds it when ``tcp_features`
 OBS_RELATIVE = "observation.relative_pos"
 # ... and this, with ``nearest_first``: the same relative positions reordered, nearest the TCP first
 OBS_NEAREST = "observation.nearest_pos"
+# ... and this, with ``object_offsets``: one object's position minus another's
+OBS_OFFSETS = "observation.object_offsets"
 
 
 @PreTrainedConfig.register_subclass("smallflow_fc")
@@ -65,6 +69,14 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
     # it over. The order flips where the TCP crosses the midline between two objects, so far from
     # them the fixed-order inputs carry the choice. 0: off.
     nearest_first: int = 0
+    # Also condition on one object's position relative to another's: ``[start, from, length]``
+    # triples of ``observation.environment_state`` (the position at ``start`` minus the one at
+    # ``from``), at a finer scale than the TCP's and clipped (processor_smallflow_fc.OFFSET_SCALE).
+    # Why: a place that must line a held object up with another (cup_stack's held cup over the
+    # base, within the 1.5 cm nesting needs) is then a map from that one small vector, not a
+    # difference of two TCP-relative inputs, each a grasp offset away from the object. Needs no
+    # tcp_features. Empty: off.
+    object_offsets: list[list[int]] = field(default_factory=list)
     # Clip the normalised observation inputs to +-obs_clip (in the training data's standard
     # deviations; the TCP features, scaled to about unit, stay well inside), in training and at
     # inference. Why: a component that is near-constant in the demos has a tiny std, so a small
@@ -114,6 +126,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
             )
         validate_relative_positions(self.relative_positions, self.tcp_features)
         validate_nearest_first(self.nearest_first, self.relative_positions)
+        validate_object_offsets(self.object_offsets)
         if self.action_history < 0:
             raise InvalidInputError(f"action_history must be >= 0, got {self.action_history}")
         if self.n_action_steps > self.chunk_size:
@@ -125,6 +138,7 @@ class SmallFlowFCConfig(PreTrainedConfig, FlowControlFields):
         if self.action_feature is None:
             raise InvalidInputError("smallflow_fc needs an action feature")
         check_relative_positions_fit(self.relative_positions, self.input_features)
+        check_object_offsets_fit(self.object_offsets, self.input_features)
         a = self.action_feature.shape[0]
         if a > self.max_action_dim:
             self.max_action_dim = a

@@ -16,9 +16,9 @@ from torch import Tensor, nn
 
 from lerobot_flowcontrol.core.errors import InvalidInputError, MissingInputError
 
-from ..common import nearest_dim, relative_dim
+from ..common import nearest_dim, object_offsets_dim, relative_dim
 from ..steerable import FlowSteeringMixin
-from .configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_NEAREST, OBS_OFFSETS, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
 logger = logging.getLogger(__name__)
 
@@ -132,6 +132,7 @@ def _added_inputs(config: SmallFlowFCConfig) -> list[tuple[str, str, int]]:
         (OBS_TCP, "tcp_features", 3 if config.tcp_features else 0),
         (OBS_RELATIVE, "relative_positions", relative_dim(config.relative_positions)),
         (OBS_NEAREST, "nearest_first", nearest_dim(config.nearest_first, config.relative_positions)),
+        (OBS_OFFSETS, "object_offsets", object_offsets_dim(config.object_offsets)),
     )
     return [(key, option, width) for key, option, width in widths if width]
 

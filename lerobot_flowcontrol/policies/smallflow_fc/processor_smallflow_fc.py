@@ -3,7 +3,7 @@ plus the object poses from the simulated robot where a runner does not pass them
 (``lerobot-rollout``; :mod:`lerobot_flowcontrol.policies.observation_sources`) and, with
 ``tcp_features``, the TCP position computed from the joints before normalisation (and, with
 ``relative_positions``, objects' positions relative to it; with ``nearest_first``, the same nearest
-the TCP first)."""
+the TCP first) and, with ``object_offsets``, one object's position relative to another's."""
 
 from __future__ import annotations
 
@@ -22,12 +22,17 @@ from lerobot.processor import (
 from lerobot_flowcontrol.core.errors import MissingInputError
 from lerobot_flowcontrol.embodiment import DEFAULT_EMBODIMENT, get_embodiment
 
-from ..common import nearest_dim, relative_dim
+from ..common import nearest_dim, object_offsets_dim, relative_dim
 from ..observation_sources import OBS_ENV_STATE, EnvironmentStateProcessorStep
-from .configuration_smallflow_fc import OBS_NEAREST, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
+from .configuration_smallflow_fc import OBS_NEAREST, OBS_OFFSETS, OBS_RELATIVE, OBS_TCP, SmallFlowFCConfig
 
 # Metres -> about unit scale over a table workspace, so 1 cm is 0.1 of an input unit.
 TCP_SCALE = 0.1
+# Object offsets carry the last centimetres of a place (TCP-relative positions carry the coarse
+# aim): 2 cm per unit puts cup_stack's 1.5 cm nesting tolerance at 0.75 of an input unit, and the
+# clip at 10 cm keeps a far object from being a large input.
+OFFSET_SCALE = 0.02
+OFFSET_CLIP = 5.0
 
 
 @ProcessorStepRegistry.register(name="flowcontrol_tcp_position")
@@ -106,6 +111,39 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
         return cfg
 
 
+@ProcessorStepRegistry.register(name="flowcontrol_object_offsets")
+@dataclass
+class ObjectOffsetsProcessorStep(ObservationProcessorStep):
+    """Adds ``observation.object_offsets``: for each ``[start, from, length]`` of ``offsets``, the
+    position at ``start`` of ``observation.environment_state`` minus the one at ``from``, divided
+    by ``scale`` (metres per unit) and clipped to +-``clip``, concatenated in order; any leading
+    shape (history frames too). Runs before the normaliser, which leaves this key alone."""
+
+    offsets: list[list[int]] = field(default_factory=list)
+    scale: float = OFFSET_SCALE
+    clip: float = OFFSET_CLIP
+
+    def observation(self, observation):
+        if OBS_ENV_STATE not in observation:
+            raise MissingInputError(
+                f"object_offsets need {OBS_ENV_STATE!r} in the observation, which has {sorted(observation)}"
+            )
+        env = torch.as_tensor(observation[OBS_ENV_STATE]).float()
+        parts = [(env[..., a : a + n] - env[..., b : b + n]) / self.scale for a, b, n in self.offsets]
+        out = dict(observation)
+        out[OBS_OFFSETS] = torch.cat(parts, dim=-1).clamp(-self.clip, self.clip)
+        return out
+
+    def transform_features(self, features):
+        features[PipelineFeatureType.OBSERVATION][OBS_OFFSETS] = PolicyFeature(
+            type=FeatureType.STATE, shape=(object_offsets_dim(self.offsets),)
+        )
+        return features
+
+    def get_config(self) -> dict:
+        return {"offsets": self.offsets, "scale": self.scale, "clip": self.clip}
+
+
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
     tcp = (
@@ -120,12 +158,14 @@ def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_sta
         else []
     )
     env = [EnvironmentStateProcessorStep()] if OBS_ENV_STATE in config.input_features else []
+    offsets = [ObjectOffsetsProcessorStep(offsets=config.object_offsets)] if config.object_offsets else []
     return make_policy_processor_pipelines(
         input_steps=[
             steps.rename_observations,
             steps.add_batch_dim,
             *env,
             *tcp,
+            *offsets,
             steps.normalize,
             steps.to_device,
         ],
