@@ -111,10 +111,11 @@ def validate_object_offsets(object_offsets) -> None:
     """``object_offsets``: ``[start, from, length]`` triples of ``observation.environment_state``:
     the position at ``start`` minus the one at ``from`` (length 3: xyz, 2: xy), two objects'."""
     for t in object_offsets or ():
-        if len(t) != 3 or min(t[0], t[1]) < 0 or t[0] == t[1] or t[2] not in (2, 3):
+        ints = isinstance(t, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in t)
+        if not ints or len(t) != 3 or min(t[0], t[1]) < 0 or t[2] not in (2, 3) or abs(t[0] - t[1]) < t[2]:
             raise InvalidInputError(
-                "each of object_offsets is [start, from, length]: the position at start minus the one "
-                f"at from, two different objects' (length 2: xy, 3: xyz), got {t}"
+                "each of object_offsets is [start, from, length] (integers): the position at start minus "
+                f"the one at from, two different objects' that do not overlap (length 2: xy, 3: xyz), got {t}"
             )
 
 
@@ -126,8 +127,8 @@ def object_offsets_dim(object_offsets) -> int:
 def check_object_offsets_fit(object_offsets, input_features) -> None:
     """The triples lie inside the policy's ``observation.environment_state`` input."""
     if object_offsets:
-        ends = [a + n for a, b, n in object_offsets] + [b + n for a, b, n in object_offsets]
-        _check_env_state_fits("object_offsets", object_offsets, max(ends), input_features)
+        end = max(max(a, b) + n for a, b, n in object_offsets)
+        _check_env_state_fits("object_offsets", object_offsets, end, input_features)
 
 
 def check_relative_positions_fit(relative_positions, input_features) -> None:

@@ -622,7 +622,8 @@ def test_object_offsets_are_one_object_minus_another(tmp_path):
     es = torch.from_numpy(obs["environment_state"])[None].clone()
     state = torch.from_numpy(obs["agent_pos"])[None]
     cup = {i: torch.from_numpy(env.object_pose(f"cup_{i}")[0]).float() for i in range(3)}
-    # Cup 1 a centimetre off cup 0 (inside the clip); cup 2 where the scene put it (>= 13 cm away).
+    # Cup 1 a centimetre off cup 0 (inside the clip); cup 2 where the scene put it (on this seed
+    # over 10 cm away along an axis: the assert below checks that the clip acts).
     es[0, 7:9] = cup[0][:2] + torch.tensor([0.01, -0.004])
     one = pre({"observation.state": state, "observation.environment_state": es})[OBS_OFFSETS][0]
     assert one.shape == (4,)
@@ -637,6 +638,32 @@ def test_object_offsets_are_one_object_minus_another(tmp_path):
         }
     )
     assert hist[OBS_OFFSETS].shape == (2, 3, 4) and torch.equal(hist[OBS_OFFSETS][1, 2], one)
+    # Frame by frame, on raw metres: a stack whose frames differ, under stats that would move a
+    # step run after the normaliser.
+    frames = es[0].repeat(3, 1)
+    frames[0, 7:10] = cup[0] + torch.tensor([0.02, 0.0, 0.03])
+    stats = {
+        k: {"mean": torch.full(f.shape, 0.3), "std": torch.full(f.shape, 2.0)}
+        for k, f in fc.config.input_features.items()
+    }
+    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
+    from lerobot.policies.factory import make_pre_post_processors
+
+    scaled = make_pre_post_processors(fc.config, dataset_stats=stats)[0]
+    xyz = policy(object_offsets=[[7, 0, 3]])
+    pre3 = make_pre_post_processors(xyz.config, dataset_stats=stats)[0]
+    stack = pre3(
+        {"observation.state": state[:, None].expand(1, 3, 8), "observation.environment_state": frames[None]}
+    )
+    torch.testing.assert_close(
+        stack[OBS_OFFSETS][0, 0], torch.tensor([0.02, 0.0, 0.03]) / OFFSET_SCALE, atol=1e-4, rtol=0
+    )
+    torch.testing.assert_close(
+        stack[OBS_OFFSETS][0, 1], torch.cat([one[:2], torch.zeros(1)]), atol=1e-4, rtol=0
+    )
+    assert torch.equal(
+        scaled({"observation.state": state, "observation.environment_state": es})[OBS_OFFSETS][0], one
+    )
     b = {
         k: v
         for k, v in pre({"observation.state": state, "observation.environment_state": es}).items()
@@ -649,7 +676,7 @@ def test_object_offsets_are_one_object_minus_another(tmp_path):
     again = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
     out = again({"observation.state": state, "observation.environment_state": es})[OBS_OFFSETS][0]
     assert torch.equal(out, one)
-    for bad in ([[7, 0]], [[7, 7, 2]], [[7, 0, 4]], [[-1, 0, 2]]):
+    for bad in ([[7, 0]], [[7, 7, 2]], [[7, 0, 4]], [[-1, 0, 2]], [[7, 5, 3]], [[7.5, 0, 2]], [7, 0, 2]):
         with pytest.raises(ValueError, match="start, from, length"):
             policy(object_offsets=bad)
     with pytest.raises(ValueError, match="21 dims"):

@@ -35,6 +35,14 @@ OFFSET_SCALE = 0.02
 OFFSET_CLIP = 5.0
 
 
+def _env_state(observation, option: str) -> torch.Tensor:
+    if OBS_ENV_STATE not in observation:
+        raise MissingInputError(
+            f"{option} need {OBS_ENV_STATE!r} in the observation, which has {sorted(observation)}"
+        )
+    return torch.as_tensor(observation[OBS_ENV_STATE]).float()
+
+
 @ProcessorStepRegistry.register(name="flowcontrol_tcp_position")
 @dataclass
 class TCPPositionProcessorStep(ObservationProcessorStep):
@@ -75,11 +83,7 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
         out = dict(observation)
         out[OBS_TCP] = (world - torch.tensor(emb.workspace_center, device=q.device)) / self.scale
         if self.relative_positions:
-            if OBS_ENV_STATE not in observation:
-                raise MissingInputError(
-                    f"relative_positions need {OBS_ENV_STATE!r} in the observation, which has {sorted(observation)}"
-                )
-            env = torch.as_tensor(observation[OBS_ENV_STATE]).float()
+            env = _env_state(observation, "relative_positions")
             rel = [(env[..., a : a + n] - world[..., :n]) / self.scale for a, n in self.relative_positions]
             out[OBS_RELATIVE] = torch.cat(rel, dim=-1)
             if self.nearest_first:
@@ -114,34 +118,32 @@ class TCPPositionProcessorStep(ObservationProcessorStep):
 @ProcessorStepRegistry.register(name="flowcontrol_object_offsets")
 @dataclass
 class ObjectOffsetsProcessorStep(ObservationProcessorStep):
-    """Adds ``observation.object_offsets``: for each ``[start, from, length]`` of ``offsets``, the
+    """Adds ``observation.object_offsets``: for each ``[start, from, length]`` of ``object_offsets``, the
     position at ``start`` of ``observation.environment_state`` minus the one at ``from``, divided
     by ``scale`` (metres per unit) and clipped to +-``clip``, concatenated in order; any leading
     shape (history frames too). Runs before the normaliser, which leaves this key alone."""
 
-    offsets: list[list[int]] = field(default_factory=list)
+    object_offsets: list[list[int]] = field(default_factory=list)
     scale: float = OFFSET_SCALE
     clip: float = OFFSET_CLIP
 
     def observation(self, observation):
-        if OBS_ENV_STATE not in observation:
-            raise MissingInputError(
-                f"object_offsets need {OBS_ENV_STATE!r} in the observation, which has {sorted(observation)}"
-            )
-        env = torch.as_tensor(observation[OBS_ENV_STATE]).float()
-        parts = [(env[..., a : a + n] - env[..., b : b + n]) / self.scale for a, b, n in self.offsets]
+        if not self.object_offsets:
+            return observation
+        env = _env_state(observation, "object_offsets")
+        parts = [(env[..., a : a + n] - env[..., b : b + n]) / self.scale for a, b, n in self.object_offsets]
         out = dict(observation)
         out[OBS_OFFSETS] = torch.cat(parts, dim=-1).clamp(-self.clip, self.clip)
         return out
 
     def transform_features(self, features):
         features[PipelineFeatureType.OBSERVATION][OBS_OFFSETS] = PolicyFeature(
-            type=FeatureType.STATE, shape=(object_offsets_dim(self.offsets),)
+            type=FeatureType.STATE, shape=(object_offsets_dim(self.object_offsets),)
         )
         return features
 
     def get_config(self) -> dict:
-        return {"offsets": self.offsets, "scale": self.scale, "clip": self.clip}
+        return {"object_offsets": self.object_offsets, "scale": self.scale, "clip": self.clip}
 
 
 def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_stats=None):
@@ -158,7 +160,9 @@ def make_smallflow_fc_pre_post_processors(config: SmallFlowFCConfig, dataset_sta
         else []
     )
     env = [EnvironmentStateProcessorStep()] if OBS_ENV_STATE in config.input_features else []
-    offsets = [ObjectOffsetsProcessorStep(offsets=config.object_offsets)] if config.object_offsets else []
+    offsets = (
+        [ObjectOffsetsProcessorStep(object_offsets=config.object_offsets)] if config.object_offsets else []
+    )
     return make_policy_processor_pipelines(
         input_steps=[
             steps.rename_observations,
