@@ -33,12 +33,12 @@ FIVE_BLOCK_SEEDS = range(100000, 100008)
 FIVE_BLOCK_AVERAGE_PLACED = 6
 
 
-def _policy(seed=0, **kw):
+def _policy(seed=0, env_dim=16, **kw):
     torch.manual_seed(seed)
     cfg = SmallFlowFCConfig(
         input_features={
             "observation.state": PolicyFeature(FeatureType.STATE, (8,)),
-            "observation.environment_state": PolicyFeature(FeatureType.ENV, (16,)),
+            "observation.environment_state": PolicyFeature(FeatureType.ENV, (env_dim,)),
         },
         output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))},
         device="cpu",
@@ -52,10 +52,15 @@ def _policy(seed=0, **kw):
 def _identity_preprocessor(policy):
     """The policy's own preprocessor with stats that leave its inputs as they are (mean 0, std 1;
     actions' quantiles at -1 / +1), so a test reads what the preprocessor steps themselves added."""
+    return _preprocessor(policy, mean=0.0, std=1.0)
+
+
+def _preprocessor(policy, mean: float, std: float):
+    """The policy's own preprocessor with every input's stats at ``mean`` / ``std``."""
     from lerobot.policies.factory import make_pre_post_processors
 
     stats = {
-        k: {"mean": torch.zeros(f.shape), "std": torch.ones(f.shape)}
+        k: {"mean": torch.full(f.shape, mean), "std": torch.full(f.shape, std)}
         for k, f in policy.config.input_features.items()
     }
     stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
@@ -601,19 +606,7 @@ def test_object_offsets_are_one_object_minus_another(tmp_path):
     offsets = [[7, 0, 2], [14, 0, 2]]  # cup_1 and cup_2, each minus the base cup_0 (xy)
 
     def policy(**kw):
-        torch.manual_seed(0)
-        cfg = SmallFlowFCConfig(
-            input_features={
-                "observation.state": PolicyFeature(FeatureType.STATE, (8,)),
-                "observation.environment_state": PolicyFeature(FeatureType.ENV, (21,)),
-            },
-            output_features={"action": PolicyFeature(FeatureType.ACTION, (8,))},
-            device="cpu",
-            width=64,
-            depth=2,
-            **kw,
-        )
-        return SmallFlowFCPolicy(cfg)
+        return _policy(env_dim=21, **kw)
 
     fc, plain = policy(object_offsets=offsets), policy()
     assert sum(p.numel() for p in fc.model.parameters()) > sum(p.numel() for p in plain.model.parameters())
@@ -642,16 +635,8 @@ def test_object_offsets_are_one_object_minus_another(tmp_path):
     # step run after the normaliser.
     frames = es[0].repeat(3, 1)
     frames[0, 7:10] = cup[0] + torch.tensor([0.02, 0.0, 0.03])
-    stats = {
-        k: {"mean": torch.full(f.shape, 0.3), "std": torch.full(f.shape, 2.0)}
-        for k, f in fc.config.input_features.items()
-    }
-    stats["action"] = {q: torch.full((8,), v) for q, v in (("q01", -1.0), ("q99", 1.0))}
-    from lerobot.policies.factory import make_pre_post_processors
-
-    scaled = make_pre_post_processors(fc.config, dataset_stats=stats)[0]
-    xyz = policy(object_offsets=[[7, 0, 3]])
-    pre3 = make_pre_post_processors(xyz.config, dataset_stats=stats)[0]
+    scaled = _preprocessor(fc, mean=0.3, std=2.0)
+    pre3 = _preprocessor(policy(object_offsets=[[7, 0, 3]]), mean=0.3, std=2.0)
     stack = pre3(
         {"observation.state": state[:, None].expand(1, 3, 8), "observation.environment_state": frames[None]}
     )
